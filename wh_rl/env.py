@@ -1,0 +1,335 @@
+"""The warehouse search environment: a natively batched TorchRL ``EnvBase``.
+
+One sub-environment is one "replication" of the paper: a vehicle on a random
+pathway cell searches (virtually) for one of ``task_count`` open tasks; reaching
+a task selects it and ends the replication. All state lives in tensors on the
+env's device and every step or reset is a handful of batched tensor operations,
+with no Python loop over environments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import (
+    CatFrames,
+    Compose,
+    EnvBase,
+    RewardSum,
+    StepCounter,
+    TransformedEnv,
+    UnsqueezeTransform,
+)
+
+from wh_rl.config import CodesConfig, Config, RewardsConfig
+from wh_rl.layout import Layout, layout_from_config
+
+ACTIONS = ("up", "down", "left", "right")
+MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
+"""(row, col) offset of each action: 0 up, 1 down, 2 left, 3 right."""
+NO_TASK = -1
+
+
+class WarehouseEnv(EnvBase):
+    """Batched task-search environment on one warehouse layout.
+
+    Observation ``observation`` ``[B, H, W]``: free, obstacle, visited, task and
+    vehicle codes (vehicle over task over visited). Reset outputs carry
+    ``vehicle_position`` ``[B, 2]`` and ``task_positions`` ``[B, K, 2]`` (row, col);
+    every output carries ``selected_task`` ``[B]`` (``-1`` while none).
+
+    Reward, exactly one event per step: reaching a task ``rewards.task`` (the
+    replication terminates, that task is selected); moving into an obstacle or off
+    the grid ``rewards.obstacle`` (the vehicle stays); moving onto a visited cell
+    ``rewards.revisit``; any other step ``rewards.step``. The bare env never
+    truncates: ``make_env`` adds the step limit with ``StepCounter``.
+
+    ``reset`` starts a given scenario where its input tensordict holds
+    ``vehicle_position`` and ``task_positions`` (checked: vehicle on a pathway
+    cell, tasks on distinct candidates, none under the vehicle); otherwise it draws
+    the vehicle uniformly over pathway cells and the tasks uniformly over the
+    candidates. The automatic partial resets of rollouts and collectors strip
+    those keys (TorchRL's ``select_reset_only``), so they always draw afresh.
+    """
+
+    batch_locked = True
+    _supports_set_state = True
+
+    def __init__(
+        self,
+        layout: Layout,
+        task_count: int,
+        *,
+        batch_size: int = 1,
+        device: str | torch.device = "cpu",
+        rewards: RewardsConfig | None = None,
+        codes: CodesConfig | None = None,
+        seed: int | None = None,
+    ):
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size} must be at least 1")
+        layout.check_task_count(task_count)
+        super().__init__(batch_size=torch.Size([batch_size]), device=torch.device(device))
+        self.layout = layout
+        self.task_count = task_count
+        self.rewards = rewards or RewardsConfig()
+        self.codes = codes or CodesConfig()
+        self._obs_dtype = _smallest_int_dtype(asdict(self.codes).values())
+        self._build_static_tensors()
+        self._make_specs()
+        self._generator = torch.Generator(device=self.device)
+        self._generator.seed() if seed is None else self._generator.manual_seed(seed)
+        self._allocate_state()
+
+    # ----------------------------------------------------------------- set-up
+    def _build_static_tensors(self) -> None:
+        layout, dev = self.layout, self.device
+        height, width = layout.height, layout.width
+        self._height, self._width = height, width
+        base = torch.full((height * width,), self.codes.free, dtype=self._obs_dtype)
+        base[layout.obstacle.flatten()] = self.codes.obstacle
+        self._base_plane = base.to(dev)
+        self._pathway_cells = layout.pathway.flatten().nonzero().squeeze(1).to(dev)
+        self._candidate_cells = layout.task_candidate.flatten().nonzero().squeeze(1).to(dev)
+        self._pathway_flat = layout.pathway.flatten().to(dev)
+        self._candidate_flat = layout.task_candidate.flatten().to(dev)
+        # Walkability with a one-cell blocked border, so that "off the grid" is a bump.
+        walkable = torch.nn.functional.pad(layout.pathway, (1, 1, 1, 1), value=False)
+        self._walkable_padded = walkable.flatten().to(dev)
+        self._moves = torch.tensor(MOVES, dtype=torch.long, device=dev)
+        self._reward_table = torch.tensor(
+            [self.rewards.step, self.rewards.revisit, self.rewards.obstacle, self.rewards.task],
+            dtype=torch.float32,
+            device=dev,
+        )
+
+    def _make_specs(self) -> None:
+        batch, height, width, k = self.batch_size[0], self._height, self._width, self.task_count
+        dev = self.device
+        codes = asdict(self.codes).values()
+        self.observation_spec = Composite(
+            observation=Bounded(
+                low=min(codes), high=max(codes), shape=(batch, height, width), dtype=self._obs_dtype, device=dev
+            ),
+            vehicle_position=Bounded(
+                low=0, high=max(height, width) - 1, shape=(batch, 2), dtype=torch.long, device=dev
+            ),
+            task_positions=Bounded(
+                low=0, high=max(height, width) - 1, shape=(batch, k, 2), dtype=torch.long, device=dev
+            ),
+            selected_task=Bounded(low=NO_TASK, high=k - 1, shape=(batch,), dtype=torch.long, device=dev),
+            shape=(batch,),
+            device=dev,
+        )
+        # The scenario keys are also reset inputs (a given start), so TransformedEnv forwards them.
+        self.state_spec = Composite(
+            vehicle_position=self.observation_spec["vehicle_position"].clone(),
+            task_positions=self.observation_spec["task_positions"].clone(),
+            shape=(batch,),
+            device=dev,
+        )
+        self.action_spec = Categorical(len(ACTIONS), shape=(batch,), device=dev)
+        self.reward_spec = Unbounded(shape=(batch, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(batch, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(batch, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(batch, 1), dtype=torch.bool, device=dev),
+            shape=(batch,),
+            device=dev,
+        )
+
+    def _allocate_state(self) -> None:
+        batch, k, dev = self.batch_size[0], self.task_count, self.device
+        cells = self._height * self._width
+        self._vehicle = torch.zeros(batch, dtype=torch.long, device=dev)  # flat cell index
+        self._tasks = torch.zeros(batch, k, dtype=torch.long, device=dev)  # flat cell indices
+        self._selected = torch.full((batch,), NO_TASK, dtype=torch.long, device=dev)
+        self._visited = torch.zeros(batch, cells, dtype=torch.bool, device=dev)
+        self._plane = self._base_plane.expand(batch, cells).clone()
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._generator.seed()
+        else:
+            self._generator.manual_seed(int(seed))
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        set_state = kwargs.pop("set_state", False)
+        reset_mask = None if tensordict is None else tensordict.get("_reset", None)
+        if reset_mask is None:
+            env_ids = torch.arange(self.batch_size[0], device=self.device)
+        else:
+            env_ids = reset_mask.reshape(-1).nonzero().squeeze(1)
+        given = tensordict is not None and "vehicle_position" in tensordict.keys() and "task_positions" in tensordict.keys()
+        if set_state and not given:
+            raise ValueError("reset(set_state=True) needs 'vehicle_position' and 'task_positions' in the input")
+        if given:
+            vehicle, tasks = self._scenario_cells(tensordict, env_ids)
+        else:
+            vehicle, tasks = self._draw_scenarios(env_ids.numel())
+        self._vehicle[env_ids] = vehicle
+        self._tasks[env_ids] = tasks
+        self._selected[env_ids] = NO_TASK
+        visited = torch.zeros(env_ids.numel(), self._visited.shape[1], dtype=torch.bool, device=self.device)
+        visited.scatter_(1, vehicle.unsqueeze(1), True)
+        self._visited[env_ids] = visited
+        # A fresh plane: the previous one may already sit in a rollout as a "next" observation.
+        plane = self._plane.clone()
+        plane[env_ids] = self._render(vehicle, tasks, visited)
+        self._plane = plane
+        done = torch.zeros(self.batch_size[0], 1, dtype=torch.bool, device=self.device)
+        return self._output(done=done, terminated=done.clone(), truncated=done.clone())
+
+    def _draw_scenarios(self, count: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Vehicle uniform over pathway cells; tasks a uniform random subset of the
+        candidates, none under the vehicle (the ``task_count`` smallest of i.i.d.
+        uniform scores, with the vehicle's own cell scored out of reach)."""
+        gen, dev = self._generator, self.device
+        pick = torch.randint(self._pathway_cells.numel(), (count,), generator=gen, device=dev)
+        vehicle = self._pathway_cells[pick]
+        scores = torch.rand(count, self._candidate_cells.numel(), generator=gen, device=dev)
+        scores.masked_fill_(self._candidate_cells.unsqueeze(0) == vehicle.unsqueeze(1), 2.0)
+        order = scores.topk(self.task_count, dim=1, largest=False).indices
+        return vehicle, self._candidate_cells[order]
+
+    def _scenario_cells(self, tensordict: TensorDictBase, env_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Validate a given scenario and return it as flat cell indices."""
+        vehicle_rc = tensordict.get("vehicle_position").to(self.device).long()[env_ids]
+        tasks_rc = tensordict.get("task_positions").to(self.device).long()[env_ids]
+        if tasks_rc.shape[-2:] != (self.task_count, 2):
+            raise ValueError(
+                f"task_positions must be [B, {self.task_count}, 2], got {tuple(tensordict.get('task_positions').shape)}"
+            )
+        vehicle_ok = self._inside(vehicle_rc)
+        vehicle = self._flat(vehicle_rc)
+        vehicle_ok &= self._pathway_flat[vehicle]
+        _raise_for_first(~vehicle_ok, env_ids, "vehicle_position is not a pathway cell of the layout", vehicle_rc)
+        tasks_ok = self._inside(tasks_rc)
+        tasks = self._flat(tasks_rc)
+        tasks_ok &= self._candidate_flat[tasks]
+        _raise_for_first(~tasks_ok.all(1), env_ids, "a task is not on a task candidate cell", tasks_rc)
+        sorted_tasks = tasks.sort(dim=1).values
+        repeated = (sorted_tasks[:, 1:] == sorted_tasks[:, :-1]).any(1)
+        _raise_for_first(repeated, env_ids, "two tasks share a cell", tasks_rc)
+        under = (tasks == vehicle.unsqueeze(1)).any(1)
+        _raise_for_first(under, env_ids, "a task lies under the vehicle", tasks_rc)
+        return vehicle, tasks
+
+    def _inside(self, rc: torch.Tensor) -> torch.Tensor:
+        return ((rc >= 0) & (rc < torch.tensor([self._height, self._width], device=self.device))).all(-1)
+
+    def _flat(self, rc: torch.Tensor) -> torch.Tensor:
+        row = rc[..., 0].clamp(0, self._height - 1)
+        col = rc[..., 1].clamp(0, self._width - 1)
+        return row * self._width + col
+
+    # ------------------------------------------------------------------- step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(-1).long()
+        width = self._width
+        row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
+        move = self._moves[action]
+        target_row, target_col = row + move[:, 0], col + move[:, 1]
+        blocked = ~self._walkable_padded[(target_row + 1) * (width + 2) + target_col + 1]
+        target = torch.where(blocked, self._vehicle, target_row * width + target_col)
+        hit = self._tasks == target.unsqueeze(1)
+        reached = hit.any(1) & ~blocked
+        revisit = self._visited.gather(1, target.unsqueeze(1)).squeeze(1) & ~blocked
+        # Event index into the reward table: 0 step, 1 revisit, 2 obstacle, 3 task.
+        event = torch.where(reached, 3, torch.where(blocked, 2, revisit.long()))
+        reward = self._reward_table[event].unsqueeze(1)
+        self._selected = torch.where(reached, hit.long().argmax(1), self._selected)
+        self._visited.scatter_(1, target.unsqueeze(1), True)
+        plane = self._plane.clone()
+        plane.scatter_(1, self._vehicle.unsqueeze(1), self.codes.visited)
+        plane.scatter_(1, target.unsqueeze(1), self.codes.vehicle)
+        self._plane = plane
+        self._vehicle = target
+        terminated = reached.unsqueeze(1)
+        return self._output(
+            reward=reward, done=terminated, terminated=terminated.clone(), truncated=torch.zeros_like(terminated)
+        )
+
+    # ---------------------------------------------------------------- helpers
+    def _render(self, vehicle: torch.Tensor, tasks: torch.Tensor, visited: torch.Tensor) -> torch.Tensor:
+        """Observation planes ``[n, H*W]`` for the given state (vehicle over task over visited)."""
+        plane = torch.where(visited, torch.tensor(self.codes.visited, dtype=self._obs_dtype, device=self.device), self._base_plane)
+        plane.scatter_(1, tasks, self.codes.task)
+        plane.scatter_(1, vehicle.unsqueeze(1), self.codes.vehicle)
+        return plane
+
+    def _positions(self, cells: torch.Tensor) -> torch.Tensor:
+        """Flat cell indices to (row, col) pairs."""
+        return torch.stack((cells.div(self._width, rounding_mode="floor"), cells.remainder(self._width)), dim=-1)
+
+    def _output(self, **entries: torch.Tensor) -> TensorDict:
+        batch = self.batch_size[0]
+        return TensorDict(
+            {
+                "observation": self._plane.view(batch, self._height, self._width),
+                "vehicle_position": self._positions(self._vehicle),
+                "task_positions": self._positions(self._tasks),
+                "selected_task": self._selected.clone(),
+                **entries,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+
+def _smallest_int_dtype(values) -> torch.dtype:
+    """int8 when every observation code fits (a quarter of float32's bandwidth), else int16."""
+    values = list(values)
+    if min(values) >= -128 and max(values) <= 127:
+        return torch.int8
+    if min(values) >= -(2**15) and max(values) < 2**15:
+        return torch.int16
+    raise ValueError(f"observation codes {values} do not fit in int16")
+
+
+def _raise_for_first(bad: torch.Tensor, env_ids: torch.Tensor, what: str, positions: torch.Tensor) -> None:
+    if bad.any():
+        i = int(bad.nonzero()[0, 0])
+        raise ValueError(f"invalid scenario for env {int(env_ids[i])}: {what} ({positions[i].tolist()})")
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` picks CUDA when present; ``cuda`` without a GPU is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device={name!r} but no CUDA device is available (use device=cpu or device=auto)")
+    return torch.device(name)
+
+
+def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = None) -> TransformedEnv:
+    """The env used for training and evaluation, wrapped in TorchRL transforms.
+
+    ``observation`` becomes ``[B, frame_stack, H, W]`` (oldest frame first, int8
+    codes: the network casts and scales them, so replay buffers store a quarter of
+    float32's bytes); ``StepCounter`` truncates at ``env.max_steps``; ``RewardSum``
+    keeps each replication's return in ``episode_reward``.
+    """
+    layout = layout_from_config(cfg.layout)
+    base = WarehouseEnv(
+        layout,
+        cfg.task_count,
+        batch_size=num_envs or cfg.env.num_envs,
+        device=resolve_device(cfg.device),
+        rewards=cfg.env.rewards,
+        codes=cfg.env.codes,
+        seed=cfg.seed if seed is None else seed,
+    )
+    return TransformedEnv(
+        base,
+        Compose(
+            UnsqueezeTransform(-3, in_keys=["observation"]),
+            CatFrames(N=cfg.env.frame_stack, dim=-3, in_keys=["observation"]),
+            StepCounter(max_steps=cfg.env.max_steps),
+            RewardSum(),
+        ),
+    )

@@ -1,0 +1,96 @@
+"""Exact shortest paths on the warehouse grid, batched as tensor operations.
+
+Distances are 4-connected path lengths in cells over pathway cells, found by a
+breadth-first wavefront that advances every source of the batch at once (one
+tensor step per distance ring, never one Python search per environment). On this
+unit-cost grid BFS returns the same lengths as A* with the Manhattan heuristic,
+which the paper used to score.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from wh_rl.layout import Layout
+
+UNREACHABLE = -1
+"""Distance reported for a target that no pathway path reaches (or a source or
+target that is not a pathway cell)."""
+
+
+def _neighbours(mask: torch.Tensor) -> torch.Tensor:
+    """Cells 4-adjacent to ``mask`` (``[..., H, W]`` bool)."""
+    padded = torch.nn.functional.pad(mask, (1, 1, 1, 1))
+    return (
+        padded[..., :-2, 1:-1] | padded[..., 2:, 1:-1] | padded[..., 1:-1, :-2] | padded[..., 1:-1, 2:]
+    )
+
+
+def distance_fields(pathway: torch.Tensor, sources: torch.Tensor) -> torch.Tensor:
+    """Path length from each source to every cell.
+
+    Args:
+        pathway: ``[H, W]`` or ``[B, H, W]`` bool, the walkable cells (one map per
+            source, or one map shared by all).
+        sources: ``[B, 2]`` integer (row, col).
+
+    Returns:
+        ``[B, H, W]`` int32: the number of steps, ``UNREACHABLE`` where no path exists.
+    """
+    batch = sources.shape[0]
+    height, width = pathway.shape[-2:]
+    pathway = pathway.to(sources.device).expand(batch, height, width)
+    rows, cols = sources[:, 0].long(), sources[:, 1].long()
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    flat = (rows.clamp(0, height - 1) * width + cols.clamp(0, width - 1)).unsqueeze(1)
+    frontier = torch.zeros(batch, height * width, dtype=torch.bool, device=sources.device)
+    frontier.scatter_(1, flat, inside.unsqueeze(1))
+    frontier = frontier.view(batch, height, width) & pathway
+    dist = torch.full((batch, height, width), UNREACHABLE, dtype=torch.int32, device=sources.device)
+    reached = frontier.clone()
+    step = 0
+    while frontier.any():
+        dist.masked_fill_(frontier, step)
+        frontier = _neighbours(frontier) & pathway & ~reached
+        reached |= frontier
+        step += 1
+    return dist
+
+
+def shortest_distances(layout: Layout, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Exact path lengths in cells from each source to each of its targets.
+
+    Args:
+        layout: the map (its ``pathway`` grid is walked).
+        sources: ``[B, 2]`` (row, col).
+        targets: ``[B, K, 2]`` (row, col).
+
+    Returns:
+        ``[B, K]`` int64 path lengths; ``UNREACHABLE`` (-1) where no path exists.
+    """
+    return distances_on(layout.pathway, sources, targets)
+
+
+def distances_on(pathway: torch.Tensor, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """``shortest_distances`` for a bare pathway grid, ``[H, W]`` or one per source."""
+    if sources.ndim != 2 or sources.shape[-1] != 2:
+        raise ValueError(f"sources must be [B, 2] (row, col), got shape {tuple(sources.shape)}")
+    if targets.ndim != 3 or targets.shape[-1] != 2 or targets.shape[0] != sources.shape[0]:
+        raise ValueError(
+            f"targets must be [B, K, 2] with B={sources.shape[0]}, got shape {tuple(targets.shape)}"
+        )
+    height, width = pathway.shape[-2:]
+    fields = distance_fields(pathway, sources).view(sources.shape[0], -1)
+    rows, cols = targets[..., 0].long(), targets[..., 1].long()
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    flat = rows.clamp(0, height - 1) * width + cols.clamp(0, width - 1)
+    found = fields.gather(1, flat).long()
+    return torch.where(inside, found, torch.full_like(found, UNREACHABLE))
+
+
+def closest_mask(distances: torch.Tensor) -> torch.Tensor:
+    """``[B, K]`` bool: the tasks at the minimum reachable distance (ties all count)."""
+    reachable = distances != UNREACHABLE
+    big = torch.iinfo(distances.dtype).max
+    best = torch.where(reachable, distances, torch.full_like(distances, big)).min(-1, keepdim=True).values
+    return reachable & (distances == best)
