@@ -1,8 +1,11 @@
-# wh_rl: one run. Groups: layout (the map), model (the Q-network), experiment (presets).
+# wh_rl: one run. Groups: layout (the map), model (the Q-network), experiment (presets that
+# override the defaults below). Every key is typed by the schema wh_rl.config.Config.
 defaults:
   - wh_rl_schema
   - layout: paper
+  - model: paper_cnn
   - _self_
+  - experiment: paper
 
 task_count: 4
 seed: 0

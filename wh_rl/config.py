@@ -58,7 +58,7 @@ class CodesConfig:
 
 @dataclass
 class EnvConfig:
-    num_envs: int = 32
+    num_envs: int = 40
     max_steps: int = 250
     frame_stack: int = 4
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
@@ -71,19 +71,173 @@ class EnvConfig:
 
 
 @dataclass
+class ModelConfig:
+    """The Q-network. ``paper_cnn``: conv layers (channels, kernel, stride), then FC ``hidden``."""
+
+    name: str = "paper_cnn"
+    channels: list[int] = field(default_factory=lambda: [32, 64, 64])
+    kernels: list[int] = field(default_factory=lambda: [7, 4, 3])
+    strides: list[int] = field(default_factory=lambda: [1, 2, 1])
+    hidden: int = 512
+    obs_scale: float = 0.1
+
+    def __post_init__(self) -> None:
+        _require(len(self.channels) == len(self.kernels) == len(self.strides), "model.channels", self.channels,
+                 "model.channels, model.kernels and model.strides need the same length")
+        _require(self.obs_scale > 0, "model.obs_scale", self.obs_scale, "must be positive")
+
+
+@dataclass
+class ExplorationConfig:
+    """Epsilon-greedy: eps falls linearly from ``eps_start`` to ``eps_end`` over ``anneal_frames`` action steps."""
+
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    anneal_frames: int = 500_000
+
+    def __post_init__(self) -> None:
+        for key in ("eps_start", "eps_end"):
+            value = getattr(self, key)
+            _require(0.0 <= value <= 1.0, f"exploration.{key}", value, "must lie in [0, 1]")
+        _require(self.anneal_frames >= 1, "exploration.anneal_frames", self.anneal_frames, "must be at least 1")
+
+
+@dataclass
+class LossConfig:
+    """Double-DQN target Y = R + gamma * Q(S', argmax_a Q(S', a; online); target)."""
+
+    gamma: float = 0.99
+    loss_function: str = "l2"
+    double_dqn: bool = True
+    target_update_frames: int = 10_000
+
+    def __post_init__(self) -> None:
+        _require(0.0 <= self.gamma <= 1.0, "loss.gamma", self.gamma, "must lie in [0, 1]")
+        _require(self.loss_function in ("l2", "l1", "smooth_l1"), "loss.loss_function", self.loss_function,
+                 "must be l2, l1 or smooth_l1")
+        _require(self.target_update_frames >= 1, "loss.target_update_frames", self.target_update_frames,
+                 "must be at least 1")
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 2.5e-4
+    batch_size: int = 128
+    updates_per_batch: int = 1
+    max_grad_norm: float = 10.0
+
+    def __post_init__(self) -> None:
+        _require(self.lr > 0, "optim.lr", self.lr, "must be positive")
+        _require(self.batch_size >= 1, "optim.batch_size", self.batch_size, "must be at least 1")
+        _require(self.updates_per_batch >= 0, "optim.updates_per_batch", self.updates_per_batch, "must be >= 0")
+        _require(self.max_grad_norm > 0, "optim.max_grad_norm", self.max_grad_norm, "must be positive")
+
+
+@dataclass
+class BufferConfig:
+    size: int = 100_000
+    warmup_frames: int = 5_000
+
+    def __post_init__(self) -> None:
+        _require(self.size >= 1, "buffer.size", self.size, "must be at least 1")
+        _require(self.warmup_frames >= 0, "buffer.warmup_frames", self.warmup_frames, "must be >= 0")
+
+
+@dataclass
+class CollectorConfig:
+    """``frames_per_batch`` action steps per collected batch (a multiple of ``env.num_envs``);
+    ``num_collectors`` > 0 runs TorchRL's multi-process collection."""
+
+    frames_per_batch: int = 40
+    num_collectors: int = 0
+
+    def __post_init__(self) -> None:
+        _require(self.frames_per_batch >= 1, "collector.frames_per_batch", self.frames_per_batch, "must be at least 1")
+        _require(self.num_collectors >= 0, "collector.num_collectors", self.num_collectors, "must be >= 0")
+
+
+@dataclass
+class TrainConfig:
+    """Budget: stop after ``replications`` training replications (or ``max_frames`` action steps)."""
+
+    replications: int = 80_000
+    max_frames: Optional[int] = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        _require(self.replications >= 1, "train.replications", self.replications, "must be at least 1")
+        _require(self.max_frames is None or self.max_frames >= 1, "train.max_frames", self.max_frames,
+                 "must be at least 1 (or null)")
+
+
+@dataclass
+class EvalConfig:
+    """Greedy evaluation during training: ``blocks`` blocks of ``block_size`` replications
+    every ``interval_replications`` training replications (0: never)."""
+
+    interval_replications: int = 1_000
+    blocks: int = 1
+    block_size: int = 100
+
+    def __post_init__(self) -> None:
+        _require(self.interval_replications >= 0, "eval.interval_replications", self.interval_replications, "must be >= 0")
+        _require(self.blocks >= 1, "eval.blocks", self.blocks, "must be at least 1")
+        _require(self.block_size >= 1, "eval.block_size", self.block_size, "must be at least 1")
+
+
+@dataclass
+class LoggerConfig:
+    """``backend``: csv (offline, default), tensorboard, wandb or none."""
+
+    backend: str = "csv"
+    project: str = "wh_rl"
+
+    def __post_init__(self) -> None:
+        _require(self.backend in ("csv", "tensorboard", "wandb", "none"), "logger.backend", self.backend,
+                 "must be csv, tensorboard, wandb or none")
+
+
+@dataclass
+class CheckpointConfig:
+    interval_replications: int = 5_000
+
+    def __post_init__(self) -> None:
+        _require(self.interval_replications >= 1, "checkpoint.interval_replications", self.interval_replications,
+                 "must be at least 1")
+
+
+@dataclass
 class Config:
     """The whole run. Groups: ``layout``, ``model``, ``experiment`` (presets)."""
 
+    experiment: str = "paper"
     task_count: int = 4
     seed: int = 0
     device: str = "auto"
+    resume: Optional[str] = None
     layout: LayoutConfig = field(default_factory=LayoutConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
 
     def __post_init__(self) -> None:
         _require(self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
         _require(self.device in ("auto", "cpu") or self.device.startswith("cuda"), "device", self.device,
                  "must be cpu, cuda, cuda:N or auto")
+        _require(self.collector.frames_per_batch % self.env.num_envs == 0, "collector.frames_per_batch",
+                 self.collector.frames_per_batch, f"must be a multiple of env.num_envs={self.env.num_envs}")
+        _require(self.loss.target_update_frames % self.collector.frames_per_batch == 0, "loss.target_update_frames",
+                 self.loss.target_update_frames,
+                 f"must be a multiple of collector.frames_per_batch={self.collector.frames_per_batch} "
+                 "(the target is copied between collected batches)")
 
 
 def register_schemas() -> None:

@@ -26,6 +26,7 @@ from torchrl.envs import (
 
 from wh_rl.config import CodesConfig, Config, RewardsConfig
 from wh_rl.layout import Layout, layout_from_config
+from wh_rl.oracle import distance_table
 
 ACTIONS = ("up", "down", "left", "right")
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -39,7 +40,10 @@ class WarehouseEnv(EnvBase):
     Observation ``observation`` ``[B, H, W]``: free, obstacle, visited, task and
     vehicle codes (vehicle over task over visited). Reset outputs carry
     ``vehicle_position`` ``[B, 2]`` and ``task_positions`` ``[B, K, 2]`` (row, col);
-    every output carries ``selected_task`` ``[B]`` (``-1`` while none).
+    every output carries ``selected_task`` ``[B]`` (``-1`` while none) and
+    ``task_distances`` ``[B, K]``: the exact shortest path, in cells, from the
+    replication's start to each task (the oracle's answer, for scoring; the
+    policy reads only ``observation``).
 
     Reward, exactly one event per step: reaching a task ``rewards.task`` (the
     replication terminates, that task is selected); moving into an obstacle or off
@@ -100,6 +104,7 @@ class WarehouseEnv(EnvBase):
         walkable = torch.nn.functional.pad(layout.pathway, (1, 1, 1, 1), value=False)
         self._walkable_padded = walkable.flatten().to(dev)
         self._moves = torch.tensor(MOVES, dtype=torch.long, device=dev)
+        self._distances = distance_table(layout).to(dev)
         self._reward_table = torch.tensor(
             [self.rewards.step, self.rewards.revisit, self.rewards.obstacle, self.rewards.task],
             dtype=torch.float32,
@@ -121,6 +126,9 @@ class WarehouseEnv(EnvBase):
                 low=0, high=max(height, width) - 1, shape=(batch, k, 2), dtype=torch.long, device=dev
             ),
             selected_task=Bounded(low=NO_TASK, high=k - 1, shape=(batch,), dtype=torch.long, device=dev),
+            task_distances=Bounded(
+                low=0, high=height * width, shape=(batch, k), dtype=torch.long, device=dev
+            ),
             shape=(batch,),
             device=dev,
         )
@@ -147,6 +155,7 @@ class WarehouseEnv(EnvBase):
         self._vehicle = torch.zeros(batch, dtype=torch.long, device=dev)  # flat cell index
         self._tasks = torch.zeros(batch, k, dtype=torch.long, device=dev)  # flat cell indices
         self._selected = torch.full((batch,), NO_TASK, dtype=torch.long, device=dev)
+        self._task_distances = torch.zeros(batch, k, dtype=torch.long, device=dev)
         self._visited = torch.zeros(batch, cells, dtype=torch.bool, device=dev)
         self._plane = self._base_plane.expand(batch, cells).clone()
 
@@ -174,6 +183,9 @@ class WarehouseEnv(EnvBase):
         self._vehicle[env_ids] = vehicle
         self._tasks[env_ids] = tasks
         self._selected[env_ids] = NO_TASK
+        distances = self._task_distances.clone()
+        distances[env_ids] = self._distances[vehicle.unsqueeze(1), tasks].long()
+        self._task_distances = distances
         visited = torch.zeros(env_ids.numel(), self._visited.shape[1], dtype=torch.bool, device=self.device)
         visited.scatter_(1, vehicle.unsqueeze(1), True)
         self._visited[env_ids] = visited
@@ -274,6 +286,7 @@ class WarehouseEnv(EnvBase):
                 "vehicle_position": self._positions(self._vehicle),
                 "task_positions": self._positions(self._tasks),
                 "selected_task": self._selected.clone(),
+                "task_distances": self._task_distances,
                 **entries,
             },
             batch_size=self.batch_size,

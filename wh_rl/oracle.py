@@ -94,3 +94,22 @@ def closest_mask(distances: torch.Tensor) -> torch.Tensor:
     big = torch.iinfo(distances.dtype).max
     best = torch.where(reachable, distances, torch.full_like(distances, big)).min(-1, keepdim=True).values
     return reachable & (distances == best)
+
+
+_TABLES: dict[int, tuple[Layout, torch.Tensor]] = {}
+
+
+def distance_table(layout: Layout) -> torch.Tensor:
+    """``[H*W, H*W]`` int16 all-pairs path lengths between cells (flat row-major
+    indices; ``UNREACHABLE`` off the pathway), computed once per layout so that
+    the env can score a replication with one gather. At most 64x64 cells: 32 MiB."""
+    cached = _TABLES.get(id(layout))
+    if cached is not None and cached[0] is layout:
+        return cached[1]
+    height, width = layout.height, layout.width
+    cells = torch.arange(height * width)
+    sources = torch.stack((cells // width, cells % width), 1)
+    table = torch.cat([distance_fields(layout.pathway, chunk).flatten(1) for chunk in sources.split(512)])
+    table = table.to(torch.int16)
+    _TABLES[id(layout)] = (layout, table)
+    return table

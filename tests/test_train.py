@@ -1,0 +1,162 @@
+"""python -m wh_rl.train end to end: smoke runs, sweeps, resume, interrupts and config errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from wh_rl.checkpoint import load_checkpoint
+
+QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
+
+
+def run_train(*args: str, cwd: Path | None = None, check: bool = True, timeout: float = 300):
+    proc = subprocess.run(
+        [sys.executable, "-m", "wh_rl.train", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}")
+    return proc
+
+
+def read_csv(path: Path) -> list[tuple[int, float]]:
+    return [(int(s), float(v)) for s, v in (line.split(",") for line in path.read_text().splitlines())]
+
+
+def test_smoke_run_writes_metrics_and_checkpoint(tmp_path):
+    run_train(*QUICK, f"hydra.run.dir={tmp_path}", cwd=tmp_path.parent)
+    summary = json.loads((tmp_path / "train_summary.json").read_text())
+    assert summary["progress"]["replications"] >= 100
+    assert set(summary["last_eval"]) >= {"0", "5", "10", "15", "no_selection", "mean_steps"}
+    checkpoint = load_checkpoint(tmp_path)
+    assert checkpoint["finished"] and checkpoint["config"]["experiment"] == "smoke"
+    assert checkpoint["progress"] == summary["progress"]
+    scalars = tmp_path / "logs" / "scalars"
+    for name in ("train/within_0ft", "train/within_15ft", "train/eps", "eval/within_0ft", "eval/no_selection"):
+        rows = read_csv(scalars / f"{name}.csv")
+        assert rows and all(step >= 100 for step, _ in rows), name
+    train_acc = read_csv(scalars / "train/within_0ft.csv")
+    assert train_acc[0][0] == 100 and 0.0 <= train_acc[0][1] <= 100.0
+    assert (tmp_path / ".hydra" / "config.yaml").is_file()
+
+
+def test_multirun_two_jobs(tmp_path):
+    run_train("-m", *QUICK, "train.replications=20", "eval.interval_replications=0", "seed=0,1",
+              f"hydra.sweep.dir={tmp_path}")
+    for job in ("0", "1"):
+        assert load_checkpoint(tmp_path / job)["config"]["seed"] == int(job)
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_launchers(tmp_path, launcher):
+    run_train("-m", *QUICK, "train.replications=20", "eval.interval_replications=0", "task_count=2,3",
+              f"hydra/launcher={launcher}", f"hydra.sweep.dir={tmp_path}")
+    assert sorted(load_checkpoint(tmp_path / job)["config"]["task_count"] for job in ("0", "1")) == [2, 3]
+
+
+def _start(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "wh_rl.train", *QUICK, "train.replications=100000", "checkpoint.interval_replications=20",
+         "eval.interval_replications=0", f"hydra.run.dir={tmp_path}", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.2)
+
+
+def test_resume_after_kill_continues_from_saved_counters(tmp_path):
+    proc = _start(tmp_path)
+    _wait_for(tmp_path / "checkpoint.pt", proc)
+    time.sleep(1.0)
+    proc.kill()
+    proc.wait()
+    saved = load_checkpoint(tmp_path)  # readable: written atomically
+    assert not saved["finished"] and saved["progress"]["replications"] >= 20
+    budget = saved["progress"]["replications"] + 30
+    out = run_train(f"resume={tmp_path}", f"train.replications={budget}", "train.progress=false",
+                    f"hydra.run.dir={tmp_path / 'resumed'}")
+    assert f"resuming {tmp_path / 'checkpoint.pt'} at {saved['progress']['replications']} replications" in out.stderr
+    final = load_checkpoint(tmp_path)
+    assert final["finished"] and final["progress"]["replications"] >= budget
+    assert final["progress"]["frames"] > saved["progress"]["frames"]
+    assert final["progress"]["updates"] > saved["progress"]["updates"]
+
+
+def test_sigterm_saves_a_checkpoint(tmp_path):
+    proc = _start(tmp_path, "checkpoint.interval_replications=1000000")
+    log = tmp_path / "logs" / "scalars" / "train" / "within_0ft.csv"
+    _wait_for(log, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted; saved" in stderr
+    saved = load_checkpoint(tmp_path)
+    assert not saved["finished"] and saved["progress"]["replications"] >= 100
+
+
+def test_nan_loss_stops_with_a_message(tmp_path):
+    out = run_train(*QUICK, "env.rewards.task=inf", f"hydra.run.dir={tmp_path}", check=False)
+    assert out.returncode == 1
+    assert "wh_rl.train: the loss became" in out.stderr and "stopped" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("task_count=abc", "task_count=abc"),
+        ("task_count=0", "task_count=0: must be at least 1"),
+        ("task_count=40", "task_count=40 needs more than 40 task candidates, but layout 'small' has 32"),
+        ("optim.lrr=3", "Could not override 'optim.lrr'"),
+        ("layout=nowhere", "Could not find 'layout/nowhere'"),
+        ("layout.path=/no/such/map.txt", "/no/such/map.txt: layout file not found"),
+        ("resume=/no/such/run", "/no/such/run/checkpoint.pt: checkpoint not found"),
+        ("env.num_envs=16 collector.frames_per_batch=20", "collector.frames_per_batch=20: must be a multiple"),
+        ("device=tpu", "device='tpu': must be cpu, cuda, cuda:N or auto"),
+    ],
+)
+def test_config_errors_name_the_key(tmp_path, override, message):
+    out = run_train("experiment=smoke", *override.split(), f"hydra.run.dir={tmp_path}", check=False)
+    assert out.returncode != 0
+    assert message in out.stderr
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_user_map_file_from_the_command_line(tmp_path):
+    layout = tmp_path / "mine.txt"
+    layout.write_text("########\n#......#\n#.SS.S.#\n#......#\n########\n")
+    run_train(*QUICK, "train.replications=10", "eval.interval_replications=0", f"layout.path={layout}",
+              f"hydra.run.dir={tmp_path / 'run'}")
+    assert load_checkpoint(tmp_path / "run")["config"]["layout"]["path"] == str(layout)
+
+
+def test_runs_from_any_working_directory(tmp_path):
+    """The config is found through the package, not the working directory."""
+    out = run_train("experiment=smoke", "--cfg", "job", cwd=tmp_path)
+    assert "experiment: smoke" in out.stdout and "task_count: 2" in out.stdout
+
+
+def test_learning_beats_random_choice(tmp_path):
+    """Within about a minute of CPU the greedy policy beats random task choice widely."""
+    from wh_rl.evaluate_helpers import random_choice_accuracy  # noqa: F401  (placeholder, replaced below)

@@ -1,0 +1,47 @@
+"""Run whole replications with a policy: each sub-env plays exactly one replication."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import step_mdp
+
+SUMMARY_KEYS = ("vehicle_position", "task_positions", "task_distances")
+
+
+@torch.no_grad()
+def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = None) -> TensorDict:
+    """One replication per sub-env of ``env`` (a ``make_env`` env), played to its end.
+
+    ``scenarios`` (optional): ``vehicle_position`` ``[B, 2]`` and ``task_positions``
+    ``[B, K, 2]`` to start from. Returns, per replication: the start
+    (``vehicle_position``, ``task_positions``, ``task_distances``), ``selected_task``
+    (``-1``: none within the step limit), ``steps`` and ``return``.
+    """
+    td = env.reset(scenarios.clone() if scenarios is not None else None)
+    summary = td.select(*SUMMARY_KEYS).clone()
+    batch = env.batch_size[0]
+    finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
+    selected = torch.full((batch,), -1, dtype=torch.long, device=env.device)
+    steps = torch.zeros(batch, dtype=torch.long, device=env.device)
+    returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
+    while not finished.all():
+        td = env.step(policy(td))
+        nxt = td["next"]
+        done = nxt["done"].squeeze(-1) & ~finished
+        selected = torch.where(done, nxt["selected_task"], selected)
+        steps = torch.where(done, nxt["step_count"].squeeze(-1), steps)
+        returns = torch.where(done, nxt["episode_reward"].squeeze(-1), returns)
+        finished |= done
+        td = step_mdp(td)
+    summary.update({"selected_task": selected, "steps": steps, "return": returns})
+    return summary
+
+
+def play_blocks(env: EnvBase, policy, replications: int) -> TensorDict:
+    """``replications`` replications, ``env.batch_size`` at a time (random starts)."""
+    batch = env.batch_size[0]
+    if replications % batch:
+        raise ValueError(f"replications={replications} is not a multiple of the env batch size {batch}")
+    return torch.cat([play_replications(env, policy) for _ in range(replications // batch)])

@@ -1,0 +1,313 @@
+"""``python -m wh_rl.train``: the paper's double DQN with TorchRL parts, one explicit loop.
+
+    python -m wh_rl.train task_count=4                  # the paper's scenario (experiment=paper)
+    python -m wh_rl.train experiment=smoke              # end to end in well under a minute
+    python -m wh_rl.train -m task_count=2,3,4 seed=0,1  # a sweep, one numbered directory per job
+    python -m wh_rl.train resume=<run dir or checkpoint> [train.replications=...]
+
+Outputs go to Hydra's run directory: ``checkpoint.pt`` (at intervals, on Ctrl-C or
+SIGTERM, and at the end), ``logs/`` (CSV scalars by default) and ``train_summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass
+from functools import partial
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
+
+from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
+from wh_rl.config import Config, ConfigError, register_schemas, validate
+from wh_rl.env import make_env
+from wh_rl.layout import LayoutError
+from wh_rl.metrics import FT_THRESHOLDS, block_report
+from wh_rl.models import make_actor, make_exploration_policy
+from wh_rl.paths import config_dir
+from wh_rl.rollouts import play_blocks
+
+EVAL_SEED_OFFSET = 1_000_003
+"""The greedy-evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``: its scenarios
+never repeat the training stream."""
+TRAIN_BLOCK = 100
+"""Training replications are scored in blocks of 100, like the paper's curves."""
+USER_ERRORS = (ConfigError, LayoutError, CheckpointError)
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite."""
+
+
+@dataclass
+class Progress:
+    """Counters saved in every checkpoint; a resumed run continues from them."""
+
+    frames: int = 0
+    replications: int = 0
+    updates: int = 0
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    wall_seconds: float = 0.0
+
+
+def make_collector(cfg: Config, env, policy) -> Collector:
+    """TorchRL's Collector over the batched env; ``collector.num_collectors`` > 0 runs
+    that many worker processes, each with its own batched env."""
+    common = dict(
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=-1,
+        device=env.device,
+        auto_register_policy_transforms=False,  # a feed-forward Q-network needs no InitTracker
+    )
+    if cfg.collector.num_collectors == 0:
+        return Collector(env, policy, **common)
+    factories = [partial(make_env, cfg, seed=cfg.seed + 1 + i) for i in range(cfg.collector.num_collectors)]
+    return Collector(factories, policy, num_collectors=cfg.collector.num_collectors, **common)
+
+
+def make_loss(cfg: Config, actor) -> tuple[DQNLoss, HardUpdate]:
+    """Double-DQN loss (target network delayed) and its hard target copy.
+
+    HardUpdate counts its own ``step()`` calls; the loop calls it once per collected
+    batch, so an interval of ``target_update_frames / frames_per_batch`` calls copies
+    the online network every ``target_update_frames`` action steps.
+    """
+    loss_module = DQNLoss(
+        actor, loss_function=cfg.loss.loss_function, delay_value=True, double_dqn=cfg.loss.double_dqn
+    )
+    loss_module.make_value_estimator(gamma=cfg.loss.gamma)
+    target_updater = HardUpdate(
+        loss_module, value_network_update_interval=cfg.loss.target_update_frames // cfg.collector.frames_per_batch
+    )
+    return loss_module, target_updater
+
+
+def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
+    """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(cfg.buffer.size, device=env.device), batch_size=cfg.optim.batch_size
+    )
+
+
+def finished_replications(data: TensorDict) -> TensorDict:
+    """The replications that ended in a collected batch (flat ``[F]`` data)."""
+    done = data["next", "done"].squeeze(-1)
+    nxt = data["next"][done]
+    return TensorDict(
+        {
+            "selected_task": nxt["selected_task"],
+            "task_distances": nxt["task_distances"],
+            "steps": nxt["step_count"].squeeze(-1),
+        },
+        batch_size=nxt.batch_size,
+    )
+
+
+def log_report(logger, prefix: str, report: dict, step: int) -> None:
+    if logger is None:
+        return
+    for ft in FT_THRESHOLDS:
+        logger.log_scalar(f"{prefix}/within_{ft}ft", report[str(ft)]["mean"], step=step)
+    logger.log_scalar(f"{prefix}/no_selection", report["no_selection"], step=step)
+    logger.log_scalar(f"{prefix}/mean_steps", report["mean_steps"], step=step)
+
+
+def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
+    """Train, evaluate periodically, checkpoint; return the summary written to
+    ``train_summary.json``."""
+    torch.manual_seed(cfg.seed)
+    env = make_env(cfg)
+    cell_ft = env.base_env.layout.cell_ft
+    actor = make_actor(cfg, env)
+    policy, egreedy = make_exploration_policy(cfg, env, actor)
+    loss_module, target_updater = make_loss(cfg, actor)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    buffer = make_replay_buffer(cfg, env)
+    eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
+    progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
+    if resume_from is not None:
+        loss_module.load_state_dict(resume_from["loss_module"])
+        optimizer.load_state_dict(resume_from["optimizer"])
+        egreedy.load_state_dict(resume_from["egreedy"])
+        target_updater.counter = resume_from["target_updater_counter"]
+        progress = Progress(**resume_from["progress"])
+        torch.set_rng_state(resume_from["rng"]["torch"])
+        env.base_env._generator.set_state(resume_from["rng"]["env"])
+        eval_env.base_env._generator.set_state(resume_from["rng"]["eval_env"])
+    checkpoint_path = run_dir / CHECKPOINT_NAME
+
+    def checkpoint(finished: bool = False) -> Path:
+        return save_checkpoint(
+            checkpoint_path,
+            {
+                "config": OmegaConf.to_container(OmegaConf.structured(cfg)),
+                "loss_module": loss_module.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "egreedy": egreedy.state_dict(),
+                "target_updater_counter": target_updater.counter,
+                "progress": asdict(progress),
+                "rng": {
+                    "torch": torch.get_rng_state(),
+                    "env": env.base_env._generator.get_state(),
+                    "eval_env": eval_env.base_env._generator.get_state(),
+                },
+                "last_eval": last_eval,
+                "finished": finished,
+            },
+        )
+
+    logger = None
+    if cfg.logger.backend != "none":
+        extra = {"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}
+        logger = get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name="logs", **extra)
+    collector = make_collector(cfg, env, policy)
+    pending: list[TensorDict] = []
+    last_eval: dict | None = resume_from.get("last_eval") if resume_from else None
+    frame_budget = cfg.train.max_frames or math.inf
+    bar = tqdm(total=cfg.train.replications, initial=progress.replications, unit="rep",
+               disable=not cfg.train.progress, dynamic_ncols=True, file=sys.stderr)
+    started = time.monotonic() - progress.wall_seconds
+    loss_value = float("nan")
+    try:
+        for data in collector:
+            # 1. Store the batch and count the replications it finished (exploration curves).
+            buffer.extend(data.reshape(-1))
+            progress.frames += data.numel()
+            egreedy.step(data.numel())
+            ended = finished_replications(data.reshape(-1))
+            progress.replications += ended.shape[0]
+            bar.update(ended.shape[0])
+            pending.append(ended)
+            done_so_far = torch.cat(pending)
+            while done_so_far.shape[0] >= TRAIN_BLOCK:
+                block, done_so_far = done_so_far[:TRAIN_BLOCK], done_so_far[TRAIN_BLOCK:]
+                report = block_report(block["selected_task"], block["task_distances"], block["steps"], cell_ft)
+                log_report(logger, "train", report, progress.replications)
+                if logger is not None:
+                    logger.log_scalar("train/eps", float(egreedy.eps), step=progress.replications)
+                    logger.log_scalar("train/frames", progress.frames, step=progress.replications)
+            pending = [done_so_far]
+
+            # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
+            if progress.frames >= cfg.buffer.warmup_frames:
+                for _ in range(cfg.optim.updates_per_batch):
+                    losses = loss_module(buffer.sample())
+                    loss = losses["loss"]
+                    if not torch.isfinite(loss):
+                        raise TrainingDiverged(
+                            f"the loss became {loss.item()} at frame {progress.frames} (update {progress.updates}); "
+                            f"stopped. The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
+                        )
+                    optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
+                    optimizer.step()
+                    progress.updates += 1
+                    loss_value = loss.item()
+            target_updater.step()
+            collector.update_policy_weights_()
+
+            # 3. Greedy evaluation, logging, checkpoints.
+            finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
+            if cfg.eval.interval_replications and (progress.replications >= progress.next_eval or finished):
+                last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
+                log_report(logger, "eval", last_eval, progress.replications)
+                progress.next_eval = progress.replications + cfg.eval.interval_replications
+            if logger is not None and progress.updates:
+                logger.log_scalar("train/loss", loss_value, step=progress.replications)
+            bar.set_postfix(
+                frames=progress.frames,
+                eps=f"{float(egreedy.eps):.3f}",
+                loss=f"{loss_value:.4f}",
+                acc0=f"{last_eval['0']['mean']:.1f}%" if last_eval else "-",
+                refresh=False,
+            )
+            progress.wall_seconds = time.monotonic() - started
+            if progress.replications >= progress.next_checkpoint and not finished:
+                checkpoint()
+                progress.next_checkpoint = progress.replications + cfg.checkpoint.interval_replications
+            if finished:
+                break
+    except KeyboardInterrupt:
+        progress.wall_seconds = time.monotonic() - started
+        path = checkpoint()
+        bar.close()
+        print(f"\nwh_rl.train: interrupted; saved {path} (resume with resume={run_dir})", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
+        collector.shutdown()
+    progress.wall_seconds = time.monotonic() - started
+    checkpoint(finished=True)
+    summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path)}
+    (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float) -> dict:
+    """Table-1 figures of the greedy policy over ``eval.blocks`` fresh blocks."""
+    played = play_blocks(eval_env, actor, cfg.eval.blocks * cfg.eval.block_size)
+    return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
+
+
+def resumed_config(saved: dict, overrides: list[str]) -> Config:
+    """The checkpoint's config with the command line's dotted overrides on top
+    (e.g. ``train.replications=100000`` to extend the budget)."""
+    extra = [o for o in overrides if not o.startswith("resume=")]
+    merged = OmegaConf.merge(OmegaConf.structured(Config), saved, OmegaConf.from_dotlist(extra))
+    merged.resume = None
+    return validate(merged)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+register_schemas()
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
+def main(dict_cfg: DictConfig) -> None:
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        cfg = validate(dict_cfg)
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
+        resume_from = None
+        if cfg.resume:
+            path = resolve_checkpoint(cfg.resume)
+            resume_from = load_checkpoint(path)
+            if resume_from.get("finished"):
+                print(f"wh_rl.train: {path} is a finished run; resuming extends it to the new budget", file=sys.stderr)
+            cfg = resumed_config(resume_from["config"], list(HydraConfig.get().overrides.task))
+            run_dir = path.parent
+            print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
+                  file=sys.stderr)
+        summary = train(cfg, run_dir, resume_from)
+    except USER_ERRORS as err:
+        sys.exit(f"wh_rl.train: error: {err}")
+    except TrainingDiverged as err:
+        sys.exit(f"wh_rl.train: {err}")
+    except KeyboardInterrupt:
+        sys.exit(130)
+    report = summary["last_eval"]
+    if report:
+        cells = ", ".join(f"{ft} ft {report[str(ft)]['mean']:.1f}%" for ft in FT_THRESHOLDS)
+        print(f"wh_rl.train: done in {run_dir}: greedy accuracy within {cells}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
