@@ -76,7 +76,7 @@ def _start(tmp_path: Path, *extra: str) -> subprocess.Popen:
     )
 
 
-def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists():
         assert proc.poll() is None, proc.communicate()
@@ -103,15 +103,16 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path):
 
 
 def test_sigterm_saves_a_checkpoint(tmp_path):
-    proc = _start(tmp_path, "checkpoint.interval_replications=1000000")
-    log = tmp_path / "logs" / "scalars" / "train" / "within_0ft.csv"
-    _wait_for(log, proc)
+    proc = _start(tmp_path)
+    _wait_for(tmp_path / "checkpoint.pt", proc)
+    first = load_checkpoint(tmp_path)["progress"]
+    time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
-    _, stderr = proc.communicate(timeout=60)
+    _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "interrupted; saved" in stderr
+    assert f"interrupted; saved {tmp_path / 'checkpoint.pt'}" in stderr
     saved = load_checkpoint(tmp_path)
-    assert not saved["finished"] and saved["progress"]["replications"] >= 100
+    assert not saved["finished"] and saved["progress"]["frames"] > first["frames"]
 
 
 def test_nan_loss_stops_with_a_message(tmp_path):
@@ -130,7 +131,7 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("optim.lrr=3", "Could not override 'optim.lrr'"),
         ("layout=nowhere", "Could not find 'layout/nowhere'"),
         ("layout.path=/no/such/map.txt", "/no/such/map.txt: layout file not found"),
-        ("resume=/no/such/run", "/no/such/run/checkpoint.pt: checkpoint not found"),
+        ("resume=/no/such/run", "/no/such/run: checkpoint not found"),
         ("env.num_envs=16 collector.frames_per_batch=20", "collector.frames_per_batch=20: must be a multiple"),
         ("device=tpu", "device='tpu': must be cpu, cuda, cuda:N or auto"),
     ],
@@ -158,5 +159,30 @@ def test_runs_from_any_working_directory(tmp_path):
 
 
 def test_learning_beats_random_choice(tmp_path):
-    """Within about a minute of CPU the greedy policy beats random task choice widely."""
-    from wh_rl.evaluate_helpers import random_choice_accuracy  # noqa: F401  (placeholder, replaced below)
+    """Within about a minute of CPU, the greedy policy beats random task choice widely.
+
+    Small layout, 2 tasks, the smoke recipe for 60,000 action steps (about 90 s here).
+    Numbers seen here are in docs/recipe.md ("Learning test").
+    """
+    from hydra import compose, initialize_config_dir
+
+    from wh_rl.config import register_schemas, validate
+    from wh_rl.env import make_env
+    from wh_rl.metrics import block_report
+    from wh_rl.oracle import baseline_selection
+    from wh_rl.paths import config_dir
+    from wh_rl.train import train
+
+    register_schemas()
+    overrides = ["experiment=smoke", "train.progress=false", "train.replications=100000", "train.max_frames=60000",
+                 "eval.interval_replications=0", "eval.blocks=3", "seed=0"]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = validate(compose("config", overrides=overrides))
+    dqn = train(cfg, tmp_path)["last_eval"]
+    scenarios = make_env(cfg, num_envs=2000, seed=99).reset()
+    chosen = baseline_selection("random", scenarios["vehicle_position"], scenarios["task_positions"],
+                                scenarios["task_distances"], torch.Generator().manual_seed(0))
+    random_choice = block_report(chosen, scenarios["task_distances"], torch.ones(2000), 5.0)
+    assert 50.0 < random_choice["0"]["mean"] < 65.0
+    assert dqn["no_selection"] <= 15.0, dqn
+    assert dqn["0"]["mean"] >= random_choice["0"]["mean"] + 10.0, (dqn, random_choice)

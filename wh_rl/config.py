@@ -11,9 +11,11 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 SCHEMA_NAME = "wh_rl_schema"
+EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
 
 
 class ConfigError(ValueError):
@@ -172,12 +174,14 @@ class TrainConfig:
 
 @dataclass
 class EvalConfig:
-    """Greedy evaluation during training: ``blocks`` blocks of ``block_size`` replications
-    every ``interval_replications`` training replications (0: never)."""
+    """Greedy evaluation: ``blocks`` blocks of ``block_size`` replications every
+    ``interval_replications`` training replications (0: none during training), and once
+    at the end unless ``at_end`` is false."""
 
     interval_replications: int = 1_000
     blocks: int = 1
     block_size: int = 100
+    at_end: bool = True
 
     def __post_init__(self) -> None:
         _require(self.interval_replications >= 0, "eval.interval_replications", self.interval_replications, "must be >= 0")
@@ -240,10 +244,42 @@ class Config:
                  "(the target is copied between collected batches)")
 
 
+@dataclass
+class EvaluateConfig:
+    """``python -m wh_rl.evaluate``: greedy replications of a checkpoint, Table-1 protocol."""
+
+    checkpoint: str = MISSING
+    task_count: Optional[int] = None
+    replications: int = 10_000
+    block_size: int = 100
+    num_envs: int = 100
+    seed: int = 0
+    device: str = "auto"
+    baselines: list[str] = field(default_factory=lambda: ["shortest_path", "rectilinear", "random"])
+
+    def __post_init__(self) -> None:
+        _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
+        _require(self.replications >= 1, "replications", self.replications, "must be at least 1")
+        _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")
+        _require(self.replications % self.block_size == 0, "replications", self.replications,
+                 f"must be a multiple of block_size={self.block_size}")
+
+
 def register_schemas() -> None:
     """Store the schema under its own name (not inside a group, so that ``glob(*)``
     sweeps over a group never pick it up)."""
     ConfigStore.instance().store(name=SCHEMA_NAME, node=Config)
+    ConfigStore.instance().store(name=EVALUATE_SCHEMA_NAME, node=EvaluateConfig)
+
+
+def config_from_saved(saved: dict, overrides: list[str] = (), source: str = "checkpoint") -> Config:
+    """A ``Config`` rebuilt from its saved dict (a checkpoint's), with dotted overrides on top."""
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(Config), saved, OmegaConf.from_dotlist(list(overrides)))
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"{source}: its config does not fit this version of wh_rl ({str(err).splitlines()[0]})") from None
+    merged.resume = None
+    return validate(merged)
 
 
 def validate(cfg: DictConfig | Config) -> Config:

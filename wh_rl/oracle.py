@@ -113,3 +113,30 @@ def distance_table(layout: Layout) -> torch.Tensor:
     table = table.to(torch.int16)
     _TABLES[id(layout)] = (layout, table)
     return table
+
+
+BASELINE_RULES = ("shortest_path", "rectilinear", "random")
+
+
+def baseline_selection(
+    rule: str,
+    vehicle_position: torch.Tensor,
+    task_positions: torch.Tensor,
+    task_distances: torch.Tensor,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
+    """``[B]`` task index chosen by a dispatching rule, on the same scenarios as the DQN.
+
+    ``shortest_path``: the exact nearest task (the oracle; 100% within 0 ft by definition).
+    ``rectilinear``: the smallest Manhattan distance, ignoring racks (a dispatcher
+    without path planning). ``random``: uniform over the open tasks. Ties go to the
+    lowest index.
+    """
+    if rule == "shortest_path":
+        return task_distances.argmin(-1)
+    if rule == "rectilinear":
+        return (task_positions - vehicle_position.unsqueeze(1)).abs().sum(-1).argmin(-1)
+    if rule == "random":
+        batch, k = task_distances.shape
+        return torch.randint(k, (batch,), generator=generator, device=task_distances.device)
+    raise ValueError(f"unknown baseline rule {rule!r}; choose one of {', '.join(BASELINE_RULES)}")

@@ -32,7 +32,7 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
-from wh_rl.config import Config, ConfigError, register_schemas, validate
+from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
@@ -223,7 +223,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
 
             # 3. Greedy evaluation, logging, checkpoints.
             finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
-            if cfg.eval.interval_replications and (progress.replications >= progress.next_eval or finished):
+            due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
+            if due or (finished and cfg.eval.at_end):
                 last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
                 log_report(logger, "eval", last_eval, progress.replications)
                 progress.next_eval = progress.replications + cfg.eval.interval_replications
@@ -264,15 +265,6 @@ def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float) -> dict:
     return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
 
 
-def resumed_config(saved: dict, overrides: list[str]) -> Config:
-    """The checkpoint's config with the command line's dotted overrides on top
-    (e.g. ``train.replications=100000`` to extend the budget)."""
-    extra = [o for o in overrides if not o.startswith("resume=")]
-    merged = OmegaConf.merge(OmegaConf.structured(Config), saved, OmegaConf.from_dotlist(extra))
-    merged.resume = None
-    return validate(merged)
-
-
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -292,7 +284,10 @@ def main(dict_cfg: DictConfig) -> None:
             resume_from = load_checkpoint(path)
             if resume_from.get("finished"):
                 print(f"wh_rl.train: {path} is a finished run; resuming extends it to the new budget", file=sys.stderr)
-            cfg = resumed_config(resume_from["config"], list(HydraConfig.get().overrides.task))
+            # The checkpoint's config, with the command line's dotted overrides on top
+            # (e.g. train.replications=100000 extends the budget).
+            overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
+            cfg = config_from_saved(resume_from["config"], overrides, source=str(path))
             run_dir = path.parent
             print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
                   file=sys.stderr)

@@ -14,8 +14,8 @@ optim:
   lr: 0.001
   updates_per_batch: 2
 buffer:
-  size: 50000
-  warmup_frames: 1000
+  size: 20000
+  warmup_frames: 500
 exploration:
   anneal_frames: 40000
 loss:

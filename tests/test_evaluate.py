@@ -1,0 +1,56 @@
+"""python -m wh_rl.evaluate on a freshly trained smoke checkpoint."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("smoke")
+    subprocess.run(
+        [sys.executable, "-m", "wh_rl.train", "experiment=smoke", "train.progress=false", "train.replications=50",
+         "eval.at_end=false", f"hydra.run.dir={run}"],
+        check=True, capture_output=True,
+    )
+    return run
+
+
+def evaluate(*args):
+    return subprocess.run([sys.executable, "-m", "wh_rl.evaluate", *args], capture_output=True, text=True)
+
+
+def test_eval_json_table_and_baselines_on_the_same_scenarios(smoke_run, tmp_path):
+    outputs = []
+    for name in ("a", "b"):
+        out = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=7", f"hydra.run.dir={tmp_path / name}")
+        assert out.returncode == 0, out.stderr
+        outputs.append(json.loads((tmp_path / name / "eval.json").read_text()))
+    assert outputs[0] == outputs[1]  # same seed, same scenarios, same greedy policy
+    report = outputs[0]["2"]
+    assert set(report) == {"0", "5", "10", "15", "no_selection", "mean_steps", "replications", "blocks"}
+    assert (report["replications"], report["blocks"]) == (200, 2)
+    assert all(set(report[ft]) == {"mean", "std"} for ft in ("0", "5", "10", "15"))
+    baselines = json.loads((tmp_path / "a" / "baselines.json").read_text())
+    assert baselines["shortest_path"]["2"]["0"] == {"mean": 100.0, "std": 0.0}
+    assert baselines["shortest_path"]["2"]["no_selection"] == 0.0
+    assert 40.0 < baselines["random"]["2"]["0"]["mean"] < 75.0
+    table = (tmp_path / "a" / "table1.md").read_text()
+    assert "| 0 ft |" in table and "89.76 (1.44)" in table and "shortest_path" in table
+
+
+def test_other_task_count_and_errors(smoke_run, tmp_path):
+    out = evaluate(f"checkpoint={smoke_run}", "task_count=3", "replications=100", f"hydra.run.dir={tmp_path}")
+    assert out.returncode == 0, out.stderr
+    assert list(json.loads((tmp_path / "eval.json").read_text())) == ["3"]
+    missing = evaluate("checkpoint=/no/such/run", f"hydra.run.dir={tmp_path / 'x'}")
+    assert missing.returncode == 1 and "/no/such/run: checkpoint not found" in missing.stderr
+    assert "Traceback" not in missing.stderr
+    partial = evaluate(f"checkpoint={smoke_run}", "replications=150", f"hydra.run.dir={tmp_path / 'y'}")
+    assert partial.returncode == 1 and "replications=150: must be a multiple of block_size=100" in partial.stderr
+    unset = evaluate(f"hydra.run.dir={tmp_path / 'z'}")
+    assert unset.returncode == 1 and "checkpoint" in unset.stderr and "Traceback" not in unset.stderr

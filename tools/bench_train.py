@@ -1,0 +1,81 @@
+"""Training-loop throughput with the paper's network, against the loop's limit.
+
+Runs the real loop (``wh_rl.train.train``) on the paper layout for a fixed number of
+action steps, then, in the same process, times the bare network work that loop did:
+the same number of double-DQN updates (loss forward, backward, clip, Adam) on batches
+of the same size, and the same number of policy forwards on ``env.num_envs``
+observations. The share of the loop's time that is network work is the figure of merit.
+
+    python tools/bench_train.py                        # 6,000 action steps, paper recipe
+    python tools/bench_train.py --frames 20000 optim.updates_per_batch=4
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from wh_rl.config import register_schemas, validate
+from wh_rl.env import make_env
+from wh_rl.models import make_actor
+from wh_rl.paths import config_dir
+from wh_rl.train import make_loss, train
+
+
+def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
+    """Seconds for ``updates`` optimizer steps and ``policy_calls`` greedy forwards."""
+    env = make_env(cfg)
+    actor = make_actor(cfg, env)
+    loss_module, _ = make_loss(cfg, actor)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    sample = env.rollout(4, break_when_any_done=False).reshape(-1)
+    batch = sample[torch.randint(sample.shape[0], (cfg.optim.batch_size,))]
+    observations = env.reset()
+    start = time.perf_counter()
+    for _ in range(updates):
+        loss = loss_module(batch)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
+        optimizer.step()
+    with torch.no_grad():
+        for _ in range(policy_calls):
+            actor(observations.clone())
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=6000, help="action steps of the timed loop")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. optim.updates_per_batch=2")
+    args = parser.parse_args()
+    register_schemas()
+    fixed = ["train.progress=false", "logger.backend=none", "eval.interval_replications=0", "eval.at_end=false",
+             "train.replications=10000000", f"train.max_frames={args.frames}",
+             "buffer.warmup_frames=256", "checkpoint.interval_replications=10000000"]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = validate(compose("config", overrides=fixed + args.overrides))
+    with tempfile.TemporaryDirectory() as run_dir:
+        summary = train(cfg, Path(run_dir))
+    progress = summary["progress"]
+    loop = progress["wall_seconds"]  # the loop itself, without set-up and the final checkpoint
+    policy_calls = progress["frames"] // cfg.env.num_envs
+    bare = bare_network_seconds(cfg, progress["updates"], policy_calls)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; layout {cfg.layout.name}, "
+          f"{cfg.task_count} tasks, {cfg.env.num_envs} envs, batch {cfg.optim.batch_size}, "
+          f"{cfg.optim.updates_per_batch} update(s) per {cfg.collector.frames_per_batch} frames")
+    print("| | seconds | frames/s | updates/s |")
+    print("|---|---:|---:|---:|")
+    print(f"| training loop | {loop:.1f} | {progress['frames'] / loop:,.0f} | {progress['updates'] / loop:,.1f} |")
+    print(f"| bare network work ({progress['updates']} updates + {policy_calls} policy forwards) | {bare:.1f} | "
+          f"{progress['frames'] / bare:,.0f} | {progress['updates'] / bare:,.1f} |")
+    print(f"network share of the loop: {bare / loop:.0%} (goal: at least 85%)")
+
+
+if __name__ == "__main__":
+    main()
