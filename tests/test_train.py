@@ -66,14 +66,27 @@ def test_launchers(tmp_path, launcher):
     assert sorted(load_checkpoint(tmp_path / job)["config"]["task_count"] for job in ("0", "1")) == [2, 3]
 
 
-def _start(tmp_path: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "wh_rl.train", *QUICK, "train.replications=100000", "checkpoint.interval_replications=20",
-         "eval.interval_replications=0", f"hydra.run.dir={tmp_path}", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+@pytest.fixture
+def start_training(tmp_path):
+    """Start a long smoke run in the background; it is killed after the test whatever happens."""
+    started: list[subprocess.Popen] = []
+
+    def start(*extra: str) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "wh_rl.train", *QUICK, "train.replications=100000",
+             "checkpoint.interval_replications=20", "eval.interval_replications=0", f"hydra.run.dir={tmp_path}", *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
@@ -84,8 +97,8 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
         time.sleep(0.2)
 
 
-def test_resume_after_kill_continues_from_saved_counters(tmp_path):
-    proc = _start(tmp_path)
+def test_resume_after_kill_continues_from_saved_counters(tmp_path, start_training):
+    proc = start_training()
     _wait_for(tmp_path / "checkpoint.pt", proc)
     time.sleep(1.0)
     proc.kill()
@@ -102,8 +115,8 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path):
     assert final["progress"]["updates"] > saved["progress"]["updates"]
 
 
-def test_sigterm_saves_a_checkpoint(tmp_path):
-    proc = _start(tmp_path)
+def test_sigterm_saves_a_checkpoint(tmp_path, start_training):
+    proc = start_training()
     _wait_for(tmp_path / "checkpoint.pt", proc)
     first = load_checkpoint(tmp_path)["progress"]
     time.sleep(2.0)
