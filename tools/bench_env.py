@@ -38,7 +38,8 @@ def timed(step, seconds: float, min_steps: int = 3) -> float:
     return count / (time.perf_counter() - start)
 
 
-def bench_make_env(batch: int, seconds: float) -> float:
+def make_env_stepper(batch: int):
+    """One ``step_and_maybe_reset`` of the training env with random actions, per call."""
     env = make_env(Config(), num_envs=batch)
     state = {"td": env.reset()}
 
@@ -47,7 +48,11 @@ def bench_make_env(batch: int, seconds: float) -> float:
         td["action"] = torch.randint(0, 4, (batch,))
         _, state["td"] = env.step_and_maybe_reset(td)
 
-    return batch * timed(step, seconds)
+    return step
+
+
+def bench_make_env(batch: int, seconds: float) -> float:
+    return batch * timed(make_env_stepper(batch), seconds)
 
 
 def bench_serial(batch: int, seconds: float) -> float:
@@ -144,18 +149,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 64, 1024, 4096])
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
-    parser.add_argument("--profile", action="store_true", help="profile make_env at the largest batch")
+    parser.add_argument("--profile", action="store_true", help="also profile 50 make_env steps at the largest batch")
+    parser.add_argument("--profile-only", action="store_true", help="only the profile, no table")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; paper layout, 4 tasks, random actions")
-    print(f"| B | make_env (steps/s) | raw tensors (steps/s) | SerialEnv (steps/s) | make_env / raw | make_env / serial |")
-    print("|---:|---:|---:|---:|---:|---:|")
-    for batch in args.batch:
-        ours, raw, serial = bench_make_env(batch, args.seconds), bench_raw(batch, args.seconds), bench_serial(batch, args.seconds)
-        print(f"| {batch:,} | {ours:,.0f} | {raw:,.0f} | {serial:,.0f} | {ours / raw:.2f} | {ours / serial:,.0f}x |", flush=True)
-    if args.profile:
-        cProfile.runctx("bench_make_env(b, s)", globals(), {"b": max(args.batch), "s": args.seconds}, "/tmp/bench_env.prof")
-        pstats.Stats("/tmp/bench_env.prof").sort_stats("tottime").print_stats(12)
-
+    if not args.profile_only:
+        print("| B | make_env (steps/s) | raw tensors (steps/s) | SerialEnv (steps/s) | make_env / raw | make_env / serial |")
+        print("|---:|---:|---:|---:|---:|---:|")
+        for batch in args.batch:
+            ours, raw, serial = (bench(batch, args.seconds) for bench in (bench_make_env, bench_raw, bench_serial))
+            print(f"| {batch:,} | {ours:,.0f} | {raw:,.0f} | {serial:,.0f} | {ours / raw:.2f} | {ours / serial:,.0f}x |",
+                  flush=True)
+    if args.profile or args.profile_only:
+        step = make_env_stepper(max(args.batch))
+        step(), step()
+        profiler = cProfile.Profile()
+        profiler.runcall(lambda: [step() for _ in range(50)])
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(12)
 
 if __name__ == "__main__":
     main()

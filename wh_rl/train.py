@@ -219,7 +219,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     progress.updates += 1
                     loss_value = loss.item()
             target_updater.step()
-            collector.update_policy_weights_()
+            if cfg.collector.num_collectors:  # in-process collection shares the actor's weights
+                collector.update_policy_weights_()
 
             # 3. Greedy evaluation, logging, checkpoints.
             finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
