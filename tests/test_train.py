@@ -89,6 +89,13 @@ def start_training(tmp_path):
             proc.communicate()
 
 
+def test_multi_process_collection_is_a_config_switch(tmp_path):
+    run_train(*QUICK, "train.replications=20", "eval.at_end=false", "collector.num_collectors=2",
+              f"hydra.run.dir={tmp_path}")
+    progress = load_checkpoint(tmp_path)["progress"]
+    assert progress["replications"] >= 20 and progress["frames"] % 32 == 0 and progress["updates"] > 0
+
+
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists():
