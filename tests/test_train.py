@@ -122,12 +122,13 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path, start_trainin
     assert final["progress"]["updates"] > saved["progress"]["updates"]
 
 
-def test_sigterm_saves_a_checkpoint(tmp_path, start_training):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_ctrl_c_save_a_checkpoint(tmp_path, start_training, signum):
     proc = start_training()
     _wait_for(tmp_path / "checkpoint.pt", proc)
     first = load_checkpoint(tmp_path)["progress"]
     time.sleep(2.0)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert f"interrupted; saved {tmp_path / 'checkpoint.pt'}" in stderr

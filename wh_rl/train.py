@@ -15,7 +15,9 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
@@ -50,6 +52,32 @@ USER_ERRORS = (ConfigError, LayoutError, CheckpointError)
 
 class TrainingDiverged(RuntimeError):
     """The loss became NaN or infinite."""
+
+
+class StopRequest:
+    """SIGTERM or Ctrl-C asks the loop to save a checkpoint and stop between batches
+    (raising from a signal handler mid-update can break library context managers);
+    a second Ctrl-C interrupts at once."""
+
+    def __init__(self):
+        self.signum: int | None = None
+
+    def __call__(self, signum, frame):
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = {sig: signal.signal(sig, self) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 @dataclass
@@ -182,68 +210,73 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                disable=not cfg.train.progress, dynamic_ncols=True, file=sys.stderr)
     started = time.monotonic() - progress.wall_seconds
     loss_value = float("nan")
+    stop = StopRequest()
     try:
-        for data in collector:
-            # 1. Store the batch and count the replications it finished (exploration curves).
-            buffer.extend(data.reshape(-1))
-            progress.frames += data.numel()
-            egreedy.step(data.numel())
-            ended = finished_replications(data.reshape(-1))
-            progress.replications += ended.shape[0]
-            bar.update(ended.shape[0])
-            pending.append(ended)
-            done_so_far = torch.cat(pending)
-            while done_so_far.shape[0] >= TRAIN_BLOCK:
-                block, done_so_far = done_so_far[:TRAIN_BLOCK], done_so_far[TRAIN_BLOCK:]
-                report = block_report(block["selected_task"], block["task_distances"], block["steps"], cell_ft)
-                log_report(logger, "train", report, progress.replications)
-                if logger is not None:
-                    logger.log_scalar("train/eps", float(egreedy.eps), step=progress.replications)
-                    logger.log_scalar("train/frames", progress.frames, step=progress.replications)
-            pending = [done_so_far]
+        with stop.installed():
+            for data in collector:
+                # 1. Store the batch and count the replications it finished (exploration curves).
+                data = data.reshape(-1)
+                buffer.extend(data)
+                progress.frames += data.shape[0]
+                egreedy.step(data.shape[0])
+                ended = finished_replications(data)
+                progress.replications += ended.shape[0]
+                bar.update(ended.shape[0])
+                pending.append(ended)
+                done_so_far = torch.cat(pending)
+                while done_so_far.shape[0] >= TRAIN_BLOCK:
+                    block, done_so_far = done_so_far[:TRAIN_BLOCK], done_so_far[TRAIN_BLOCK:]
+                    report = block_report(block["selected_task"], block["task_distances"], block["steps"], cell_ft)
+                    log_report(logger, "train", report, progress.replications)
+                    if logger is not None:
+                        logger.log_scalar("train/eps", float(egreedy.eps), step=progress.replications)
+                        logger.log_scalar("train/frames", progress.frames, step=progress.replications)
+                pending = [done_so_far]
 
-            # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
-            if progress.frames >= cfg.buffer.warmup_frames:
-                for _ in range(cfg.optim.updates_per_batch):
-                    losses = loss_module(buffer.sample())
-                    loss = losses["loss"]
-                    if not torch.isfinite(loss):
-                        raise TrainingDiverged(
-                            f"the loss became {loss.item()} at frame {progress.frames} (update {progress.updates}); "
-                            f"stopped. The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
-                        )
-                    optimizer.zero_grad()
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
-                    optimizer.step()
-                    progress.updates += 1
-                    loss_value = loss.item()
-            target_updater.step()
-            if cfg.collector.num_collectors:  # in-process collection shares the actor's weights
-                collector.update_policy_weights_()
+                # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
+                if progress.frames >= cfg.buffer.warmup_frames:
+                    for _ in range(cfg.optim.updates_per_batch):
+                        losses = loss_module(buffer.sample())
+                        loss = losses["loss"]
+                        if not torch.isfinite(loss):
+                            raise TrainingDiverged(
+                                f"the loss became {loss.item()} at frame {progress.frames} (update {progress.updates}); "
+                                f"stopped. The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
+                            )
+                        optimizer.zero_grad()
+                        loss.backward()
+                        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
+                        optimizer.step()
+                        progress.updates += 1
+                        loss_value = loss.item()
+                target_updater.step()
+                if cfg.collector.num_collectors:  # in-process collection shares the actor's weights
+                    collector.update_policy_weights_()
 
-            # 3. Greedy evaluation, logging, checkpoints.
-            finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
-            due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
-            if due or (finished and cfg.eval.at_end):
-                last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
-                log_report(logger, "eval", last_eval, progress.replications)
-                progress.next_eval = progress.replications + cfg.eval.interval_replications
-            if logger is not None and progress.updates:
-                logger.log_scalar("train/loss", loss_value, step=progress.replications)
-            bar.set_postfix(
-                frames=progress.frames,
-                eps=f"{float(egreedy.eps):.3f}",
-                loss=f"{loss_value:.4f}",
-                acc0=f"{last_eval['0']['mean']:.1f}%" if last_eval else "-",
-                refresh=False,
-            )
-            progress.wall_seconds = time.monotonic() - started
-            if progress.replications >= progress.next_checkpoint and not finished:
-                checkpoint()
-                progress.next_checkpoint = progress.replications + cfg.checkpoint.interval_replications
-            if finished:
-                break
+                # 3. Greedy evaluation, logging, checkpoints.
+                finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
+                due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
+                if due or (finished and cfg.eval.at_end):
+                    last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
+                    log_report(logger, "eval", last_eval, progress.replications)
+                    progress.next_eval = progress.replications + cfg.eval.interval_replications
+                if logger is not None and progress.updates:
+                    logger.log_scalar("train/loss", loss_value, step=progress.replications)
+                bar.set_postfix(
+                    frames=progress.frames,
+                    eps=f"{float(egreedy.eps):.3f}",
+                    loss=f"{loss_value:.4f}",
+                    acc0=f"{last_eval['0']['mean']:.1f}%" if last_eval else "-",
+                    refresh=False,
+                )
+                progress.wall_seconds = time.monotonic() - started
+                if progress.replications >= progress.next_checkpoint and not finished:
+                    checkpoint()
+                    progress.next_checkpoint = progress.replications + cfg.checkpoint.interval_replications
+                if stop.signum is not None:
+                    raise KeyboardInterrupt(f"signal {stop.signum}")
+                if finished:
+                    break
     except KeyboardInterrupt:
         progress.wall_seconds = time.monotonic() - started
         path = checkpoint()
@@ -266,16 +299,11 @@ def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float) -> dict:
     return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 register_schemas()
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="config")
 def main(dict_cfg: DictConfig) -> None:
-    signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         cfg = validate(dict_cfg)
         run_dir = Path(HydraConfig.get().runtime.output_dir)
