@@ -54,3 +54,17 @@ def test_other_task_count_and_errors(smoke_run, tmp_path):
     assert partial.returncode == 1 and "replications=150: must be a multiple of block_size=100" in partial.stderr
     unset = evaluate(f"hydra.run.dir={tmp_path / 'z'}")
     assert unset.returncode == 1 and "checkpoint" in unset.stderr and "Traceback" not in unset.stderr
+
+
+def test_trace_replications_records_the_first_batches_without_changing_results(smoke_run, tmp_path):
+    from wh_rl.replay import check_trace, read_trace
+
+    plain = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=3", f"hydra.run.dir={tmp_path / 'plain'}")
+    traced = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=3", "trace.replications=100",
+                      f"hydra.run.dir={tmp_path / 'traced'}")
+    assert plain.returncode == 0 and traced.returncode == 0, traced.stderr
+    assert (tmp_path / "plain" / "eval.json").read_text() == (tmp_path / "traced" / "eval.json").read_text()
+    assert not (tmp_path / "plain" / "traces").exists()
+    trace = read_trace(tmp_path / "traced" / "traces" / "eval.mcap")
+    assert len(trace.replications) == 100
+    assert check_trace(trace) == []

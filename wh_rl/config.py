@@ -245,6 +245,17 @@ class Config:
 
 
 @dataclass
+class EvaluateTraceConfig:
+    """Record the first ``replications`` evaluation replications (rounded up to a whole
+    batch of ``num_envs``) to ``<run dir>/traces/eval.mcap``; 0 records none."""
+
+    replications: int = 0
+
+    def __post_init__(self) -> None:
+        _require(self.replications >= 0, "trace.replications", self.replications, "must be >= 0")
+
+
+@dataclass
 class EvaluateConfig:
     """``python -m wh_rl.evaluate``: greedy replications of a checkpoint, Table-1 protocol."""
 
@@ -256,6 +267,7 @@ class EvaluateConfig:
     seed: int = 0
     device: str = "auto"
     baselines: list[str] = field(default_factory=lambda: ["shortest_path", "rectilinear", "random"])
+    trace: EvaluateTraceConfig = field(default_factory=EvaluateTraceConfig)
 
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")

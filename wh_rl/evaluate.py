@@ -1,6 +1,7 @@
 """``python -m wh_rl.evaluate``: the paper's Table 1 protocol for a trained checkpoint.
 
     python -m wh_rl.evaluate checkpoint=<run dir or .pt> [task_count=4] [replications=10000] [seed=0]
+                             [trace.replications=N]   # record the first N to traces/eval.mcap
 
 Greedy replications (epsilon = 0) in blocks of 100 on seeded scenarios; the
 dispatching baselines (exact shortest path, rectilinear distance, random choice) are
@@ -28,6 +29,7 @@ from wh_rl.models import make_actor
 from wh_rl.oracle import baseline_selection
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_replications
+from wh_rl.trace import record_replications
 from wh_rl.train import make_loss
 
 PAPER_TABLE1 = {
@@ -48,11 +50,12 @@ def load_actor(checkpoint: dict, cfg: Config, env):
     return actor
 
 
-def evaluate_checkpoint(run: EvaluateConfig) -> dict:
+def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> dict:
     """Score a checkpoint and the baselines on ``run.replications`` seeded scenarios.
 
     Returns ``{"dqn": report, "<rule>": report, ...}`` with reports as in
-    ``wh_rl.metrics.block_report``.
+    ``wh_rl.metrics.block_report``. With ``run.trace.replications`` > 0 the first
+    batches are recorded to ``<out_dir>/traces/eval.mcap`` (same scenarios, same results).
     """
     checkpoint = load_checkpoint(run.checkpoint)
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
@@ -67,7 +70,14 @@ def evaluate_checkpoint(run: EvaluateConfig) -> dict:
     env = make_env(cfg, num_envs=run.num_envs, seed=run.seed)
     cell_ft = env.base_env.layout.cell_ft
     actor = load_actor(checkpoint, cfg, env)
-    played = torch.cat([play_replications(env, actor) for _ in range(run.replications // run.num_envs)])
+    batches = run.replications // run.num_envs
+    traced = min(batches, -(-run.trace.replications // run.num_envs))
+    played = []
+    if traced:
+        path = (out_dir or Path.cwd()) / "traces" / "eval.mcap"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        played.append(record_replications(env, actor, path, replications=traced * run.num_envs, config=cfg, epsilon=0.0))
+    played = torch.cat(played + [play_replications(env, actor) for _ in range(batches - traced)])
     reports = {
         "dqn": block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, run.block_size)
     }
@@ -110,11 +120,11 @@ def main(dict_cfg: DictConfig) -> None:
         sys.exit("wh_rl.evaluate: error: checkpoint=<run dir or checkpoint file> is required")
     try:
         run = OmegaConf.to_object(dict_cfg)
-        reports = evaluate_checkpoint(run)
+        out = Path(HydraConfig.get().runtime.output_dir)
+        reports = evaluate_checkpoint(run, out)
     except (ConfigError, LayoutError, CheckpointError) as err:
         sys.exit(f"wh_rl.evaluate: error: {err}")
     task_count = run.task_count or load_checkpoint(run.checkpoint)["config"]["task_count"]
-    out = Path(HydraConfig.get().runtime.output_dir)
     (out / "eval.json").write_text(json.dumps({str(task_count): reports["dqn"]}, indent=2) + "\n")
     baselines = {rule: {str(task_count): report} for rule, report in reports.items() if rule != "dqn"}
     (out / "baselines.json").write_text(json.dumps(baselines, indent=2) + "\n")
