@@ -50,10 +50,11 @@ def load_actor(checkpoint: dict, cfg: Config, env):
     return actor
 
 
-def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> dict:
+def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tuple[int, dict]:
     """Score a checkpoint and the baselines on ``run.replications`` seeded scenarios.
 
-    Returns ``{"dqn": report, "<rule>": report, ...}`` with reports as in
+    Returns the task count evaluated (``run.task_count`` or the checkpoint's) and
+    ``{"dqn": report, "<rule>": report, ...}`` with reports as in
     ``wh_rl.metrics.block_report``. With ``run.trace.replications`` > 0 the first
     batches are recorded to ``<out_dir>/traces/eval.mcap`` (same scenarios, same results).
     """
@@ -88,7 +89,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> dic
         )
         steps = played["task_distances"].gather(1, chosen.unsqueeze(1)).squeeze(1)
         reports[rule] = block_report(chosen, played["task_distances"], steps, cell_ft, run.block_size)
-    return reports
+    return cfg.task_count, reports
 
 
 def table1_markdown(task_count: int, reports: dict) -> str:
@@ -121,10 +122,9 @@ def main(dict_cfg: DictConfig) -> None:
     try:
         run = OmegaConf.to_object(dict_cfg)
         out = Path(HydraConfig.get().runtime.output_dir)
-        reports = evaluate_checkpoint(run, out)
+        task_count, reports = evaluate_checkpoint(run, out)
     except (ConfigError, LayoutError, CheckpointError) as err:
         sys.exit(f"wh_rl.evaluate: error: {err}")
-    task_count = run.task_count or load_checkpoint(run.checkpoint)["config"]["task_count"]
     (out / "eval.json").write_text(json.dumps({str(task_count): reports["dqn"]}, indent=2) + "\n")
     baselines = {rule: {str(task_count): report} for rule, report in reports.items() if rule != "dqn"}
     (out / "baselines.json").write_text(json.dumps(baselines, indent=2) + "\n")
