@@ -328,6 +328,14 @@ def test_writer_takes_collector_batches(tmp_path):
         (tuple(full[b, first]["vehicle_position"].tolist()), last - first + 1) for _, b, first, last in expected]
     assert check_trace(recorded) == []
     assert {m["epsilon"] for topic, _, m in messages(tmp_path / "train.mcap") if topic == "/wh_rl/step"} == {0.25}
+    # every=3 (trace.every in training): the 0th, 3rd, 6th, ... of the same replications
+    with TraceWriter(tmp_path / "every3.mcap", env, config=CFG) as trace:
+        added = [trace.add_batch(data, every=3) for data in batches[1:]]
+    assert trace.finished == len(expected) and sum(added) == len(expected[::3]) > 1
+    assert [(rep.start, rep.length) for rep in read_trace(tmp_path / "every3.mcap").replications] == [
+        (tuple(full[b, first]["vehicle_position"].tolist()), last - first + 1) for _, b, first, last in expected[::3]]
+    with TraceWriter(tmp_path / "bad.mcap", env) as trace, pytest.raises(ValueError, match="every must be at least 1"):
+        trace.add_batch(batches[1], every=0)
 
 
 # ---------------------------------------------------------------- Foxglove layout

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from wh_rl.checkpoint import load_checkpoint
+from wh_rl.replay import check_trace, read_trace
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
 
@@ -123,8 +124,8 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path, start_trainin
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_sigterm_and_ctrl_c_save_a_checkpoint(tmp_path, start_training, signum):
-    proc = start_training()
+def test_sigterm_and_ctrl_c_save_a_checkpoint_and_finish_the_trace(tmp_path, start_training, signum):
+    proc = start_training("trace.every=3")
     _wait_for(tmp_path / "checkpoint.pt", proc)
     first = load_checkpoint(tmp_path)["progress"]
     time.sleep(2.0)
@@ -134,6 +135,33 @@ def test_sigterm_and_ctrl_c_save_a_checkpoint(tmp_path, start_training, signum):
     assert f"interrupted; saved {tmp_path / 'checkpoint.pt'}" in stderr
     saved = load_checkpoint(tmp_path)
     assert not saved["finished"] and saved["progress"]["frames"] > first["frames"]
+    trace = read_trace(tmp_path / "traces" / "train.mcap")  # finished, not left as .partial
+    assert trace.status == "interrupted" and check_trace(trace) == []
+    assert len(trace.replications) == -(-saved["progress"]["replications"] // 3)
+
+
+def test_training_trace_records_every_kth_replication_and_resume_adds_a_file(tmp_path):
+    run_train(*QUICK, "train.replications=40", "eval.at_end=false", "trace.every=4", f"hydra.run.dir={tmp_path}")
+    first = load_checkpoint(tmp_path)["progress"]["replications"]
+    trace = read_trace(tmp_path / "traces" / "train.mcap")
+    assert trace.status == "complete" and trace.config["trace"]["every"] == 4 and check_trace(trace) == []
+    assert len(trace.replications) == -(-first // 4)
+    eps = [m["epsilon"] for m in _step_messages(trace.path)]
+    assert eps == sorted(eps, reverse=True) and 0.9 < eps[-1] <= eps[0] <= 1.0  # annealing from 1 over 40,000 steps
+    run_train(f"resume={tmp_path}", f"train.replications={first + 20}", "train.progress=false",
+              f"hydra.run.dir={tmp_path / 'resumed'}")
+    total = load_checkpoint(tmp_path)["progress"]["replications"]
+    resumed = read_trace(tmp_path / "traces" / f"train_from_{first}.mcap")
+    assert len(resumed.replications) == -(-total // 4) - -(-first // 4)  # the count goes on
+    assert read_trace(tmp_path / "traces" / "train.mcap").replications == trace.replications  # left alone
+
+
+def _step_messages(path: Path) -> list[dict]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        return [json.loads(message.data) for _, channel, message in make_reader(stream).iter_messages()
+                if channel.topic == "/wh_rl/step"]
 
 
 def test_nan_loss_stops_with_a_message(tmp_path):
@@ -155,6 +183,8 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("resume=/no/such/run", "/no/such/run: checkpoint not found"),
         ("env.num_envs=16 collector.frames_per_batch=20", "collector.frames_per_batch=20: must be a multiple"),
         ("device=tpu", "device='tpu': must be cpu, cuda, cuda:N or auto"),
+        ("trace.every=-1", "trace.every=-1: must be >= 0"),
+        ("trace.every=5 collector.num_collectors=2", "trace.every=5: training traces need in-process collection"),
     ],
 )
 def test_config_errors_name_the_key(tmp_path, override, message):

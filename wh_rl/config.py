@@ -173,6 +173,18 @@ class TrainConfig:
 
 
 @dataclass
+class TraceConfig:
+    """Record every ``every``-th training replication (the 0th, k-th, 2k-th, ...) to
+    ``<run dir>/traces/train.mcap`` (``train_from_<replications>.mcap`` after a resume);
+    0 records none."""
+
+    every: int = 0
+
+    def __post_init__(self) -> None:
+        _require(self.every >= 0, "trace.every", self.every, "must be >= 0 (0: no training trace)")
+
+
+@dataclass
 class EvalConfig:
     """Greedy evaluation: ``blocks`` blocks of ``block_size`` replications every
     ``interval_replications`` training replications (0: none during training), and once
@@ -229,6 +241,7 @@ class Config:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    trace: TraceConfig = field(default_factory=TraceConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
 
@@ -242,6 +255,9 @@ class Config:
                  self.loss.target_update_frames,
                  f"must be a multiple of collector.frames_per_batch={self.collector.frames_per_batch} "
                  "(the target is copied between collected batches)")
+        _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
+                 "training traces need in-process collection (collector.num_collectors=0): worker "
+                 "processes interleave their batches")
 
 
 @dataclass

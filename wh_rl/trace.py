@@ -576,6 +576,7 @@ class TraceWriter:
         self.spec = TraceSpec.from_env(env)
         self.replications = 0
         self.steps = 0
+        self.finished = 0  # replications add_batch saw finish, recorded or not
         self._config = config_json(config) if config is not None else None
         self._encoder = _Encoder(self.spec)
         self._signals = _HeldSignals()
@@ -631,14 +632,18 @@ class TraceWriter:
         self._clock += (len(rep.actions) + 1) * STEP_NS
         return index
 
-    def add_batch(self, data: TensorDictBase, *, epsilon: float | None = None) -> int:
+    def add_batch(self, data: TensorDictBase, *, epsilon: float | None = None, every: int = 1) -> int:
         """Append the replications a batch ``[B, T]`` finishes, sub-env by sub-env; returns how many.
 
-        A replication still running at the batch's end waits for the next batch (and is
-        left out if none comes); one begun before the writer's first batch (its first step
-        has ``step_count`` > 0) is left out, and so are a sub-env's steps after its
-        replication ended without a reset.
+        With ``every`` = k only every k-th finished replication is recorded: those whose
+        count in ``finished`` (0-based, sub-env by sub-env within a batch; set it to go on
+        counting from a resumed run) is a multiple of k. A replication still running at
+        the batch's end waits for the next batch (and is left out if none comes); one
+        begun before the writer's first batch (its first step has ``step_count`` > 0) is
+        left out, and so are a sub-env's steps after its replication ended without a reset.
         """
+        if every < 1:
+            raise ValueError(f"every must be at least 1, got {every}")
         if data.ndim != 2:
             raise ValueError(f"a batch must be [B, T] (sub-env, time), got batch size {tuple(data.shape)}")
         if "step_count" not in data.keys():
@@ -653,8 +658,10 @@ class TraceWriter:
             for t, (begin, end) in enumerate(zip(begins, ends)):
                 first = t if begin else first
                 if end and first is not None:
-                    self.add_replication(steps[first:t + 1], epsilon=epsilon)
-                    added += 1
+                    if self.finished % every == 0:
+                        self.add_replication(steps[first:t + 1], epsilon=epsilon)
+                        added += 1
+                    self.finished += 1
                     first = None
             if first is not None:
                 self._pending[b] = steps[first:]

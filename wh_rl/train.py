@@ -6,7 +6,8 @@
     python -m wh_rl.train resume=<run dir or checkpoint> [train.replications=...]
 
 Outputs go to Hydra's run directory: ``checkpoint.pt`` (at intervals, on Ctrl-C or
-SIGTERM, and at the end), ``logs/`` (CSV scalars by default) and ``train_summary.json``.
+SIGTERM, and at the end), ``logs/`` (CSV scalars by default), ``train_summary.json`` and,
+with ``trace.every=k``, every k-th training replication in ``traces/train.mcap``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import signal
 import sys
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
@@ -41,6 +42,7 @@ from wh_rl.metrics import FT_THRESHOLDS, block_report
 from wh_rl.models import make_actor, make_exploration_policy
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_blocks
+from wh_rl.trace import TraceWriter
 
 EVAL_SEED_OFFSET = 1_000_003
 """The greedy-evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``: its scenarios
@@ -131,6 +133,18 @@ def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     )
 
 
+def make_train_trace(cfg: Config, run_dir: Path, env, progress: Progress):
+    """The writer of ``trace.every`` (a null context when 0). Opened inside the trainer's
+    ``StopRequest``, it holds a signal until the replication being written is whole and
+    then hands it on, so Ctrl-C/SIGTERM still stop the loop between batches."""
+    if not cfg.trace.every:
+        return nullcontext()
+    name = f"train_from_{progress.replications}.mcap" if progress.replications else "train.mcap"
+    writer = TraceWriter(run_dir / "traces" / name, env, config=cfg)
+    writer.finished = progress.replications  # a resumed run goes on counting
+    return writer
+
+
 def finished_replications(data: TensorDict) -> TensorDict:
     """The replications that ended in a collected batch (flat ``[F]`` data)."""
     done = data["next", "done"].squeeze(-1)
@@ -212,9 +226,11 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     loss_value = float("nan")
     stop = StopRequest()
     try:
-        with stop.installed():
+        with stop.installed(), make_train_trace(cfg, run_dir, env, progress) as trace:
             for data in collector:
-                # 1. Store the batch and count the replications it finished (exploration curves).
+                # 1. Store the batch (and trace it) and count the replications it finished (exploration curves).
+                if trace is not None:
+                    trace.add_batch(data, epsilon=float(egreedy.eps), every=cfg.trace.every)
                 data = data.reshape(-1)
                 buffer.extend(data)
                 progress.frames += data.shape[0]
