@@ -21,16 +21,15 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
-from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
+from wh_rl.decision import load_actor
+from wh_rl.config import ConfigError, EvaluateConfig, config_from_saved, register_schemas
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
-from wh_rl.models import make_actor
 from wh_rl.oracle import baseline_selection
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_replications
 from wh_rl.trace import record_replications
-from wh_rl.train import make_loss
 
 PAPER_TABLE1 = {
     "2": {"0": (89.76, 1.44), "5": (92.89, 1.22), "10": (95.02, 1.07), "15": (96.46, 0.92)},
@@ -38,16 +37,6 @@ PAPER_TABLE1 = {
     "4": {"0": (82.82, 2.16), "5": (87.87, 1.87), "10": (91.51, 1.70), "15": (93.95, 1.32)},
 }
 """Li et al. (2018), Table 1: mean % (std) over 100-replication blocks."""
-
-
-def load_actor(checkpoint: dict, cfg: Config, env):
-    """The trained online Q-network as a greedy ``QValueActor``: the checkpoint's loss
-    module state (online and target parameters) is loaded into a fresh loss module,
-    whose online parameters are the actor's own."""
-    actor = make_actor(cfg, env)
-    loss_module, _ = make_loss(cfg, actor)
-    loss_module.load_state_dict(checkpoint["loss_module"])
-    return actor
 
 
 def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tuple[int, dict]:

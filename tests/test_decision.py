@@ -1,0 +1,71 @@
+"""wh_rl.decision: the Figure 2 decision-support call on a rigged network with a known search."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from wh_rl.checkpoint import save_checkpoint
+from wh_rl.config import Config, LayoutConfig
+from wh_rl.decision import TaskSelector, select_task
+from wh_rl.env import make_env
+from wh_rl.layout import load_layout, parse_layout
+from wh_rl.models import make_actor
+from wh_rl.train import make_loss
+
+DOWN = 1
+
+
+def always_down_checkpoint() -> dict:
+    """A checkpoint whose greedy policy always moves down (Q = bias, down highest)."""
+    cfg = Config(task_count=2, layout=LayoutConfig(name="small"))
+    actor = make_actor(cfg, make_env(cfg, num_envs=1))
+    head = actor.module[0].module.head[-1]  # QValueActor -> network -> last Linear
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.copy_(torch.tensor([0.0, 1.0, 0.0, 0.0]))
+    loss_module, _ = make_loss(cfg, actor)
+    return {"config": OmegaConf.to_container(OmegaConf.structured(cfg)), "loss_module": loss_module.state_dict()}
+
+
+def test_batched_selection_returns_the_searched_path():
+    selector = TaskSelector(always_down_checkpoint())
+    # env 0: straight down column 1 reaches task 0 at (4, 1) in 3 steps (task 1 at (7, 1) is farther);
+    # env 1: down from the bottom aisle bumps the wall until the 250-step limit, no selection.
+    choice = selector([[1, 1], [8, 4]], [[[4, 1], [7, 1]], [[6, 1], [7, 1]]])
+    assert choice.batch_size == torch.Size([2])
+    assert choice["selected_task"].tolist() == [0, -1]
+    assert choice["steps"].tolist() == [3, 250]
+    assert choice["task_distances"].tolist() == [[3, 6], [5, 4]]
+    assert choice["path"].shape == (2, 251, 2)
+    assert choice["path"][0, :4].tolist() == [[1, 1], [2, 1], [3, 1], [4, 1]]
+    assert (choice["path"][0, 4:] == -1).all()
+    assert (choice["path"][1] == torch.tensor([8, 4])).all()
+
+
+def test_unbatched_call_and_one_off_function(tmp_path):
+    checkpoint = always_down_checkpoint()
+    choice = TaskSelector(checkpoint)([5, 8], [[2, 8], [7, 8]])  # (7, 8) is 2 cells below
+    assert choice.batch_size == torch.Size([])
+    assert int(choice["selected_task"]) == 1 and choice["path"].tolist() == [[5, 8], [6, 8], [7, 8]]
+    path = save_checkpoint(tmp_path / "checkpoint.pt", checkpoint)
+    assert select_task(path, [5, 8], [[2, 8], [7, 8]])["path"].tolist() == [[5, 8], [6, 8], [7, 8]]
+    # three tasks with the same two-task checkpoint: the network does not depend on K
+    assert TaskSelector(checkpoint)([1, 1], [[8, 3], [4, 1], [2, 8]])["selected_task"].item() == 1
+
+
+def test_another_map_of_the_same_size_and_errors():
+    checkpoint = always_down_checkpoint()
+    mirrored = parse_layout("\n".join(load_layout("small").rows[::-1]), name="mirrored")  # racks upside down
+    selector = TaskSelector(checkpoint, layout=mirrored)
+    assert tuple(selector.cfg.layout.map.splitlines()) == mirrored.rows
+    # (4, 2) is an aisle cell of the mirrored map but a rack of the original
+    assert selector([4, 1], [[6, 1], [7, 1]])["path"][:3].tolist() == [[4, 1], [5, 1], [6, 1]]
+    with pytest.raises(ValueError, match=r"invalid scenario for env 0: vehicle_position is not a pathway cell"):
+        TaskSelector(checkpoint)([4, 2], [[4, 1], [7, 1]])
+    assert selector([4, 2], [[6, 1], [7, 1]])["steps"].item() == 250  # accepted; down bumps a rack
+    with pytest.raises(ValueError, match=r"vehicle_position must be \[B, 2\] and task_positions \[B, K, 2\]"):
+        TaskSelector(checkpoint)([[1, 1]], [[4, 1], [7, 1]])
+    with pytest.raises(ValueError, match=r"does not fit layout 'paper' \(26x26\)"):
+        TaskSelector(checkpoint, layout=load_layout("paper"))([1, 1], [[4, 2], [7, 2]])

@@ -1,0 +1,117 @@
+"""Decision support (the paper's Figure 2): which open task should the vehicle take?
+
+A trained policy searches greedily toward a task in a virtual copy of the warehouse;
+the task it reaches first is the one it selects, and the cells it walked are its
+path::
+
+    from wh_rl.decision import TaskSelector
+
+    selector = TaskSelector.from_checkpoint("models/paper-4tasks.pt")
+    choice = selector([[1, 1], [12, 3]], [[[4, 1], [9, 20], [21, 4], [1, 13]],
+                                          [[3, 7], [18, 9], [12, 24], [24, 1]]])
+    choice["selected_task"]   # [B] task index, -1 when the search hit no task
+    choice["path"]            # [B, L, 2] (row, col) from the start, padded with -1
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from wh_rl.checkpoint import load_checkpoint
+from wh_rl.config import Config, LayoutConfig, config_from_saved
+from wh_rl.env import make_env
+from wh_rl.layout import Layout
+from wh_rl.models import make_actor
+from wh_rl.trace import play_steps
+from wh_rl.train import make_loss
+
+
+def load_actor(checkpoint: dict, cfg: Config, env):
+    """The trained online Q-network as a greedy ``QValueActor``: the checkpoint's loss
+    module state (online and target parameters) is loaded into a fresh loss module,
+    whose online parameters are the actor's own."""
+    actor = make_actor(cfg, env)
+    loss_module, _ = make_loss(cfg, actor)
+    try:
+        loss_module.load_state_dict(checkpoint["loss_module"])
+    except RuntimeError as err:  # a size mismatch: another map size or network
+        first = next((line.strip() for line in str(err).splitlines() if "size mismatch" in line), str(err))
+        raise ValueError(f"the checkpoint's network does not fit layout {cfg.layout.name!r} "
+                         f"({env.base_env.layout.height}x{env.base_env.layout.width}): {first}") from None
+    return actor
+
+
+class TaskSelector:
+    """A trained checkpoint as a batched task-selection call.
+
+    ``layout`` (optional) replaces the checkpoint's map by a ``Layout`` of the same
+    size (the paper's network has a fixed input size). One env is built per batch size
+    and task count and kept, so repeated calls pay only for the search.
+    """
+
+    def __init__(self, checkpoint: dict, *, layout: Layout | None = None, device: str = "cpu", source: str = "checkpoint"):
+        self.cfg = config_from_saved(checkpoint["config"], source=source)
+        self.cfg.device = device
+        if layout is not None:
+            self.cfg.layout = LayoutConfig(name=layout.name, cell_ft=layout.cell_ft, map="\n".join(layout.rows))
+        self._checkpoint = checkpoint
+        self._envs: dict[tuple[int, int], object] = {}
+        self.actor = None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, **kwargs) -> "TaskSelector":
+        return cls(load_checkpoint(path), source=str(path), **kwargs)
+
+    def env(self, batch: int, task_count: int):
+        """The virtual warehouse for ``batch`` decisions among ``task_count`` tasks."""
+        key = (batch, task_count)
+        if key not in self._envs:
+            self._envs[key] = make_env(replace(self.cfg, task_count=task_count), num_envs=batch, seed=0)
+            if self.actor is None:
+                self.actor = load_actor(self._checkpoint, self.cfg, self._envs[key])
+        return self._envs[key]
+
+    @torch.no_grad()
+    def __call__(self, vehicle_position, task_positions) -> TensorDict:
+        """Select a task for each vehicle: ``vehicle_position`` ``[B, 2]`` (or ``[2]``),
+        ``task_positions`` ``[B, K, 2]`` (or ``[K, 2]``), (row, col) pathway cells.
+
+        Returns a TensorDict (batch ``[B]``, or none for unbatched input) with
+        ``selected_task`` (-1 when no task was reached within ``env.max_steps``),
+        ``steps``, ``path`` ``[B, L, 2]`` (the start, then one cell per step, padded
+        with -1 after the search ends) and ``task_distances`` (the exact path length
+        to each task, for comparison). Invalid positions raise ``ValueError``.
+        """
+        vehicle = torch.as_tensor(vehicle_position, dtype=torch.long)
+        tasks = torch.as_tensor(task_positions, dtype=torch.long)
+        unbatched = vehicle.ndim == 1
+        if unbatched:
+            vehicle, tasks = vehicle.unsqueeze(0), tasks.unsqueeze(0)
+        if vehicle.ndim != 2 or vehicle.shape[-1] != 2 or tasks.ndim != 3 or tasks.shape[-1] != 2 \
+                or tasks.shape[0] != vehicle.shape[0]:
+            raise ValueError(f"vehicle_position must be [B, 2] and task_positions [B, K, 2], got "
+                             f"{tuple(vehicle.shape)} and {tuple(tasks.shape)}")
+        batch, task_count = tasks.shape[:2]
+        env = self.env(batch, task_count)
+        scenarios = TensorDict({"vehicle_position": vehicle, "task_positions": tasks}, batch_size=[batch],
+                               device=env.device)
+        steps, lengths = play_steps(env, self.actor, scenarios)
+        last = steps[torch.arange(batch), lengths - 1]
+        walked = torch.cat([steps["vehicle_position"][:, :1], steps["next", "vehicle_position"]], dim=1)
+        beyond = torch.arange(walked.shape[1]).unsqueeze(0) > lengths.unsqueeze(1)
+        choice = TensorDict({
+            "selected_task": last["next", "selected_task"],
+            "steps": lengths,
+            "path": walked.masked_fill(beyond.unsqueeze(-1), -1),
+            "task_distances": steps["task_distances"][:, 0],
+        }, batch_size=[batch])
+        return choice[0] if unbatched else choice
+
+
+def select_task(checkpoint: str | Path, vehicle_position, task_positions, **kwargs) -> TensorDict:
+    """One-off ``TaskSelector.from_checkpoint(checkpoint, **kwargs)(vehicle_position, task_positions)``."""
+    return TaskSelector.from_checkpoint(checkpoint, **kwargs)(vehicle_position, task_positions)
