@@ -45,7 +45,8 @@ def test_smoke_run_writes_metrics_and_checkpoint(tmp_path):
     assert checkpoint["finished"] and checkpoint["config"]["experiment"] == "smoke"
     assert checkpoint["progress"] == summary["progress"]
     scalars = tmp_path / "logs" / "scalars"
-    for name in ("train/within_0ft", "train/within_15ft", "train/eps", "eval/within_0ft", "eval/no_selection"):
+    for name in ("train/within_0ft", "train/within_15ft", "train/eps", "eval/within_0ft", "eval/no_selection",
+                 "eval/frames", "eval/wall_seconds"):
         rows = read_csv(scalars / f"{name}.csv")
         assert rows and all(step >= 100 for step, _ in rows), name
     train_acc = read_csv(scalars / "train/within_0ft.csv")

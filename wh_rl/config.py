@@ -106,14 +106,17 @@ class ExplorationConfig:
 
 @dataclass
 class LossConfig:
-    """Double-DQN target Y = R + gamma * Q(S', argmax_a Q(S', a; online); target)."""
+    """Double-DQN target Y = R + gamma * Q(S', argmax_a Q(S', a; online); target); with
+    ``n_steps`` = n, R sums n discounted rewards and S' is n steps on (gamma**n)."""
 
     gamma: float = 0.99
     loss_function: str = "l2"
     double_dqn: bool = True
     target_update_frames: int = 10_000
+    n_steps: int = 1
 
     def __post_init__(self) -> None:
+        _require(self.n_steps >= 1, "loss.n_steps", self.n_steps, "must be at least 1 (1: one-step targets)")
         _require(0.0 <= self.gamma <= 1.0, "loss.gamma", self.gamma, "must lie in [0, 1]")
         _require(self.loss_function in ("l2", "l1", "smooth_l1"), "loss.loss_function", self.loss_function,
                  "must be l2, l1 or smooth_l1")

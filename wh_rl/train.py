@@ -30,6 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import MultiStepTransform
 from torchrl.objectives import DQNLoss, HardUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
@@ -126,6 +127,27 @@ def make_loss(cfg: Config, actor) -> tuple[DQNLoss, HardUpdate]:
     return loss_module, target_updater
 
 
+class NStepTransitions:
+    """n-step transitions from Collector batches ``[B, T]`` with TorchRL's
+    ``MultiStepTransform`` (it lags ``n_steps`` behind and returns None until then).
+
+    Near an episode's end the transform shortens the window to the terminal step but
+    keeps the one-step ``("next", "terminated")`` flag, so the target would bootstrap
+    from the terminal state; a window ends in a terminal state exactly when a task is
+    selected there, which the (gathered) ``("next", "selected_task")`` records.
+    """
+
+    def __init__(self, n_steps: int, gamma: float):
+        self.transform = MultiStepTransform(n_steps=n_steps, gamma=gamma)
+
+    def __call__(self, data: TensorDict) -> TensorDict | None:
+        out = self.transform.inv(data)
+        if out is None:
+            return None
+        out["next", "terminated"] = (out["next", "selected_task"] >= 0).unsqueeze(-1)
+        return out.reshape(-1)
+
+
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
     return TensorDictReplayBuffer(
@@ -179,6 +201,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     loss_module, target_updater = make_loss(cfg, actor)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
     buffer = make_replay_buffer(cfg, env)
+    n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
@@ -231,8 +254,10 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 # 1. Store the batch (and trace it) and count the replications it finished (exploration curves).
                 if trace is not None:
                     trace.add_batch(data, epsilon=float(egreedy.eps), every=cfg.trace.every)
+                transitions = data.reshape(-1) if n_step is None else n_step(data)
+                if transitions is not None:
+                    buffer.extend(transitions)
                 data = data.reshape(-1)
-                buffer.extend(data)
                 progress.frames += data.shape[0]
                 egreedy.step(data.shape[0])
                 ended = finished_replications(data)
@@ -250,7 +275,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 pending = [done_so_far]
 
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
-                if progress.frames >= cfg.buffer.warmup_frames:
+                if progress.frames >= cfg.buffer.warmup_frames and len(buffer):
                     for _ in range(cfg.optim.updates_per_batch):
                         losses = loss_module(buffer.sample())
                         loss = losses["loss"]
@@ -275,6 +300,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 if due or (finished and cfg.eval.at_end):
                     last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
                     log_report(logger, "eval", last_eval, progress.replications)
+                    if logger is not None:  # for time-to-accuracy: when (wall, action steps) it was reached
+                        logger.log_scalar("eval/frames", progress.frames, step=progress.replications)
+                        logger.log_scalar("eval/wall_seconds", time.monotonic() - started, step=progress.replications)
                     progress.next_eval = progress.replications + cfg.eval.interval_replications
                 if logger is not None and progress.updates:
                     logger.log_scalar("train/loss", loss_value, step=progress.replications)

@@ -1,0 +1,127 @@
+"""Decision latency: the trained DQN's greedy search against exact shortest paths.
+
+The paper argues its search is cheaper than A*-type path planning. Each method
+answers the same question for the same scenarios (which task is closest?):
+
+- ``dqn search``: ``wh_rl.decision.TaskSelector`` (greedy Q-network steps in the
+  virtual warehouse until a task is reached; a batch runs until its longest search ends);
+- ``bfs wavefront``: ``wh_rl.oracle.shortest_distances`` (exact distances to every task
+  from one breadth-first wavefront, as batched tensor ops);
+- ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
+  each task in turn, one scenario at a time: what a dispatcher with a path planner runs;
+- ``table lookup``: a precomputed all-pairs table (``wh_rl.oracle.distance_table``;
+  its one-off build time is printed separately).
+
+"batched" answers ``--batch`` decisions per call, "unbatched" one per call. Times are per
+decision, CPU, ``torch.get_num_threads()`` threads.
+
+    python tools/bench_decision.py --checkpoint models/paper-4tasks.pt
+    python tools/bench_decision.py --checkpoint outputs/.../checkpoint.pt --batch 1000 --decisions 2000
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import platform
+import time
+from dataclasses import replace
+
+import torch
+
+from wh_rl.decision import TaskSelector
+from wh_rl.env import make_env
+from wh_rl.layout import parse_layout
+from wh_rl.oracle import distance_table, shortest_distances
+
+
+def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> int:
+    """Path length from ``start`` to ``goal`` over pathway cells (A*, Manhattan heuristic)."""
+    height, width = len(pathway), len(pathway[0])
+    frontier = [(abs(start[0] - goal[0]) + abs(start[1] - goal[1]), 0, start)]
+    best = {start: 0}
+    while frontier:
+        _, cost, (row, col) = heapq.heappop(frontier)
+        if (row, col) == goal:
+            return cost
+        if cost > best[(row, col)]:
+            continue
+        for r, c in ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1)):
+            if 0 <= r < height and 0 <= c < width and pathway[r][c] and cost + 1 < best.get((r, c), 1 << 30):
+                best[(r, c)] = cost + 1
+                heapq.heappush(frontier, (cost + 1 + abs(r - goal[0]) + abs(c - goal[1]), cost + 1, (r, c)))
+    return -1
+
+
+def per_decision(fn, calls: int, decisions_per_call: int) -> float:
+    """Milliseconds per decision, best of two passes (after one warm-up call)."""
+    fn(0)
+    best = float("inf")
+    for _ in range(2):
+        start = time.perf_counter()
+        for i in range(calls):
+            fn(i)
+        best = min(best, time.perf_counter() - start)
+    return 1e3 * best / (calls * decisions_per_call)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", required=True, help="a trained run directory or checkpoint file")
+    parser.add_argument("--task-count", type=int, default=None, help="tasks per decision (default: the checkpoint's)")
+    parser.add_argument("--batch", type=int, default=100, help="decisions per batched call")
+    parser.add_argument("--decisions", type=int, default=500, help="scenarios timed per method (a multiple of --batch)")
+    parser.add_argument("--unbatched", type=int, default=100, help="scenarios timed one at a time")
+    args = parser.parse_args()
+    selector = TaskSelector.from_checkpoint(args.checkpoint)
+    task_count = args.task_count or selector.cfg.task_count
+    layout = selector.env(1, task_count).base_env.layout
+    scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=args.decisions, seed=12345).reset()
+    vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
+    batches = [(vehicles[i:i + args.batch], tasks[i:i + args.batch]) for i in range(0, args.decisions, args.batch)]
+    pathway = layout.pathway.tolist()
+    fresh = parse_layout("\n".join(layout.rows), name=layout.name)  # not in the cache the env filled
+    build = time.perf_counter()
+    table = distance_table(fresh)
+    build_ms = 1e3 * (time.perf_counter() - build)
+
+    def flat(positions: torch.Tensor) -> torch.Tensor:
+        return positions[..., 0] * layout.width + positions[..., 1]
+
+    choice = selector(vehicles, tasks)
+    found = int((choice["selected_task"] >= 0).sum())
+    rows = []
+    for name, batched, unbatched in [
+        ("dqn search",
+         lambda i: selector(*batches[i]),
+         lambda i: selector(vehicles[i], tasks[i])),
+        ("bfs wavefront",
+         lambda i: shortest_distances(layout, *batches[i]).argmin(1),
+         lambda i: shortest_distances(layout, vehicles[i:i + 1], tasks[i:i + 1]).argmin(1)),
+        ("a* per task",
+         None,
+         lambda i: min(range(task_count), key=lambda k: astar(pathway, tuple(vehicles[i].tolist()),
+                                                               tuple(tasks[i, k].tolist())))),
+        ("table lookup",
+         lambda i: table[flat(batches[i][0]).unsqueeze(1), flat(batches[i][1])].argmin(1),
+         lambda i: table[flat(vehicles[i]), flat(tasks[i])].argmin()),
+    ]:
+        ms_batched = per_decision(batched, len(batches), args.batch) if batched else None
+        ms_single = per_decision(unbatched, args.unbatched, 1)
+        rows.append((name, ms_batched, ms_single))
+
+    dqn_batched, dqn_single = rows[0][1], rows[0][2]
+    print(f"layout {layout.name} {layout.height}x{layout.width}, {task_count} tasks, batch {args.batch}, "
+          f"{args.decisions} scenarios ({args.unbatched} unbatched), torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
+    print(f"dqn search: mean {float(choice['steps'].float().mean()):.1f} steps, a task reached in "
+          f"{found}/{args.decisions}; table build (once per layout): {build_ms:.0f} ms")
+    print(f"| method | ms/decision batched ({args.batch}) | vs dqn | ms/decision unbatched | vs dqn |")
+    print("|---|---:|---:|---:|---:|")
+    for name, ms_batched, ms_single in rows:
+        cell = f"{ms_batched:.4f} | {ms_batched / dqn_batched:.3g}x" if ms_batched is not None else "- | -"
+        print(f"| {name} | {cell} | {ms_single:.4f} | {ms_single / dqn_single:.3g}x |")
+
+
+if __name__ == "__main__":
+    main()
