@@ -69,3 +69,21 @@ def test_another_map_of_the_same_size_and_errors():
         TaskSelector(checkpoint)([[1, 1]], [[4, 1], [7, 1]])
     with pytest.raises(ValueError, match=r"does not fit layout 'paper' \(26x26\)"):
         TaskSelector(checkpoint, layout=load_layout("paper"))([1, 1], [[4, 2], [7, 2]])
+
+
+def test_exported_model_is_small_and_selects_like_the_checkpoint(tmp_path):
+    from wh_rl.decision import export_model
+
+    checkpoint = always_down_checkpoint()
+    source = save_checkpoint(tmp_path / "run" / "checkpoint.pt", {**checkpoint, "optimizer": {"big": torch.zeros(10**6)}})
+    model = export_model(tmp_path / "run", tmp_path / "model.pt")
+    assert model.stat().st_size < source.stat().st_size / 2
+    scenario = ([[1, 1], [5, 8]], [[[4, 1], [7, 1]], [[2, 8], [7, 8]]])
+    assert select_task(model, *scenario)["path"].tolist() == select_task(source, *scenario)["path"].tolist()
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "wh_rl.train", f"resume={model}", f"hydra.run.dir={tmp_path / 'r'}"],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and f"{model}: a model file (no optimizer or replay state)" in out.stderr
+    assert "Traceback" not in out.stderr

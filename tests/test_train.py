@@ -165,6 +165,14 @@ def _step_messages(path: Path) -> list[dict]:
                 if channel.topic == "/wh_rl/step"]
 
 
+def test_wall_time_budget_stops_the_run(tmp_path):
+    run_train(*QUICK, "train.replications=10000000", "train.max_minutes=0.15", "eval.interval_replications=0",
+              f"hydra.run.dir={tmp_path}")
+    saved = load_checkpoint(tmp_path)
+    assert saved["finished"] and 9.0 <= saved["progress"]["wall_seconds"] < 60.0
+    assert saved["progress"]["replications"] < 10000000
+
+
 def test_nan_loss_stops_with_a_message(tmp_path):
     out = run_train(*QUICK, "env.rewards.task=inf", f"hydra.run.dir={tmp_path}", check=False)
     assert out.returncode == 1
@@ -185,6 +193,8 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("env.num_envs=16 collector.frames_per_batch=20", "collector.frames_per_batch=20: must be a multiple"),
         ("device=tpu", "device='tpu': must be cpu, cuda, cuda:N or auto"),
         ("trace.every=-1", "trace.every=-1: must be >= 0"),
+        ("train.max_minutes=0", "train.max_minutes=0.0: must be positive"),
+        ("loss.n_steps=0", "loss.n_steps=0: must be at least 1"),
         ("trace.every=5 collector.num_collectors=2", "trace.every=5: training traces need in-process collection"),
     ],
 )

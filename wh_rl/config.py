@@ -163,16 +163,21 @@ class CollectorConfig:
 
 @dataclass
 class TrainConfig:
-    """Budget: stop after ``replications`` training replications (or ``max_frames`` action steps)."""
+    """Budget: stop after ``replications`` training replications, or earlier at
+    ``max_frames`` action steps or ``max_minutes`` of wall time (a resumed run counts
+    the time already spent)."""
 
     replications: int = 80_000
     max_frames: Optional[int] = None
+    max_minutes: Optional[float] = None
     progress: bool = True
 
     def __post_init__(self) -> None:
         _require(self.replications >= 1, "train.replications", self.replications, "must be at least 1")
         _require(self.max_frames is None or self.max_frames >= 1, "train.max_frames", self.max_frames,
                  "must be at least 1 (or null)")
+        _require(self.max_minutes is None or self.max_minutes > 0, "train.max_minutes", self.max_minutes,
+                 "must be positive (or null)")
 
 
 @dataclass

@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from wh_rl.checkpoint import load_checkpoint
+from wh_rl.checkpoint import load_checkpoint, save_checkpoint
 from wh_rl.config import Config, LayoutConfig, config_from_saved
 from wh_rl.env import make_env
 from wh_rl.layout import Layout
@@ -31,18 +31,34 @@ from wh_rl.train import make_loss
 
 
 def load_actor(checkpoint: dict, cfg: Config, env):
-    """The trained online Q-network as a greedy ``QValueActor``: the checkpoint's loss
-    module state (online and target parameters) is loaded into a fresh loss module,
-    whose online parameters are the actor's own."""
+    """The trained online Q-network as a greedy ``QValueActor``: from a model file's
+    ``actor`` state, or from a training checkpoint's loss module state (online and
+    target parameters) loaded into a fresh loss module, whose online parameters are
+    the actor's own."""
     actor = make_actor(cfg, env)
-    loss_module, _ = make_loss(cfg, actor)
     try:
-        loss_module.load_state_dict(checkpoint["loss_module"])
+        if "actor" in checkpoint:  # a model file from export_model
+            actor.load_state_dict(checkpoint["actor"])
+        else:
+            loss_module, _ = make_loss(cfg, actor)
+            loss_module.load_state_dict(checkpoint["loss_module"])
     except RuntimeError as err:  # a size mismatch: another map size or network
         first = next((line.strip() for line in str(err).splitlines() if "size mismatch" in line), str(err))
         raise ValueError(f"the checkpoint's network does not fit layout {cfg.layout.name!r} "
                          f"({env.base_env.layout.height}x{env.base_env.layout.width}): {first}") from None
     return actor
+
+
+def export_model(checkpoint: str | Path, out: str | Path) -> Path:
+    """Write the greedy policy of a training checkpoint as a small model file (config,
+    online network, training counters and last evaluation; no optimizer or target
+    network), readable wherever a checkpoint is (``wh_rl.evaluate``, ``TaskSelector``)."""
+    saved = load_checkpoint(checkpoint)
+    cfg = config_from_saved(saved["config"], source=str(checkpoint))
+    cfg.device = "cpu"
+    actor = load_actor(saved, cfg, make_env(cfg, num_envs=1))
+    model = {key: saved[key] for key in ("config", "progress", "last_eval") if key in saved}
+    return save_checkpoint(Path(out), {**model, "actor": actor.state_dict(), "finished": True, "model_only": True})
 
 
 class TaskSelector:

@@ -243,6 +243,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     pending: list[TensorDict] = []
     last_eval: dict | None = resume_from.get("last_eval") if resume_from else None
     frame_budget = cfg.train.max_frames or math.inf
+    wall_budget = 60 * cfg.train.max_minutes if cfg.train.max_minutes else math.inf
     bar = tqdm(total=cfg.train.replications, initial=progress.replications, unit="rep",
                disable=not cfg.train.progress, dynamic_ncols=True, file=sys.stderr)
     started = time.monotonic() - progress.wall_seconds
@@ -295,7 +296,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     collector.update_policy_weights_()
 
                 # 3. Greedy evaluation, logging, checkpoints.
-                finished = progress.replications >= cfg.train.replications or progress.frames >= frame_budget
+                finished = (progress.replications >= cfg.train.replications or progress.frames >= frame_budget
+                            or time.monotonic() - started >= wall_budget)
                 due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
                 if due or (finished and cfg.eval.at_end):
                     last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
@@ -355,6 +357,9 @@ def main(dict_cfg: DictConfig) -> None:
         if cfg.resume:
             path = resolve_checkpoint(cfg.resume)
             resume_from = load_checkpoint(path)
+            if resume_from.get("model_only"):
+                raise CheckpointError(f"{path}: a model file (no optimizer or replay state); resume needs a "
+                                      "training run's checkpoint.pt")
             if resume_from.get("finished"):
                 print(f"wh_rl.train: {path} is a finished run; resuming extends it to the new budget", file=sys.stderr)
             # The checkpoint's config, with the command line's dotted overrides on top
