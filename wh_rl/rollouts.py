@@ -27,7 +27,7 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     steps = torch.zeros(batch, dtype=torch.long, device=env.device)
     returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
     while not finished.all():
-        td = env.step(policy(td))
+        td = env.step(act_where(policy, td, ~finished))
         nxt = td["next"]
         done = nxt["done"].squeeze(-1) & ~finished
         selected = torch.where(done, nxt["selected_task"], selected)
@@ -37,6 +37,18 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
         td = step_mdp(td)
     summary.update({"selected_task": selected, "steps": steps, "return": returns})
     return summary
+
+
+def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBase:
+    """``policy(td)`` computed for the ``active`` rows only (the others get action 0,
+    which the caller ignores): a batch of replications costs network work only for
+    the replications still searching."""
+    if active.all():
+        return policy(td)
+    acted = policy(td[active])
+    action = torch.zeros(td.shape[0], *acted["action"].shape[1:], dtype=acted["action"].dtype, device=td.device)
+    action[active] = acted["action"]
+    return td.set("action", action)
 
 
 def play_blocks(env: EnvBase, policy, replications: int) -> TensorDict:
