@@ -27,14 +27,48 @@ def _require(ok: bool, key: str, value: Any, why: str) -> None:
         raise ConfigError(f"{key}={value!r}: {why}")
 
 
+def _range(key: str, bounds: list[int], low: int, high: int) -> None:
+    _require(len(bounds) == 2 and low <= bounds[0] <= bounds[1] <= high, key, bounds,
+             f"must be [min, max] with {low} <= min <= max <= {high}")
+
+
+@dataclass
+class GeneratorConfig:
+    """``wh_rl.generate``: a seeded warehouse. Ranges are inclusive ``[min, max]`` in cells."""
+
+    seed: int = 0
+    height: list[int] = field(default_factory=lambda: [16, 32])
+    width: list[int] = field(default_factory=lambda: [16, 32])
+    orientation: str = "random"
+    rack_depth: list[int] = field(default_factory=lambda: [1, 2])
+    rack_length: list[int] = field(default_factory=lambda: [3, 10])
+    aisle_width: list[int] = field(default_factory=lambda: [1, 2])
+    cross_aisle_width: list[int] = field(default_factory=lambda: [1, 2])
+    blocked_fraction: float = 0.03
+    internal_walls: list[int] = field(default_factory=lambda: [0, 1])
+
+    def __post_init__(self) -> None:
+        _range("layout.generator.height", self.height, 7, 64)
+        _range("layout.generator.width", self.width, 7, 64)
+        _require(self.orientation in ("horizontal", "vertical", "random"), "layout.generator.orientation",
+                 self.orientation, "must be horizontal, vertical or random")
+        for key in ("rack_depth", "rack_length", "aisle_width", "cross_aisle_width"):
+            _range(f"layout.generator.{key}", getattr(self, key), 1, 16)
+        _range("layout.generator.internal_walls", self.internal_walls, 0, 8)
+        _require(0.0 <= self.blocked_fraction <= 0.3, "layout.generator.blocked_fraction", self.blocked_fraction,
+                 "must lie in [0, 0.3]")
+
+
 @dataclass
 class LayoutConfig:
-    """A layout option of ``conf/layout/`` or, with ``path``, a user's own map file."""
+    """A layout option of ``conf/layout/``, a user's own map file (``path``), or a
+    generated warehouse (``generator``, as in ``layout=generated``)."""
 
     name: str = "paper"
     cell_ft: float = 5.0
     map: Optional[str] = None
     path: Optional[str] = None
+    generator: Optional[GeneratorConfig] = None
 
 
 @dataclass

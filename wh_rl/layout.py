@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 import yaml
 
+from wh_rl.config import ConfigError, GeneratorConfig
 from wh_rl.paths import config_dir
 
 WALL, STORAGE, PATHWAY, TASK = "#", "S", ".", "T"
@@ -125,12 +126,27 @@ def read_layout_file(path: Path) -> Layout:
             doc = yaml.safe_load(raw)
         except yaml.YAMLError as err:
             raise LayoutError(f"{source}: not valid YAML ({err})") from None
+        if isinstance(doc, dict) and doc.get("map") is None and isinstance(doc.get("generator"), dict):
+            return _generated(doc, source)
         if not isinstance(doc, dict) or not isinstance(doc.get("map"), str):
             raise LayoutError(f"{source}: a YAML layout needs a 'map' string (the ASCII map)")
         name = str(doc.get("name") or path.stem)
         cell_ft = doc.get("cell_ft", DEFAULT_CELL_FT)
         return parse_layout(doc["map"], name=name, cell_ft=cell_ft, source=source)
     return parse_layout(raw, name=path.stem, source=source)
+
+
+def _generated(doc: dict, source: str) -> Layout:
+    """A map file that holds ``generator`` parameters instead of a ``map``."""
+    from wh_rl.generate import generate_layout  # wh_rl.generate builds on this module
+
+    try:
+        cfg = GeneratorConfig(**doc["generator"])
+    except TypeError as err:
+        raise LayoutError(f"{source}: bad generator parameters ({err})") from None
+    except ConfigError as err:
+        raise LayoutError(f"{source}: {err}") from None
+    return generate_layout(cfg, cell_ft=doc.get("cell_ft", DEFAULT_CELL_FT))
 
 
 def parse_layout(
@@ -228,9 +244,16 @@ def _check_connected(pathway: torch.Tensor, source: str) -> None:
 def layout_from_config(cfg) -> Layout:
     """The ``Layout`` a ``layout`` config node describes.
 
-    ``path`` (a user's map file, YAML or plain text) wins; otherwise the inline
-    ``map`` of the group option; otherwise the option ``name`` is looked up.
+    ``path`` (a user's map file, YAML or plain text) wins; then ``generator`` (a
+    seeded generated map); then the inline ``map`` of the group option; otherwise the
+    option ``name`` is looked up.
     """
+    if cfg.path:
+        return load_layout(cfg.path)
+    if getattr(cfg, "generator", None) is not None:
+        from wh_rl.generate import generate_layout  # wh_rl.generate builds on this module
+
+        return generate_layout(cfg.generator, cell_ft=cfg.cell_ft)
     if cfg.path:
         return load_layout(cfg.path)
     if cfg.map:
