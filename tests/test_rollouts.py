@@ -12,7 +12,7 @@ from wh_rl.models import make_actor
 CFG = Config(task_count=2, layout=LayoutConfig(name="small"))
 
 
-def test_finished_replications_cost_no_forward_and_change_nothing(monkeypatch):
+def test_finished_replications_cost_no_forward_and_change_nothing():
     actor = make_actor(CFG, make_env(CFG, num_envs=1))
     head = actor.module[0].module.head[-1]  # always "down": ends early where a task lies straight below
     with torch.no_grad():
@@ -24,10 +24,9 @@ def test_finished_replications_cost_no_forward_and_change_nothing(monkeypatch):
         seen.append(td.shape[0])
         return actor(td)
 
-    played = rollouts.play_replications(make_env(CFG, num_envs=16, seed=3), counting)
+    played = rollouts.play_replications(make_env(CFG, num_envs=16, seed=3), counting, skip_finished=True)
     assert seen[0] == 16 and seen == sorted(seen, reverse=True) and seen[-1] < 16  # shrinks as searches end
     assert len(seen) == int(played["steps"].max())
-    monkeypatch.setattr(rollouts, "act_where", lambda policy, td, active: policy(td))  # every row, every step
-    reference = rollouts.play_replications(make_env(CFG, num_envs=16, seed=3), actor)
+    reference = rollouts.play_replications(make_env(CFG, num_envs=16, seed=3), actor)  # every row, every step
     for key in ("selected_task", "steps", "return", "vehicle_position", "task_positions"):
         assert torch.equal(played[key], reference[key]), key

@@ -67,7 +67,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tup
         path = (out_dir or Path.cwd()) / "traces" / "eval.mcap"
         path.parent.mkdir(parents=True, exist_ok=True)
         played.append(record_replications(env, actor, path, replications=traced * run.num_envs, config=cfg, epsilon=0.0))
-    played = torch.cat(played + [play_replications(env, actor) for _ in range(batches - traced)])
+    played = torch.cat(played + [play_replications(env, actor, skip_finished=True) for _ in range(batches - traced)])
     reports = {
         "dqn": block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, run.block_size)
     }

@@ -11,13 +11,17 @@ SUMMARY_KEYS = ("vehicle_position", "task_positions", "task_distances")
 
 
 @torch.no_grad()
-def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = None) -> TensorDict:
+def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = None, *,
+                      skip_finished: bool = False) -> TensorDict:
     """One replication per sub-env of ``env`` (a ``make_env`` env), played to its end.
 
     ``scenarios`` (optional): ``vehicle_position`` ``[B, 2]`` and ``task_positions``
     ``[B, K, 2]`` to start from. Returns, per replication: the start
     (``vehicle_position``, ``task_positions``, ``task_distances``), ``selected_task``
-    (``-1``: none within the step limit), ``steps`` and ``return``.
+    (``-1``: none within the step limit), ``steps`` and ``return``. ``skip_finished``
+    runs the policy only on the replications still searching (for a policy that acts
+    on each row alone, like the Q-network actor: a batch then costs network work only
+    for its unfinished searches).
     """
     td = env.reset(scenarios.clone() if scenarios is not None else None)
     summary = td.select(*SUMMARY_KEYS).clone()
@@ -27,7 +31,7 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     steps = torch.zeros(batch, dtype=torch.long, device=env.device)
     returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
     while not finished.all():
-        td = env.step(act_where(policy, td, ~finished))
+        td = env.step(act_where(policy, td, ~finished) if skip_finished else policy(td))
         nxt = td["next"]
         done = nxt["done"].squeeze(-1) & ~finished
         selected = torch.where(done, nxt["selected_task"], selected)
@@ -40,9 +44,8 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
 
 
 def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBase:
-    """``policy(td)`` computed for the ``active`` rows only (the others get action 0,
-    which the caller ignores): a batch of replications costs network work only for
-    the replications still searching."""
+    """``policy(td)`` computed for the ``active`` rows only; the others get action 0,
+    which the caller ignores."""
     if active.all():
         return policy(td)
     acted = policy(td[active])
@@ -51,9 +54,9 @@ def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBas
     return td.set("action", action)
 
 
-def play_blocks(env: EnvBase, policy, replications: int) -> TensorDict:
+def play_blocks(env: EnvBase, policy, replications: int, *, skip_finished: bool = False) -> TensorDict:
     """``replications`` replications, ``env.batch_size`` at a time (random starts)."""
     batch = env.batch_size[0]
     if replications % batch:
         raise ValueError(f"replications={replications} is not a multiple of the env batch size {batch}")
-    return torch.cat([play_replications(env, policy) for _ in range(replications // batch)])
+    return torch.cat([play_replications(env, policy, skip_finished=skip_finished) for _ in range(replications // batch)])
