@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -68,3 +69,15 @@ def test_trace_replications_records_the_first_batches_without_changing_results(s
     trace = read_trace(tmp_path / "traced" / "traces" / "eval.mcap")
     assert len(trace.replications) == 100
     assert check_trace(trace) == []
+
+
+@pytest.mark.parametrize("task_count", [2, 3, 4])
+def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path):
+    """models/paper-<k>tasks.pt, evaluated as tools/reproduce_table1.py did for its check, gives
+    exactly the committed numbers (docs/results/table1_check.json)."""
+    root = Path(__file__).resolve().parents[1]
+    committed = json.loads((root / "docs" / "results" / "table1_check.json").read_text())
+    out = evaluate(f"checkpoint={root / 'models' / f'paper-{task_count}tasks.pt'}",
+                   f"replications={committed['replications']}", f"seed={committed['seed']}", f"hydra.run.dir={tmp_path}")
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "eval.json").read_text()) == {str(task_count): committed["eval"][str(task_count)]}

@@ -68,16 +68,17 @@ def evaluate_command(model: Path, replications: int, seed: int, out: Path) -> li
             f"seed={seed}", f"hydra.run.dir={out}"]
 
 
-def time_to_accuracy(run_dir: Path, target: float) -> dict | None:
-    """The first greedy evaluation during training at or above ``target`` % within 0 ft."""
+def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
+    """The first greedy evaluation during training at or above ``target`` % within 0 ft
+    (None if none), and the best one."""
     scalars = run_dir / "logs" / "scalars" / "eval"
     steps, accuracy = read_scalar(scalars / "within_0ft.csv")
     _, frames = read_scalar(scalars / "frames.csv")
     _, wall = read_scalar(scalars / "wall_seconds.csv")
-    for replications, value, frame, seconds in zip(steps, accuracy, frames, wall):
-        if value >= target:
-            return {"within_0ft": value, "replications": replications, "frames": int(frame), "wall_minutes": seconds / 60}
-    return None
+    evaluations = [{"within_0ft": value, "replications": replications, "frames": int(frame), "wall_minutes": seconds / 60}
+                   for replications, value, frame, seconds in zip(steps, accuracy, frames, wall)]
+    reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
+    return reached, max(evaluations, key=lambda e: e["within_0ft"])
 
 
 def reproduce(args, task_count: int) -> None:
@@ -101,8 +102,8 @@ def report(args) -> None:
         baselines = json.loads((evaluation / "baselines.json").read_text())
         check.update(json.loads((run_dir / "evaluate_check" / "eval.json").read_text()))
         progress = load_checkpoint(args.models / f"paper-{task_count}tasks.pt")["progress"]
-        reached = time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
-        rows.append((task_count, baselines, progress, reached))
+        reached, best = time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
+        rows.append((task_count, baselines, progress, reached, best))
         try:
             plot_run(run_dir, args.out / f"curves_{task_count}tasks.png")
         except CurveError as err:  # a run shorter than one block of 100 replications
@@ -141,20 +142,22 @@ def markdown(args, table: dict, rows: list) -> str:
     lines += ["", f"✓: at or above the paper's mean. {met} of {len(tasks) * len(FT_THRESHOLDS)} cells.", "",
               "## Baselines on the same scenarios (within 0 ft / 15 ft)", "",
               "| tasks | exact shortest path | rectilinear distance | random choice |", "|---:|---:|---:|---:|"]
-    for k, baselines, _, _ in rows:
+    for k, baselines, *_ in rows:
         lines.append(f"| {k} | " + " | ".join(
             f"{baselines[rule][str(k)]['0']['mean']:.2f} / {baselines[rule][str(k)]['15']['mean']:.2f}"
             for rule in BASELINES) + " |")
     lines += ["", "## Training budget and time to accuracy", "",
               "Time to accuracy: the first greedy evaluation during training (`eval.blocks` blocks of 100, every",
               "`eval.interval_replications`) at or above the paper's within-0-ft figure.", "",
-              "| tasks | trained for | action steps | replications | time to paper's 0-ft figure |",
-              "|---:|---:|---:|---:|---|"]
-    for k, _, progress, reached in rows:
-        tta = (f"{reached['wall_minutes']:.1f} min, {reached['frames']:,} steps ({reached['within_0ft']:.0f}%)"
-               if reached else "not reached")
+              "| tasks | trained for | action steps | replications | time to paper's 0-ft figure | best greedy evaluation |",
+              "|---:|---:|---:|---:|---|---|"]
+
+    def when(e: dict) -> str:
+        return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
+
+    for k, _, progress, reached, best in rows:
         lines.append(f"| {k} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
-                     f"{progress['replications']:,} | {tta} |")
+                     f"{progress['replications']:,} | {when(reached) if reached else 'not reached'} | {when(best)} |")
     overrides = " ".join(args.overrides)
     lines += ["", "## How this was made", "", "```bash",
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seed {args.seed} --minutes {args.minutes}"
@@ -164,9 +167,10 @@ def markdown(args, table: dict, rows: list) -> str:
               "```", "",
               f"- Commit {commit}, {datetime.date.today().isoformat()}; {platform.platform()}, "
               f"{os.cpu_count()} CPU cores, Python {platform.python_version()}.",
-              "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper: `docs/recipe.md`.",
-              f"- Runs: `{args.runs}/<k>tasks` (training logs, checkpoints, evaluations); "
-              "curves: `curves_<k>tasks.png` beside this file.", ""]
+              "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
+              "  results say: `docs/recipe.md`. Decision latency of these models: `docs/benchmarks.md`.",
+              f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
+              "/<k>tasks` (training logs, checkpoints, evaluations); curves: `curves_<k>tasks.png` beside this file.", ""]
     return "\n".join(lines)
 
 
