@@ -34,7 +34,10 @@ def _range(key: str, bounds: list[int], low: int, high: int) -> None:
 
 @dataclass
 class GeneratorConfig:
-    """``wh_rl.generate``: a seeded warehouse. Ranges are inclusive ``[min, max]`` in cells."""
+    """``wh_rl.generate``: seeded warehouses. Ranges are inclusive ``[min, max]`` in cells;
+    ``count`` > 1 gives that many maps (seeds ``seed`` .. ``seed + count - 1``), one per
+    sub-env or drawn at every reset (``env.layout_sampling``), padded to ``height[1]`` x
+    ``width[1]``."""
 
     seed: int = 0
     height: list[int] = field(default_factory=lambda: [16, 32])
@@ -46,6 +49,7 @@ class GeneratorConfig:
     cross_aisle_width: list[int] = field(default_factory=lambda: [1, 2])
     blocked_fraction: float = 0.03
     internal_walls: list[int] = field(default_factory=lambda: [0, 1])
+    count: int = 1
 
     def __post_init__(self) -> None:
         _range("layout.generator.height", self.height, 7, 64)
@@ -55,6 +59,7 @@ class GeneratorConfig:
         for key in ("rack_depth", "rack_length", "aisle_width", "cross_aisle_width"):
             _range(f"layout.generator.{key}", getattr(self, key), 1, 16)
         _range("layout.generator.internal_walls", self.internal_walls, 0, 8)
+        _require(self.count >= 1, "layout.generator.count", self.count, "must be at least 1")
         _require(0.0 <= self.blocked_fraction <= 0.3, "layout.generator.blocked_fraction", self.blocked_fraction,
                  "must lie in [0, 0.3]")
 
@@ -94,9 +99,13 @@ class CodesConfig:
 
 @dataclass
 class EnvConfig:
+    """``layout_sampling`` (several maps): ``fixed`` (sub-env i keeps map i % M) or
+    ``random`` (a map drawn at every reset)."""
+
     num_envs: int = 40
     max_steps: int = 250
     frame_stack: int = 4
+    layout_sampling: str = "fixed"
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
     codes: CodesConfig = field(default_factory=CodesConfig)
 
@@ -104,6 +113,8 @@ class EnvConfig:
         _require(self.num_envs >= 1, "env.num_envs", self.num_envs, "must be at least 1")
         _require(self.max_steps >= 1, "env.max_steps", self.max_steps, "must be at least 1")
         _require(self.frame_stack >= 1, "env.frame_stack", self.frame_stack, "must be at least 1")
+        _require(self.layout_sampling in ("fixed", "random"), "env.layout_sampling", self.layout_sampling,
+                 "must be fixed or random")
 
 
 @dataclass
@@ -297,6 +308,9 @@ class Config:
                  self.loss.target_update_frames,
                  f"must be a multiple of collector.frames_per_batch={self.collector.frames_per_batch} "
                  "(the target is copied between collected batches)")
+        generator = self.layout.generator
+        _require(not (self.trace.every and generator is not None and generator.count > 1), "trace.every",
+                 self.trace.every, "training traces record one layout (layout.generator.count=1)")
         _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
                  "training traces need in-process collection (collector.num_collectors=0): worker "
                  "processes interleave their batches")

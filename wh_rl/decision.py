@@ -45,7 +45,7 @@ def load_actor(checkpoint: dict, cfg: Config, env):
     except RuntimeError as err:  # a size mismatch: another map size or network
         first = next((line.strip() for line in str(err).splitlines() if "size mismatch" in line), str(err))
         raise ValueError(f"the checkpoint's network does not fit layout {cfg.layout.name!r} "
-                         f"({env.base_env.layout.height}x{env.base_env.layout.width}): {first}") from None
+                         f"({env.base_env.layouts[0].height}x{env.base_env.layouts[0].width}): {first}") from None
     return actor
 
 

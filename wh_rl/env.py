@@ -9,6 +9,7 @@ with no Python loop over environments.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict
 
 import torch
@@ -25,7 +26,8 @@ from torchrl.envs import (
 )
 
 from wh_rl.config import CodesConfig, Config, RewardsConfig
-from wh_rl.layout import Layout, layout_from_config
+from wh_rl.layout import WALL, Layout, layout_from_config, parse_layout
+from wh_rl.generate import generate_layouts
 from wh_rl.oracle import distance_table
 
 ACTIONS = ("up", "down", "left", "right")
@@ -35,7 +37,7 @@ NO_TASK = -1
 
 
 class WarehouseEnv(EnvBase):
-    """Batched task-search environment on one warehouse layout.
+    """Batched task-search environment on one warehouse layout, or on several.
 
     Observation ``observation`` ``[B, H, W]``: free, obstacle, visited, task and
     vehicle codes (vehicle over task over visited). Reset outputs carry
@@ -57,6 +59,14 @@ class WarehouseEnv(EnvBase):
     the vehicle uniformly over pathway cells and the tasks uniformly over the
     candidates. The automatic partial resets of rollouts and collectors strip
     those keys (TorchRL's ``select_reset_only``), so they always draw afresh.
+
+    With a sequence of layouts, every sub-env has its own map: the maps are padded
+    to a common ``frame`` (default: the largest height and width) with wall cells at
+    the bottom and right, so positions keep their map coordinates. ``layout_sampling``
+    ``"fixed"`` gives sub-env ``i`` map ``i % M`` for good, ``"random"`` draws a map
+    at every reset. ``layout_index`` ``[B]`` says which map each sub-env is on; a
+    given scenario may set it too. All per-map tables are stacked ``[M, ...]`` and
+    indexed by sub-env, with no Python loop over environments.
     """
 
     batch_locked = True
@@ -64,10 +74,12 @@ class WarehouseEnv(EnvBase):
 
     def __init__(
         self,
-        layout: Layout,
+        layout: Layout | Sequence[Layout],
         task_count: int,
         *,
         batch_size: int = 1,
+        layout_sampling: str = "fixed",
+        frame: tuple[int, int] | None = None,
         device: str | torch.device = "cpu",
         rewards: RewardsConfig | None = None,
         codes: CodesConfig | None = None,
@@ -75,9 +87,22 @@ class WarehouseEnv(EnvBase):
     ):
         if batch_size < 1:
             raise ValueError(f"batch_size={batch_size} must be at least 1")
-        layout.check_task_count(task_count)
+        if layout_sampling not in ("fixed", "random"):
+            raise ValueError(f"layout_sampling={layout_sampling!r}: must be 'fixed' or 'random'")
+        layouts = (layout,) if isinstance(layout, Layout) else tuple(layout)
+        if not layouts:
+            raise ValueError("at least one layout is needed")
+        for each in layouts:
+            each.check_task_count(task_count)
+        if len({each.cell_ft for each in layouts}) > 1:
+            raise ValueError(f"the layouts' cell_ft differ ({sorted({each.cell_ft for each in layouts})}); "
+                             "one env needs one cell size")
         super().__init__(batch_size=torch.Size([batch_size]), device=torch.device(device))
-        self.layout = layout
+        if frame is None and len(layouts) > 1:
+            frame = (max(each.height for each in layouts), max(each.width for each in layouts))
+        self.layouts = tuple(pad_layout(each, frame) for each in layouts)
+        self.cell_ft = layouts[0].cell_ft
+        self.layout_sampling = layout_sampling
         self.task_count = task_count
         self.rewards = rewards or RewardsConfig()
         self.codes = codes or CodesConfig()
@@ -88,23 +113,32 @@ class WarehouseEnv(EnvBase):
         self._generator.seed() if seed is None else self._generator.manual_seed(seed)
         self._allocate_state()
 
+    @property
+    def layout(self) -> Layout:
+        """The map of a one-layout env."""
+        if len(self.layouts) > 1:
+            raise ValueError(f"this env has {len(self.layouts)} layouts (see .layouts and layout_index), not one")
+        return self.layouts[0]
+
     # ----------------------------------------------------------------- set-up
     def _build_static_tensors(self) -> None:
-        layout, dev = self.layout, self.device
-        height, width = layout.height, layout.width
+        """Per-map tables stacked ``[M, ...]`` (one map: ``M`` = 1)."""
+        layouts, dev = self.layouts, self.device
+        height, width = layouts[0].height, layouts[0].width
         self._height, self._width = height, width
-        base = torch.full((height * width,), self.codes.free, dtype=self._obs_dtype)
-        base[layout.obstacle.flatten()] = self.codes.obstacle
-        self._base_plane = base.to(dev)
-        self._pathway_cells = layout.pathway.flatten().nonzero().squeeze(1).to(dev)
-        self._candidate_cells = layout.task_candidate.flatten().nonzero().squeeze(1).to(dev)
-        self._pathway_flat = layout.pathway.flatten().to(dev)
-        self._candidate_flat = layout.task_candidate.flatten().to(dev)
+        base = torch.full((len(layouts), height * width), self.codes.free, dtype=self._obs_dtype)
+        base[torch.stack([each.obstacle.flatten() for each in layouts])] = self.codes.obstacle
+        self._base_planes = base.to(dev)
+        self._pathway_flat = torch.stack([each.pathway.flatten() for each in layouts]).to(dev)
+        self._candidate_flat = torch.stack([each.task_candidate.flatten() for each in layouts]).to(dev)
+        # One map draws from index lists (the RNG stream every seed has always given).
+        self._pathway_cells = layouts[0].pathway.flatten().nonzero().squeeze(1).to(dev)
+        self._candidate_cells = layouts[0].task_candidate.flatten().nonzero().squeeze(1).to(dev)
         # Walkability with a one-cell blocked border, so that "off the grid" is a bump.
-        walkable = torch.nn.functional.pad(layout.pathway, (1, 1, 1, 1), value=False)
-        self._walkable_padded = walkable.flatten().to(dev)
+        walkable = torch.stack([torch.nn.functional.pad(each.pathway, (1, 1, 1, 1), value=False) for each in layouts])
+        self._walkable_padded = walkable.flatten(1).to(dev)
         self._moves = torch.tensor(MOVES, dtype=torch.long, device=dev)
-        self._distances = distance_table(layout).to(dev)
+        self._distances = torch.stack([distance_table(each) for each in layouts]).to(dev)
         self._reward_table = torch.tensor(
             [self.rewards.step, self.rewards.revisit, self.rewards.obstacle, self.rewards.task],
             dtype=torch.float32,
@@ -129,6 +163,7 @@ class WarehouseEnv(EnvBase):
             task_distances=Bounded(
                 low=0, high=height * width, shape=(batch, k), dtype=torch.long, device=dev
             ),
+            layout_index=Bounded(low=0, high=len(self.layouts) - 1, shape=(batch,), dtype=torch.long, device=dev),
             shape=(batch,),
             device=dev,
         )
@@ -136,6 +171,7 @@ class WarehouseEnv(EnvBase):
         self.state_spec = Composite(
             vehicle_position=self.observation_spec["vehicle_position"].clone(),
             task_positions=self.observation_spec["task_positions"].clone(),
+            layout_index=self.observation_spec["layout_index"].clone(),
             shape=(batch,),
             device=dev,
         )
@@ -152,12 +188,13 @@ class WarehouseEnv(EnvBase):
     def _allocate_state(self) -> None:
         batch, k, dev = self.batch_size[0], self.task_count, self.device
         cells = self._height * self._width
+        self._map = torch.arange(batch, device=dev) % len(self.layouts)  # each sub-env's layout index
         self._vehicle = torch.zeros(batch, dtype=torch.long, device=dev)  # flat cell index
         self._tasks = torch.zeros(batch, k, dtype=torch.long, device=dev)  # flat cell indices
         self._selected = torch.full((batch,), NO_TASK, dtype=torch.long, device=dev)
         self._task_distances = torch.zeros(batch, k, dtype=torch.long, device=dev)
         self._visited = torch.zeros(batch, cells, dtype=torch.bool, device=dev)
-        self._plane = self._base_plane.expand(batch, cells).clone()
+        self._plane = self._base_planes[self._map].clone()
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
@@ -176,40 +213,64 @@ class WarehouseEnv(EnvBase):
         given = tensordict is not None and "vehicle_position" in tensordict.keys() and "task_positions" in tensordict.keys()
         if set_state and not given:
             raise ValueError("reset(set_state=True) needs 'vehicle_position' and 'task_positions' in the input")
+        maps = self._reset_maps(tensordict if given else None, env_ids)
+        self._map[env_ids] = maps
         if given:
-            vehicle, tasks = self._scenario_cells(tensordict, env_ids)
+            vehicle, tasks = self._scenario_cells(tensordict, env_ids, maps)
         else:
-            vehicle, tasks = self._draw_scenarios(env_ids.numel())
+            vehicle, tasks = self._draw_scenarios(maps)
         self._vehicle[env_ids] = vehicle
         self._tasks[env_ids] = tasks
         self._selected[env_ids] = NO_TASK
         distances = self._task_distances.clone()
-        distances[env_ids] = self._distances[vehicle.unsqueeze(1), tasks].long()
+        distances[env_ids] = self._distances[maps.unsqueeze(1), vehicle.unsqueeze(1), tasks].long()
         self._task_distances = distances
         visited = torch.zeros(env_ids.numel(), self._visited.shape[1], dtype=torch.bool, device=self.device)
         visited.scatter_(1, vehicle.unsqueeze(1), True)
         self._visited[env_ids] = visited
         # A fresh plane: the previous one may already sit in a rollout as a "next" observation.
         plane = self._plane.clone()
-        plane[env_ids] = self._render(vehicle, tasks, visited)
+        plane[env_ids] = self._render(maps, vehicle, tasks, visited)
         self._plane = plane
         done = torch.zeros(self.batch_size[0], 1, dtype=torch.bool, device=self.device)
         return self._output(done=done, terminated=done.clone(), truncated=done.clone())
 
-    def _draw_scenarios(self, count: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def _reset_maps(self, given: TensorDictBase | None, env_ids: torch.Tensor) -> torch.Tensor:
+        """The layout index of each resetting sub-env: a given scenario's
+        ``layout_index`` if it has one, else a random draw (``layout_sampling="random"``)
+        or sub-env ``i``'s own map ``i % M``."""
+        count = len(self.layouts)
+        if given is not None and "layout_index" in given.keys():
+            maps = given.get("layout_index").to(self.device).long().reshape(-1)[env_ids]
+            _raise_for_first((maps < 0) | (maps >= count), env_ids, f"layout_index is not in [0, {count})", maps)
+            return maps
+        if self.layout_sampling == "random" and count > 1:
+            return torch.randint(count, (env_ids.numel(),), generator=self._generator, device=self.device)
+        return env_ids % count
+
+    def _draw_scenarios(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Vehicle uniform over pathway cells; tasks a uniform random subset of the
         candidates, none under the vehicle (the ``task_count`` smallest of i.i.d.
-        uniform scores, with the vehicle's own cell scored out of reach)."""
-        gen, dev = self._generator, self.device
-        pick = torch.randint(self._pathway_cells.numel(), (count,), generator=gen, device=dev)
-        vehicle = self._pathway_cells[pick]
-        scores = torch.rand(count, self._candidate_cells.numel(), generator=gen, device=dev)
-        scores.masked_fill_(self._candidate_cells.unsqueeze(0) == vehicle.unsqueeze(1), 2.0)
-        order = scores.topk(self.task_count, dim=1, largest=False).indices
-        return vehicle, self._candidate_cells[order]
+        uniform scores, with the vehicle's own cell scored out of reach). Several
+        maps: the same with scores over all cells, the other maps' cells out of reach."""
+        gen, dev, count = self._generator, self.device, maps.numel()
+        if len(self.layouts) == 1:
+            pick = torch.randint(self._pathway_cells.numel(), (count,), generator=gen, device=dev)
+            vehicle = self._pathway_cells[pick]
+            scores = torch.rand(count, self._candidate_cells.numel(), generator=gen, device=dev)
+            scores.masked_fill_(self._candidate_cells.unsqueeze(0) == vehicle.unsqueeze(1), 2.0)
+            order = scores.topk(self.task_count, dim=1, largest=False).indices
+            return vehicle, self._candidate_cells[order]
+        cells = self._pathway_flat.shape[1]
+        vehicle_scores = torch.rand(count, cells, generator=gen, device=dev).masked_fill_(~self._pathway_flat[maps], 2.0)
+        vehicle = vehicle_scores.argmin(1)
+        scores = torch.rand(count, cells, generator=gen, device=dev).masked_fill_(~self._candidate_flat[maps], 2.0)
+        scores.scatter_(1, vehicle.unsqueeze(1), 2.0)
+        return vehicle, scores.topk(self.task_count, dim=1, largest=False).indices
 
-    def _scenario_cells(self, tensordict: TensorDictBase, env_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Validate a given scenario and return it as flat cell indices."""
+    def _scenario_cells(self, tensordict: TensorDictBase, env_ids: torch.Tensor,
+                        maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Validate a given scenario (on each sub-env's map) and return it as flat cell indices."""
         vehicle_rc = tensordict.get("vehicle_position").to(self.device).long()[env_ids]
         tasks_rc = tensordict.get("task_positions").to(self.device).long()[env_ids]
         if tasks_rc.shape[-2:] != (self.task_count, 2):
@@ -218,11 +279,11 @@ class WarehouseEnv(EnvBase):
             )
         vehicle_ok = self._inside(vehicle_rc)
         vehicle = self._flat(vehicle_rc)
-        vehicle_ok &= self._pathway_flat[vehicle]
+        vehicle_ok &= self._pathway_flat[maps, vehicle]
         _raise_for_first(~vehicle_ok, env_ids, "vehicle_position is not a pathway cell of the layout", vehicle_rc)
         tasks_ok = self._inside(tasks_rc)
         tasks = self._flat(tasks_rc)
-        tasks_ok &= self._candidate_flat[tasks]
+        tasks_ok &= self._candidate_flat[maps.unsqueeze(1), tasks]
         _raise_for_first(~tasks_ok.all(1), env_ids, "a task is not on a task candidate cell", tasks_rc)
         sorted_tasks = tasks.sort(dim=1).values
         repeated = (sorted_tasks[:, 1:] == sorted_tasks[:, :-1]).any(1)
@@ -246,7 +307,7 @@ class WarehouseEnv(EnvBase):
         row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
         move = self._moves[action]
         target_row, target_col = row + move[:, 0], col + move[:, 1]
-        blocked = ~self._walkable_padded[(target_row + 1) * (width + 2) + target_col + 1]
+        blocked = ~self._walkable_padded[self._map, (target_row + 1) * (width + 2) + target_col + 1]
         target = torch.where(blocked, self._vehicle, target_row * width + target_col)
         hit = self._tasks == target.unsqueeze(1)
         reached = hit.any(1) & ~blocked
@@ -267,9 +328,10 @@ class WarehouseEnv(EnvBase):
         )
 
     # ---------------------------------------------------------------- helpers
-    def _render(self, vehicle: torch.Tensor, tasks: torch.Tensor, visited: torch.Tensor) -> torch.Tensor:
+    def _render(self, maps: torch.Tensor, vehicle: torch.Tensor, tasks: torch.Tensor, visited: torch.Tensor) -> torch.Tensor:
         """Observation planes ``[n, H*W]`` for the given state (vehicle over task over visited)."""
-        plane = torch.where(visited, torch.tensor(self.codes.visited, dtype=self._obs_dtype, device=self.device), self._base_plane)
+        visited_code = torch.tensor(self.codes.visited, dtype=self._obs_dtype, device=self.device)
+        plane = torch.where(visited, visited_code, self._base_planes[maps])
         plane.scatter_(1, tasks, self.codes.task)
         plane.scatter_(1, vehicle.unsqueeze(1), self.codes.vehicle)
         return plane
@@ -287,11 +349,25 @@ class WarehouseEnv(EnvBase):
                 "task_positions": self._positions(self._tasks),
                 "selected_task": self._selected.clone(),
                 "task_distances": self._task_distances,
+                "layout_index": self._map.clone(),
                 **entries,
             },
             batch_size=self.batch_size,
             device=self.device,
         )
+
+
+def pad_layout(layout: Layout, frame: tuple[int, int] | None) -> Layout:
+    """``layout`` grown to ``frame`` (height, width) with wall cells at the bottom and right."""
+    if frame is None:
+        return layout
+    height, width = frame
+    if layout.height > height or layout.width > width:
+        raise ValueError(f"{layout.source}: a {layout.height}x{layout.width} map does not fit the {height}x{width} frame")
+    if (layout.height, layout.width) == (height, width):
+        return layout
+    rows = [row + WALL * (width - layout.width) for row in layout.rows] + [WALL * width] * (height - layout.height)
+    return parse_layout("\n".join(rows), name=layout.name, cell_ft=layout.cell_ft, source=layout.source)
 
 
 def _smallest_int_dtype(values) -> torch.dtype:
@@ -327,11 +403,17 @@ def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = Non
     float32's bytes); ``StepCounter`` truncates at ``env.max_steps``; ``RewardSum``
     keeps each replication's return in ``episode_reward``.
     """
-    layout = layout_from_config(cfg.layout)
+    generator = cfg.layout.generator
+    if generator is not None and generator.count > 1:  # several maps, padded to the largest size allowed
+        layouts, frame = generate_layouts(generator, cell_ft=cfg.layout.cell_ft), (generator.height[1], generator.width[1])
+    else:
+        layouts, frame = layout_from_config(cfg.layout), None
     base = WarehouseEnv(
-        layout,
+        layouts,
         cfg.task_count,
         batch_size=num_envs or cfg.env.num_envs,
+        layout_sampling=cfg.env.layout_sampling,
+        frame=frame,
         device=resolve_device(cfg.device),
         rewards=cfg.env.rewards,
         codes=cfg.env.codes,

@@ -58,7 +58,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tup
             f"and num_envs a multiple or divisor of block_size={run.block_size}"
         )
     env = make_env(cfg, num_envs=run.num_envs, seed=run.seed)
-    cell_ft = env.base_env.layout.cell_ft
+    cell_ft = env.base_env.cell_ft
     actor = load_actor(checkpoint, cfg, env)
     batches = run.replications // run.num_envs
     traced = min(batches, -(-run.trace.replications // run.num_envs))

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import random
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import yaml
@@ -41,6 +42,11 @@ def generate_layout(cfg: GeneratorConfig, *, cell_ft: float = 5.0, name: str | N
             last_error = err
     raise LayoutError(f"layout.generator (seed {cfg.seed}): no valid map in {MAX_ATTEMPTS} draws; "
                       f"the last: {last_error}. Lower blocked_fraction or internal_walls, or widen the aisles")
+
+
+def generate_layouts(cfg: GeneratorConfig, *, cell_ft: float = 5.0) -> list[Layout]:
+    """The ``cfg.count`` maps of seeds ``cfg.seed`` .. ``cfg.seed + cfg.count - 1``."""
+    return [generate_layout(replace(cfg, seed=cfg.seed + i, count=1), cell_ft=cell_ft) for i in range(cfg.count)]
 
 
 def _pick(rng: random.Random, bounds: list[int]) -> int:

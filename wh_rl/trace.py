@@ -209,6 +209,8 @@ class TraceSpec:
         counters = [t for t in env.transform if isinstance(t, StepCounter)]
         if len(frames) != 1 or len(counters) != 1:
             raise ValueError("recording needs a wh_rl.env.make_env env (one CatFrames and one StepCounter transform)")
+        if len(base.layouts) > 1:
+            raise ValueError(f"a trace records one layout; this env has {len(base.layouts)}")
         return cls(base.layout, base.task_count, frames[0].N, counters[0].max_steps, base.codes, base.rewards)
 
     def metadata(self) -> dict[str, dict[str, str]]:

@@ -195,7 +195,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     ``train_summary.json``."""
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
-    cell_ft = env.base_env.layout.cell_ft
+    cell_ft = env.base_env.cell_ft
     actor = make_actor(cfg, env)
     policy, egreedy = make_exploration_policy(cfg, env, actor)
     loss_module, target_updater = make_loss(cfg, actor)
