@@ -110,3 +110,37 @@ def test_target_copied_every_10000_action_steps(frames_per_batch):
         if all(torch.equal(online[k], target[k]) for k in online.keys()):
             copies.append(batch * frames_per_batch)
     assert copies == [10_000, 20_000, 30_000]
+
+
+def test_fully_convolutional_q_runs_on_any_map_size_and_reads_the_vehicle_cell():
+    from wh_rl.config import Config, LayoutConfig, ModelConfig
+    from wh_rl.env import make_env
+    from wh_rl.models import FullyConvolutionalQ, make_q_network
+
+    fcn = ModelConfig(name="fcn", channels=[8, 8], kernels=[3, 3], strides=[1, 1], dilations=[1, 2], hidden=16)
+    torch.manual_seed(0)
+    networks = {}
+    for name in ("small", "paper"):
+        cfg = Config(task_count=2, layout=LayoutConfig(name=name), model=fcn)
+        env = make_env(cfg, num_envs=3, seed=1)
+        net = networks.setdefault("fcn", make_q_network(cfg, env))  # one network, two map sizes
+        assert isinstance(net, FullyConvolutionalQ)
+        obs = env.reset()["observation"]
+        q = net(obs)
+        assert q.shape == (3, 4)
+        # the Q-values are the Q-value maps at the vehicle's cell of the newest frame
+        x = torch.nn.functional.pad(obs.float() * 0.1, (1, 1, 1, 1), value=-0.1)
+        q_maps = net.head(net.features(x))
+        cell = (obs[:, -1] == 33).flatten(1).int().argmax(1)  # the vehicle's flat index
+        rows, cols = cell // obs.shape[-1], cell % obs.shape[-1]
+        assert torch.allclose(q, q_maps[torch.arange(3), :, rows, cols], atol=1e-6)
+    assert sum(p.numel() for p in networks["fcn"].parameters()) < 5_000
+
+
+def test_model_config_errors_name_the_key():
+    from wh_rl.config import ConfigError, ModelConfig
+
+    with pytest.raises(ConfigError, match="model.name='resnet': must be paper_cnn or fcn"):
+        ModelConfig(name="resnet")
+    with pytest.raises(ConfigError, match="model.strides=\\[1, 2, 1\\]: fcn needs strides of 1 and odd kernels"):
+        ModelConfig(name="fcn", kernels=[3, 3, 3])

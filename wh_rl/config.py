@@ -119,18 +119,25 @@ class EnvConfig:
 
 @dataclass
 class ModelConfig:
-    """The Q-network. ``paper_cnn``: conv layers (channels, kernel, stride), then FC ``hidden``."""
+    """The Q-network. ``paper_cnn``: conv layers (channels, kernel, stride), then FC
+    ``hidden``, for one input size. ``fcn``: "same"-padded conv layers (channels, kernel,
+    ``dilations``; strides 1), a 1x1 conv of ``hidden`` channels and one Q-value map per
+    action, read at the vehicle's cell: any map size."""
 
     name: str = "paper_cnn"
     channels: list[int] = field(default_factory=lambda: [32, 64, 64])
     kernels: list[int] = field(default_factory=lambda: [7, 4, 3])
     strides: list[int] = field(default_factory=lambda: [1, 2, 1])
+    dilations: list[int] = field(default_factory=lambda: [1, 1, 1])
     hidden: int = 512
     obs_scale: float = 0.1
 
     def __post_init__(self) -> None:
-        _require(len(self.channels) == len(self.kernels) == len(self.strides), "model.channels", self.channels,
-                 "model.channels, model.kernels and model.strides need the same length")
+        _require(self.name in ("paper_cnn", "fcn"), "model.name", self.name, "must be paper_cnn or fcn")
+        _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
+                 self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
+        _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
+                 self.strides, "fcn needs strides of 1 and odd kernels (its maps keep the input size)")
         _require(self.obs_scale > 0, "model.obs_scale", self.obs_scale, "must be positive")
 
 

@@ -40,15 +40,16 @@ class PaperCNN(nn.Module):
         super().__init__()
         self.obs_scale = cfg.obs_scale
         self.obstacle_value = obstacle_code * cfg.obs_scale
-        side = min_input_side(cfg.kernels, cfg.strides)
+        spans = [dilation * (kernel - 1) + 1 for kernel, dilation in zip(cfg.kernels, cfg.dilations)]
+        side = min_input_side(spans, cfg.strides)
         self.pad_rows, self.pad_cols = max(0, side - height), max(0, side - width)
         layers: list[nn.Module] = []
         channels = in_channels
-        for out_channels, kernel, stride in zip(cfg.channels, cfg.kernels, cfg.strides):
-            layers += [nn.Conv2d(channels, out_channels, kernel, stride), nn.ReLU()]
+        for out_channels, kernel, stride, dilation in zip(cfg.channels, cfg.kernels, cfg.strides, cfg.dilations):
+            layers += [nn.Conv2d(channels, out_channels, kernel, stride, dilation=dilation), nn.ReLU()]
             channels = out_channels
-        rows = conv_output_side(height + self.pad_rows, cfg.kernels, cfg.strides)
-        cols = conv_output_side(width + self.pad_cols, cfg.kernels, cfg.strides)
+        rows = conv_output_side(height + self.pad_rows, spans, cfg.strides)
+        cols = conv_output_side(width + self.pad_cols, spans, cfg.strides)
         self.features = nn.Sequential(*layers, nn.Flatten())
         self.flat_features = channels * rows * cols
         self.head = nn.Sequential(nn.Linear(self.flat_features, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, num_actions))
@@ -60,12 +61,42 @@ class PaperCNN(nn.Module):
         return self.head(self.features(x))
 
 
+class FullyConvolutionalQ(nn.Module):
+    """A Q-network for any map size: "same"-padded (dilated) convolutions keep the
+    map's size, a 1x1 head gives one Q-value map per action, and the Q-values are read
+    at the vehicle's cell of the newest frame. The input is padded with the obstacle
+    code, so the map's edge looks like a wall to every layer."""
+
+    def __init__(self, cfg: ModelConfig, in_channels: int, num_actions: int, obstacle_code: int, vehicle_code: int):
+        super().__init__()
+        self.obs_scale = cfg.obs_scale
+        self.obstacle_value = obstacle_code * cfg.obs_scale
+        self.vehicle_code = vehicle_code
+        self.first_pad = cfg.dilations[0] * (cfg.kernels[0] // 2)
+        layers: list[nn.Module] = []
+        channels = in_channels
+        for i, (out_channels, kernel, dilation) in enumerate(zip(cfg.channels, cfg.kernels, cfg.dilations)):
+            padding = 0 if i == 0 else dilation * (kernel // 2)  # the first layer's input is padded by hand
+            layers += [nn.Conv2d(channels, out_channels, kernel, dilation=dilation, padding=padding), nn.ReLU()]
+            channels = out_channels
+        self.features = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Conv2d(channels, cfg.hidden, 1), nn.ReLU(), nn.Conv2d(cfg.hidden, num_actions, 1))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        x = observation.to(torch.float32) * self.obs_scale
+        x = nn.functional.pad(x, (self.first_pad,) * 4, value=self.obstacle_value)
+        q_maps = self.head(self.features(x))  # [..., A, H, W]
+        at_vehicle = (observation[..., -1, :, :] == self.vehicle_code).unsqueeze(-3)
+        return (q_maps * at_vehicle).sum((-2, -1))
+
+
 def make_q_network(cfg: Config, env) -> nn.Module:
     """The configured Q-network for ``env``'s stacked observation."""
     frames, height, width = env.observation_spec["observation"].shape[-3:]
-    if cfg.model.name != "paper_cnn":
-        raise ValueError(f"model.name={cfg.model.name!r}: unknown network (available: paper_cnn)")
-    return PaperCNN(cfg.model, frames, height, width, env.action_spec.space.n, cfg.env.codes.obstacle)
+    actions, codes = env.action_spec.space.n, cfg.env.codes
+    if cfg.model.name == "fcn":
+        return FullyConvolutionalQ(cfg.model, frames, actions, codes.obstacle, codes.vehicle)
+    return PaperCNN(cfg.model, frames, height, width, actions, codes.obstacle)
 
 
 def make_actor(cfg: Config, env) -> QValueActor:

@@ -4,5 +4,6 @@ name: paper_cnn
 channels: [32, 64, 64]
 kernels: [7, 4, 3]
 strides: [1, 2, 1]
+dilations: [1, 1, 1]
 hidden: 512
 obs_scale: 0.1
