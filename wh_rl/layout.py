@@ -250,12 +250,10 @@ def layout_from_config(cfg) -> Layout:
     """
     if cfg.path:
         return load_layout(cfg.path)
-    if getattr(cfg, "generator", None) is not None:
+    if cfg.generator is not None:
         from wh_rl.generate import generate_layout  # wh_rl.generate builds on this module
 
         return generate_layout(cfg.generator, cell_ft=cfg.cell_ft)
-    if cfg.path:
-        return load_layout(cfg.path)
     if cfg.map:
         source = str(config_dir() / "layout" / f"{cfg.name}.yaml")
         return parse_layout(cfg.map, name=cfg.name, cell_ft=cfg.cell_ft, source=source)
