@@ -81,3 +81,8 @@ def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path)
                    f"replications={committed['replications']}", f"seed={committed['seed']}", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "eval.json").read_text()) == {str(task_count): committed["eval"][str(task_count)]}
+    # the baselines' known values on these seeded scenarios
+    baselines = json.loads((tmp_path / "baselines.json").read_text())
+    assert baselines == {rule: {str(task_count): by_count[str(task_count)]}
+                         for rule, by_count in committed["baselines"].items()}
+    assert baselines["shortest_path"][str(task_count)]["0"] == {"mean": 100.0, "std": 0.0}

@@ -23,6 +23,8 @@ def test_toy_reproduction_writes_the_report(tmp_path):
     assert list(table) == ["2"] and table["2"]["replications"] == 200 and table["2"]["blocks"] == 2
     check = json.loads((tmp_path / "out" / "table1_check.json").read_text())
     assert (check["replications"], check["seed"], list(check["eval"])) == (100, 0, ["2"])
+    assert sorted(check["baselines"]) == ["random", "rectilinear", "shortest_path"]
+    assert check["baselines"]["shortest_path"]["2"]["0"] == {"mean": 100.0, "std": 0.0}
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
     assert "--tasks 2 --seed 0 --minutes 5.0 layout=small train.replications=120 eval.interval_replications=50" in markdown

@@ -94,13 +94,15 @@ def reproduce(args, task_count: int) -> None:
 
 
 def report(args) -> None:
-    table, check, rows = {}, {}, []
+    table, check, check_baselines, rows = {}, {}, {}, []
     for task_count in args.tasks:
         run_dir = args.runs / f"{task_count}tasks"
         evaluation = run_dir / "evaluate"
         table.update(json.loads((evaluation / "eval.json").read_text()))
         baselines = json.loads((evaluation / "baselines.json").read_text())
         check.update(json.loads((run_dir / "evaluate_check" / "eval.json").read_text()))
+        for rule, report in json.loads((run_dir / "evaluate_check" / "baselines.json").read_text()).items():
+            check_baselines.setdefault(rule, {}).update(report)
         progress = load_checkpoint(args.models / f"paper-{task_count}tasks.pt")["progress"]
         reached, best = time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
         rows.append((task_count, baselines, progress, reached, best))
@@ -111,7 +113,8 @@ def report(args) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     (args.out / "table1_check.json").write_text(json.dumps(
-        {"replications": args.check_replications, "seed": args.seed, "eval": check}, indent=2) + "\n")
+        {"replications": args.check_replications, "seed": args.seed, "eval": check, "baselines": check_baselines},
+        indent=2) + "\n")
     (args.out / "table1.md").write_text(markdown(args, table, rows))
     print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json, table1_check.json and the curves")
 
