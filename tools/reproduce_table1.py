@@ -40,7 +40,7 @@ from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
-from wh_rl.evaluate import PAPER_TABLE1  # noqa: E402
+from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
 
 BASELINES = ("shortest_path", "rectilinear", "random")
@@ -119,10 +119,6 @@ def report(args) -> None:
     print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json, table1_check.json and the curves")
 
 
-def _cell(stat: dict) -> str:
-    return f"{stat['mean']:.2f} ({stat['std']:.2f})"
-
-
 def markdown(args, table: dict, rows: list) -> str:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     tasks = [str(k) for k, *_ in rows]
@@ -137,7 +133,7 @@ def markdown(args, table: dict, rows: list) -> str:
         for k in tasks:
             ours, paper = table[k][str(ft)], PAPER_TABLE1[k][str(ft)]
             mark = " ✓" if ours["mean"] >= paper[0] else ""
-            cells += [_cell(ours) + mark, f"{paper[0]:.2f} ({paper[1]:.2f})"]
+            cells += [format_stat(ours) + mark, f"{paper[0]:.2f} ({paper[1]:.2f})"]
         lines.append(f"| {ft} ft | " + " | ".join(cells) + " |")
     lines.append("| no selection | " + " | ".join(f"{table[k]['no_selection']:.2f}% | -" for k in tasks) + " |")
     lines.append("| mean search steps | " + " | ".join(f"{table[k]['mean_steps']:.2f} | -" for k in tasks) + " |")

@@ -87,17 +87,18 @@ def table1_markdown(task_count: int, reports: dict) -> str:
     columns = ["DQN (ours)"] + (["paper"] if paper else []) + [rule for rule in reports if rule != "dqn"]
     lines = [f"| within ({task_count} tasks) | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for ft in FT_THRESHOLDS:
-        cells = [_cell(reports["dqn"][str(ft)])]
+        cells = [format_stat(reports["dqn"][str(ft)])]
         if paper:
             cells.append(f"{paper[str(ft)][0]:.2f} ({paper[str(ft)][1]:.2f})")
-        cells += [_cell(reports[rule][str(ft)]) for rule in columns[len(cells):]]
+        cells += [format_stat(reports[rule][str(ft)]) for rule in columns[len(cells):]]
         lines.append(f"| {ft} ft | " + " | ".join(cells) + " |")
     lines.append(f"| no selection | {reports['dqn']['no_selection']:.2f}% |" + " |" * (len(columns) - 1))
     lines.append(f"| mean search steps | {reports['dqn']['mean_steps']:.2f} |" + " |" * (len(columns) - 1))
     return "\n".join(lines) + "\n"
 
 
-def _cell(stat: dict) -> str:
+def format_stat(stat: dict) -> str:
+    """A Table 1 cell: ``mean (std)`` to two decimals."""
     return f"{stat['mean']:.2f} ({stat['std']:.2f})"
 
 
