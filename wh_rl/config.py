@@ -100,12 +100,15 @@ class CodesConfig:
 @dataclass
 class EnvConfig:
     """``layout_sampling`` (several maps): ``fixed`` (sub-env i keeps map i % M) or
-    ``random`` (a map drawn at every reset)."""
+    ``random`` (a map drawn at every reset). ``frame`` ``[height, width]`` pads every map
+    with walls to that size (default: a generated set's largest allowed size, else the
+    map's own): the paper's CNN then takes any map that fits the frame."""
 
     num_envs: int = 40
     max_steps: int = 250
     frame_stack: int = 4
     layout_sampling: str = "fixed"
+    frame: Optional[list[int]] = None
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
     codes: CodesConfig = field(default_factory=CodesConfig)
 
@@ -115,6 +118,8 @@ class EnvConfig:
         _require(self.frame_stack >= 1, "env.frame_stack", self.frame_stack, "must be at least 1")
         _require(self.layout_sampling in ("fixed", "random"), "env.layout_sampling", self.layout_sampling,
                  "must be fixed or random")
+        _require(self.frame is None or len(self.frame) == 2 and min(self.frame) >= 1, "env.frame", self.frame,
+                 "must be [height, width] with both at least 1")
 
 
 @dataclass

@@ -26,7 +26,7 @@ from torchrl.envs import (
 )
 
 from wh_rl.config import CodesConfig, Config, RewardsConfig
-from wh_rl.layout import WALL, Layout, layout_from_config, parse_layout
+from wh_rl.layout import WALL, Layout, LayoutError, layout_from_config, parse_layout
 from wh_rl.generate import generate_layouts
 from wh_rl.oracle import distance_table
 
@@ -363,7 +363,8 @@ def pad_layout(layout: Layout, frame: tuple[int, int] | None) -> Layout:
         return layout
     height, width = frame
     if layout.height > height or layout.width > width:
-        raise ValueError(f"{layout.source}: a {layout.height}x{layout.width} map does not fit the {height}x{width} frame")
+        raise LayoutError(f"{layout.source}: a {layout.height}x{layout.width} map does not fit the "
+                          f"{height}x{width} frame (env.frame, or the network's input size)")
     if (layout.height, layout.width) == (height, width):
         return layout
     rows = [row + WALL * (width - layout.width) for row in layout.rows] + [WALL * width] * (height - layout.height)
@@ -395,6 +396,20 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def env_layouts(cfg: Config) -> tuple[Layout | list[Layout], tuple[int, int] | None]:
+    """The configured map(s) and the frame they are padded to: ``env.frame`` when set;
+    for a generated set (``layout.generator.count`` > 1) its largest allowed size."""
+    generator = cfg.layout.generator
+    if generator is not None and generator.count > 1:
+        layouts = generate_layouts(generator, cell_ft=cfg.layout.cell_ft)
+        frame = (generator.height[1], generator.width[1])
+    else:
+        layouts, frame = layout_from_config(cfg.layout), None
+    if cfg.env.frame is not None:
+        frame = tuple(cfg.env.frame)
+    return layouts, frame
+
+
 def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = None) -> TransformedEnv:
     """The env used for training and evaluation, wrapped in TorchRL transforms.
 
@@ -403,11 +418,7 @@ def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = Non
     float32's bytes); ``StepCounter`` truncates at ``env.max_steps``; ``RewardSum``
     keeps each replication's return in ``episode_reward``.
     """
-    generator = cfg.layout.generator
-    if generator is not None and generator.count > 1:  # several maps, padded to the largest size allowed
-        layouts, frame = generate_layouts(generator, cell_ft=cfg.layout.cell_ft), (generator.height[1], generator.width[1])
-    else:
-        layouts, frame = layout_from_config(cfg.layout), None
+    layouts, frame = env_layouts(cfg)
     base = WarehouseEnv(
         layouts,
         cfg.task_count,
