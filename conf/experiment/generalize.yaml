@@ -1,8 +1,8 @@
 # @package _global_
 # Training across generated warehouses (docs/results/generalization.md, tools/generalization.py):
 # a new map at every reset, drawn from 200 small generated maps (seeds 0-199, 10-16 cells a side, where
-# a random walk still finds tasks), padded to a 32x32 frame so that the paper's CNN takes the held-out
-# maps (16-32 a side) and the paper layout (26x26); the Table 1 recipe with a shorter epsilon schedule
+# a random walk still finds tasks), padded to a 34x34 frame so that the paper's CNN takes the held-out
+# maps (16-32 a side, crossdock 20x34) and the paper layout (26x26); the Table 1 recipe with a shorter epsilon schedule
 # and target period for a short CPU budget. model=fcn needs no frame: env.frame=null is only faster.
 # The held-out suite (wh_rl.suite) uses seeds from 1,000,000 up, which training refuses.
 defaults:
@@ -16,7 +16,7 @@ layout:
     height: [10, 16]
     width: [10, 16]
 env:
-  frame: [32, 32]
+  frame: [34, 34]
   num_envs: 40
   max_steps: 250
   layout_sampling: random
