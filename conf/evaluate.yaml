@@ -1,7 +1,10 @@
 # python -m wh_rl.evaluate checkpoint=<run dir or .pt> [task_count=N] [replications=10000] [seed=S]
-# Keys are typed by wh_rl.config.EvaluateConfig. task_count defaults to the checkpoint's.
+#                          [layout=crossdock | layout=generated layout.generator.seed=S | suite=heldout]
+# Keys are typed by wh_rl.config.EvaluateConfig. task_count defaults to the checkpoint's, the map to
+# the checkpoint's own; layout= picks another (a conf/layout option), suite=heldout the held-out maps.
 defaults:
   - wh_rl_evaluate_schema
+  - layout: null
   - _self_
 
 hydra:

@@ -17,6 +17,9 @@ from omegaconf.errors import OmegaConfBaseException
 SCHEMA_NAME = "wh_rl_schema"
 EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
 
+HELDOUT_SEEDS = range(1_000_000, 1_000_008)
+"""Generator seeds of the held-out suite (``wh_rl.suite``); training refuses them."""
+
 
 class ConfigError(ValueError):
     """A configuration value out of range; the message names the key."""
@@ -321,6 +324,11 @@ class Config:
                  f"must be a multiple of collector.frames_per_batch={self.collector.frames_per_batch} "
                  "(the target is copied between collected batches)")
         generator = self.layout.generator
+        if generator is not None:
+            seeds = range(generator.seed, generator.seed + generator.count)
+            _require(seeds.stop <= HELDOUT_SEEDS.start or seeds.start >= HELDOUT_SEEDS.stop, "layout.generator.seed", generator.seed,
+                     f"seeds {seeds.start}..{seeds.stop - 1} overlap the held-out suite's seeds "
+                     f"{HELDOUT_SEEDS.start}..{HELDOUT_SEEDS.stop - 1} (wh_rl.suite), which no run may train on")
         _require(not (self.trace.every and generator is not None and generator.count > 1), "trace.every",
                  self.trace.every, "training traces record one layout (layout.generator.count=1)")
         _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
@@ -341,7 +349,11 @@ class EvaluateTraceConfig:
 
 @dataclass
 class EvaluateConfig:
-    """``python -m wh_rl.evaluate``: greedy replications of a checkpoint, Table-1 protocol."""
+    """``python -m wh_rl.evaluate``: greedy replications of a checkpoint, Table-1 protocol.
+
+    ``layout`` (a ``conf/layout`` option, e.g. ``layout=crossdock``) scores on another
+    map than the checkpoint's; ``suite=heldout`` on each map of the held-out suite
+    (``wh_rl.suite``), ``replications`` split evenly over its maps."""
 
     checkpoint: str = MISSING
     task_count: Optional[int] = None
@@ -351,6 +363,8 @@ class EvaluateConfig:
     seed: int = 0
     device: str = "auto"
     baselines: list[str] = field(default_factory=lambda: ["shortest_path", "rectilinear", "random"])
+    layout: Optional[LayoutConfig] = None
+    suite: Optional[str] = None
     trace: EvaluateTraceConfig = field(default_factory=EvaluateTraceConfig)
 
     def __post_init__(self) -> None:
@@ -359,6 +373,10 @@ class EvaluateConfig:
         _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")
         _require(self.replications % self.block_size == 0, "replications", self.replications,
                  f"must be a multiple of block_size={self.block_size}")
+        _require(self.suite in (None, "heldout"), "suite", self.suite, "the suites are: heldout")
+        _require(not (self.suite and self.layout), "suite", self.suite, "give a suite or a layout, not both")
+        _require(not (self.suite and self.trace.replications), "trace.replications", self.trace.replications,
+                 "traces record one layout; drop suite= to trace")
 
 
 def register_schemas() -> None:

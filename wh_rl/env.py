@@ -410,15 +410,28 @@ def env_layouts(cfg: Config) -> tuple[Layout | list[Layout], tuple[int, int] | N
     return layouts, frame
 
 
-def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = None) -> TransformedEnv:
+def input_frame(cfg: Config) -> tuple[int, int]:
+    """The (height, width) of the observations ``cfg`` trains on: its frame, else its map's size."""
+    layouts, frame = env_layouts(cfg)
+    return frame or (layouts.height, layouts.width)
+
+
+def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = None,
+             layout: Layout | None = None) -> TransformedEnv:
     """The env used for training and evaluation, wrapped in TorchRL transforms.
+
+    ``layout`` replaces the configured map(s) (padded to ``env.frame`` when set): a
+    trained policy scored on a map it never saw.
 
     ``observation`` becomes ``[B, frame_stack, H, W]`` (oldest frame first, int8
     codes: the network casts and scales them, so replay buffers store a quarter of
     float32's bytes); ``StepCounter`` truncates at ``env.max_steps``; ``RewardSum``
     keeps each replication's return in ``episode_reward``.
     """
-    layouts, frame = env_layouts(cfg)
+    if layout is None:
+        layouts, frame = env_layouts(cfg)
+    else:
+        layouts, frame = layout, None if cfg.env.frame is None else tuple(cfg.env.frame)
     base = WarehouseEnv(
         layouts,
         cfg.task_count,

@@ -2,33 +2,39 @@
 
     python -m wh_rl.evaluate checkpoint=<run dir or .pt> [task_count=4] [replications=10000] [seed=0]
                              [trace.replications=N]   # record the first N to traces/eval.mcap
+                             [layout=crossdock]       # another map than the checkpoint's
+                             [suite=heldout]          # each held-out map (wh_rl.suite), pooled
 
 Greedy replications (epsilon = 0) in blocks of 100 on seeded scenarios; the
 dispatching baselines (exact shortest path, rectilinear distance, random choice) are
 scored on exactly the same scenarios. Writes ``eval.json`` (DQN),
-``baselines.json`` and ``table1.md`` to the run directory.
+``baselines.json`` and ``table1.md`` to the run directory; with ``suite=`` it writes
+``suite.json`` (pooled and per-map reports) and ``table1.md``.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
 from wh_rl.decision import load_actor
-from wh_rl.config import ConfigError, EvaluateConfig, config_from_saved, register_schemas
-from wh_rl.env import make_env
-from wh_rl.layout import LayoutError
+from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
+from wh_rl.env import input_frame, make_env
+from wh_rl.layout import Layout, LayoutError, layout_from_config
 from wh_rl.metrics import FT_THRESHOLDS, block_report
 from wh_rl.oracle import baseline_selection
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_replications
+from wh_rl.suite import heldout_layouts
 from wh_rl.trace import record_replications
 
 PAPER_TABLE1 = {
@@ -40,50 +46,105 @@ PAPER_TABLE1 = {
 
 
 def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tuple[int, dict]:
-    """Score a checkpoint and the baselines on ``run.replications`` seeded scenarios.
+    """Score a checkpoint and the baselines on ``run.replications`` seeded scenarios,
+    on the checkpoint's map or on ``run.layout``.
 
     Returns the task count evaluated (``run.task_count`` or the checkpoint's) and
     ``{"dqn": report, "<rule>": report, ...}`` with reports as in
     ``wh_rl.metrics.block_report``. With ``run.trace.replications`` > 0 the first
     batches are recorded to ``<out_dir>/traces/eval.mcap`` (same scenarios, same results).
     """
+    checkpoint, cfg = _policy_config(run)
+    layout = None if run.layout is None else layout_from_config(run.layout)
+    trace_path = (out_dir or Path.cwd()) / "traces" / "eval.mcap"
+    played, cell_ft = _play(checkpoint, cfg, run, layout, run.replications, trace_path)
+    return cfg.task_count, _score(played, _select(played, run), cell_ft, run.block_size)
+
+
+def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
+    """Score a checkpoint on each map of ``run.suite`` (``wh_rl.suite``), an equal share
+    of ``run.replications`` on each, the baselines on the same scenarios.
+
+    Returns the task count, the reports pooled over the suite's blocks and
+    ``{map name: reports}``.
+    """
+    layouts = heldout_layouts()
+    share = run.replications // len(layouts)
+    if run.replications % len(layouts) or share % run.block_size:
+        raise ConfigError(f"replications={run.replications}: suite={run.suite} has {len(layouts)} maps; give a "
+                          f"multiple of {len(layouts) * run.block_size} (whole blocks of {run.block_size} on each map)")
+    if len({layout.cell_ft for layout in layouts}) > 1:
+        raise ConfigError(f"suite={run.suite}: its maps' cell sizes differ, so their distances cannot be pooled")
+    checkpoint, cfg = _policy_config(run)
+    played = [_play(checkpoint, cfg, run, layout, share)[0] for layout in layouts]
+    selections = [_select(rows, run) for rows in played]
+    cell_ft = layouts[0].cell_ft
+    per_map = {layout.name: _score(rows, chosen, cell_ft, run.block_size)
+               for layout, rows, chosen in zip(layouts, played, selections)}
+    pooled = _score(torch.cat(played), torch.cat(selections), cell_ft, run.block_size)
+    return cfg.task_count, pooled, per_map
+
+
+def _policy_config(run: EvaluateConfig):
+    """The checkpoint and its config, with the evaluation's task count and device."""
     checkpoint = load_checkpoint(run.checkpoint)
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
     if run.task_count is not None:
         cfg.task_count = run.task_count
     cfg.device = run.device
-    if run.replications % run.num_envs or run.num_envs % run.block_size and run.block_size % run.num_envs:
-        raise ConfigError(
-            f"replications={run.replications}: must be a multiple of num_envs={run.num_envs}, "
-            f"and num_envs a multiple or divisor of block_size={run.block_size}"
-        )
-    env = make_env(cfg, num_envs=run.num_envs, seed=run.seed)
-    cell_ft = env.base_env.cell_ft
+    if run.num_envs % run.block_size and run.block_size % run.num_envs:
+        raise ConfigError(f"num_envs={run.num_envs}: must be a multiple or divisor of block_size={run.block_size}")
+    return checkpoint, cfg
+
+
+def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | None, replications: int,
+          trace_path: Path | None = None) -> tuple[TensorDict, float]:
+    """Greedy replications of the checkpoint's policy, on ``layout`` when given: the
+    paper's CNN sees it padded to its input frame (a map too large is an error), the
+    fully convolutional network sees it as it is. Returns the rows and the cell size."""
+    if layout is not None:
+        frame = list(input_frame(cfg)) if cfg.model.name == "paper_cnn" else None
+        cfg = replace(cfg, env=replace(cfg.env, frame=frame, layout_sampling="fixed"))
+    if replications % run.num_envs:
+        raise ConfigError(f"replications={replications}{' on each map' if run.suite else ''}: "
+                          f"must be a multiple of num_envs={run.num_envs}")
+    env = make_env(cfg, num_envs=run.num_envs, seed=run.seed, layout=layout)
     actor = load_actor(checkpoint, cfg, env)
-    batches = run.replications // run.num_envs
+    batches = replications // run.num_envs
     traced = min(batches, -(-run.trace.replications // run.num_envs))
     played = []
     if traced:
-        path = (out_dir or Path.cwd()) / "traces" / "eval.mcap"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        played.append(record_replications(env, actor, path, replications=traced * run.num_envs, config=cfg, epsilon=0.0))
-    played = torch.cat(played + [play_replications(env, actor, skip_finished=True) for _ in range(batches - traced)])
-    reports = {
-        "dqn": block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, run.block_size)
-    }
-    generator = torch.Generator(device=env.device).manual_seed(run.seed)
+        trace_path.parent.mkdir(parents=True, exist_ok=True)
+        played.append(record_replications(env, actor, trace_path, replications=traced * run.num_envs, config=cfg,
+                                          epsilon=0.0))
+    played += [play_replications(env, actor, skip_finished=True) for _ in range(batches - traced)]
+    return torch.cat(played), env.base_env.cell_ft
+
+
+def _select(played: TensorDict, run: EvaluateConfig) -> TensorDict:
+    """Each row's selected task and search steps: the DQN's (as played) and each baseline
+    rule's on the same scenarios (the random rule seeded by ``run.seed``)."""
+    selections = {"dqn": TensorDict({"task": played["selected_task"], "steps": played["steps"]}, played.batch_size)}
+    generator = torch.Generator(device=played.device).manual_seed(run.seed)
     for rule in run.baselines:
         chosen = baseline_selection(
             rule, played["vehicle_position"], played["task_positions"], played["task_distances"], generator
         )
         steps = played["task_distances"].gather(1, chosen.unsqueeze(1)).squeeze(1)
-        reports[rule] = block_report(chosen, played["task_distances"], steps, cell_ft, run.block_size)
-    return cfg.task_count, reports
+        selections[rule] = TensorDict({"task": chosen, "steps": steps}, played.batch_size)
+    return TensorDict(selections, played.batch_size)
 
 
-def table1_markdown(task_count: int, reports: dict) -> str:
-    """A Table-1-style comparison: ours, the paper's and the baselines, mean (std)."""
-    paper = PAPER_TABLE1.get(str(task_count))
+def _score(played: TensorDict, selections: TensorDict, cell_ft: float, block_size: int) -> dict:
+    """Table-1 reports of every selection in ``selections`` (``_select``)."""
+    return {key: block_report(selections[key, "task"], played["task_distances"], selections[key, "steps"], cell_ft,
+                              block_size) for key in selections.keys()}
+
+
+def table1_markdown(task_count: int, reports: dict, *, with_paper: bool = True) -> str:
+    """A Table-1-style comparison: ours, the paper's (``with_paper``, its layout only)
+    and the baselines, mean (std)."""
+    paper = PAPER_TABLE1.get(str(task_count)) if with_paper else None
     columns = ["DQN (ours)"] + (["paper"] if paper else []) + [rule for rule in reports if rule != "dqn"]
     lines = [f"| within ({task_count} tasks) | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for ft in FT_THRESHOLDS:
@@ -94,6 +155,17 @@ def table1_markdown(task_count: int, reports: dict) -> str:
         lines.append(f"| {ft} ft | " + " | ".join(cells) + " |")
     lines.append(f"| no selection | {reports['dqn']['no_selection']:.2f}% |" + " |" * (len(columns) - 1))
     lines.append(f"| mean search steps | {reports['dqn']['mean_steps']:.2f} |" + " |" * (len(columns) - 1))
+    return "\n".join(lines) + "\n"
+
+
+def per_map_markdown(per_map: dict) -> str:
+    """Within 0 ft on each map of a suite: the DQN beside each baseline, and its no-selection share."""
+    rules = [rule for rule in next(iter(per_map.values())) if rule != "dqn"]
+    lines = ["| map (within 0 ft) | DQN | " + " | ".join(rules) + " | DQN no selection |",
+             "|---" + "|---:" * (len(rules) + 2) + "|"]
+    for name, reports in per_map.items():
+        cells = [f"{reports[key]['0']['mean']:.2f}" for key in ["dqn", *rules]]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {reports['dqn']['no_selection']:.2f}% |")
     return "\n".join(lines) + "\n"
 
 
@@ -112,16 +184,26 @@ def main(dict_cfg: DictConfig) -> None:
     try:
         run = OmegaConf.to_object(dict_cfg)
         out = Path(HydraConfig.get().runtime.output_dir)
-        task_count, reports = evaluate_checkpoint(run, out)
+        if run.suite:
+            task_count, reports, per_map = evaluate_suite(run)
+        else:
+            task_count, reports = evaluate_checkpoint(run, out)
     except (ConfigError, LayoutError, CheckpointError) as err:
         sys.exit(f"wh_rl.evaluate: error: {err}")
-    (out / "eval.json").write_text(json.dumps({str(task_count): reports["dqn"]}, indent=2) + "\n")
-    baselines = {rule: {str(task_count): report} for rule, report in reports.items() if rule != "dqn"}
-    (out / "baselines.json").write_text(json.dumps(baselines, indent=2) + "\n")
-    table = table1_markdown(task_count, reports)
+    table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None)
+    if run.suite:
+        (out / "suite.json").write_text(json.dumps(
+            {"suite": run.suite, "task_count": task_count, "pooled": reports, "maps": per_map}, indent=2) + "\n")
+        table += "\n" + per_map_markdown(per_map)
+        written = "suite.json and table1.md"
+    else:
+        (out / "eval.json").write_text(json.dumps({str(task_count): reports["dqn"]}, indent=2) + "\n")
+        baselines = {rule: {str(task_count): report} for rule, report in reports.items() if rule != "dqn"}
+        (out / "baselines.json").write_text(json.dumps(baselines, indent=2) + "\n")
+        written = "eval.json, baselines.json and table1.md"
     (out / "table1.md").write_text(table)
     print(table)
-    print(f"wh_rl.evaluate: wrote eval.json, baselines.json and table1.md to {out}", file=sys.stderr)
+    print(f"wh_rl.evaluate: wrote {written} to {out}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,120 @@
+"""Layouts never seen in training: the held-out suite, env.frame and evaluation on other maps."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from wh_rl.config import (HELDOUT_SEEDS, Config, ConfigError, EnvConfig, EvaluateConfig, EvaluateTraceConfig,
+                          GeneratorConfig, LayoutConfig)
+from wh_rl.env import input_frame, make_env
+from wh_rl.evaluate import evaluate_checkpoint, evaluate_suite
+from wh_rl.generate import generate_layout
+from wh_rl.layout import LayoutError, load_layout
+from wh_rl.suite import heldout_layouts
+
+SUITE_NAMES = [f"generated-{seed}" for seed in range(1_000_000, 1_000_008)] + ["small", "crossdock"]
+TINY_FCN = ["model=fcn", "model.channels=[8,8]", "model.kernels=[3,3]", "model.strides=[1,1]",
+            "model.dilations=[1,2]", "model.hidden=8"]
+
+
+def train_smoke(run, *overrides):
+    subprocess.run([sys.executable, "-m", "wh_rl.train", "experiment=smoke", "train.progress=false",
+                    "train.replications=50", "eval.at_end=false", "env.max_steps=30", f"hydra.run.dir={run}",
+                    *overrides], check=True, capture_output=True)
+    return run
+
+
+@pytest.fixture(scope="module")
+def fcn_run(tmp_path_factory):
+    return train_smoke(tmp_path_factory.mktemp("fcn"), *TINY_FCN)
+
+
+@pytest.fixture(scope="module")
+def cnn_run(tmp_path_factory):
+    return train_smoke(tmp_path_factory.mktemp("cnn"))
+
+
+def test_heldout_suite_is_fixed_and_valid():
+    layouts = heldout_layouts()
+    assert [each.name for each in layouts] == SUITE_NAMES
+    assert [(each.height, each.width) for each in layouts[-2:]] == [(10, 10), (20, 34)]
+    assert all(16 <= each.height <= 32 and 16 <= each.width <= 32 for each in layouts[:-2])
+    assert [each.rows for each in heldout_layouts()] == [each.rows for each in layouts]  # same maps every call
+    for each in layouts:
+        each.check_task_count(4)
+
+
+def test_training_refuses_heldout_seeds():
+    def cfg(seed, count):
+        return Config(layout=LayoutConfig(name="generated", generator=GeneratorConfig(seed=seed, count=count)))
+
+    cfg(HELDOUT_SEEDS.start - 5, 5)  # seeds up to 999,999: fine
+    cfg(HELDOUT_SEEDS.stop, 3)
+    with pytest.raises(ConfigError, match=r"layout.generator.seed=999995: seeds 999995..1000004 overlap the "
+                                          r"held-out suite's seeds 1000000..1000007"):
+        cfg(HELDOUT_SEEDS.start - 5, 10)
+    out = subprocess.run([sys.executable, "-m", "wh_rl.train", "layout=generated", "layout.generator.seed=1000003",
+                          "hydra.run.dir=/nonexistent/never"], capture_output=True, text=True)
+    assert out.returncode == 1 and "overlap the held-out suite" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_env_frame_pads_every_map_and_refuses_a_smaller_one():
+    cfg = Config(task_count=2, layout=LayoutConfig(name="small"), env=EnvConfig(num_envs=4, frame=[16, 20]))
+    env = make_env(cfg)
+    assert env.reset()["observation"].shape == (4, 4, 16, 20)
+    assert env.base_env.layout.rows[0] == "#" * 20 and env.base_env.layout.rows[-1] == "#" * 20
+    assert list(env.base_env.layout.rows[:10]) == [row + "#" * 10 for row in load_layout("small").rows]
+    assert input_frame(cfg) == (16, 20)
+    assert input_frame(Config(layout=LayoutConfig(name="paper"))) == (26, 26)
+    with pytest.raises(LayoutError, match=r"small.yaml: a 10x10 map does not fit the 8x12 frame"):
+        make_env(Config(task_count=2, layout=LayoutConfig(name="small"), env=EnvConfig(frame=[8, 12])))
+    with pytest.raises(ConfigError, match=r"env.frame=\[16\]: must be \[height, width\]"):
+        EnvConfig(frame=[16])
+
+
+def test_trained_smoke_model_evaluates_on_the_heldout_suite(fcn_run, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={fcn_run}", "suite=heldout",
+                          "replications=100", "num_envs=10", "block_size=10", f"hydra.run.dir={tmp_path}"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    saved = json.loads((tmp_path / "suite.json").read_text())
+    assert (saved["suite"], saved["task_count"]) == ("heldout", 2)
+    assert list(saved["maps"]) == SUITE_NAMES
+    for reports in saved["maps"].values():
+        assert (reports["dqn"]["replications"], reports["dqn"]["blocks"]) == (10, 1)
+        assert reports["shortest_path"]["0"] == {"mean": 100.0, "std": 0.0}  # the exact rule, on every map
+    pooled = saved["pooled"]
+    assert (pooled["dqn"]["replications"], pooled["dqn"]["blocks"]) == (100, 10)
+    for key in ("dqn", "rectilinear", "random"):  # one block a map: pooled = mean over maps
+        per_map = [reports[key]["0"]["mean"] for reports in saved["maps"].values()]
+        assert pooled[key]["0"]["mean"] == pytest.approx(sum(per_map) / len(per_map))
+    table = (tmp_path / "table1.md").read_text()
+    assert "| crossdock |" in table and "89.76" not in table  # the paper's figures belong to its layout only
+
+
+def test_trained_paper_cnn_evaluates_on_an_unseen_map_that_fits_its_input(cnn_run):
+    unseen = LayoutConfig(name="generated", generator=GeneratorConfig(seed=HELDOUT_SEEDS.start, height=[10, 10],
+                                                                      width=[8, 10]))
+    run = EvaluateConfig(checkpoint=str(cnn_run), replications=100, num_envs=50, device="cpu", layout=unseen)
+    task_count, reports = evaluate_checkpoint(run)
+    assert task_count == 2 and reports["dqn"]["replications"] == 100
+    assert reports["shortest_path"]["0"]["mean"] == 100.0
+    assert generate_layout(unseen.generator).rows != load_layout("small").rows
+    with pytest.raises(LayoutError, match=r"crossdock.yaml: a 20x34 map does not fit the 10x10 frame"):
+        evaluate_checkpoint(EvaluateConfig(checkpoint=str(cnn_run), replications=100, device="cpu",
+                                           layout=LayoutConfig(name="crossdock")))
+
+
+def test_suite_argument_errors(cnn_run):
+    with pytest.raises(ConfigError, match=r"suite='all': the suites are: heldout"):
+        EvaluateConfig(checkpoint="x", suite="all")
+    with pytest.raises(ConfigError, match=r"give a suite or a layout, not both"):
+        EvaluateConfig(checkpoint="x", suite="heldout", layout=LayoutConfig(name="small"))
+    with pytest.raises(ConfigError, match=r"trace.replications=10: traces record one layout"):
+        EvaluateConfig(checkpoint="x", suite="heldout", trace=EvaluateTraceConfig(replications=10))
+    with pytest.raises(ConfigError, match=r"replications=500: suite=heldout has 10 maps; give a multiple of 1000"):
+        evaluate_suite(EvaluateConfig(checkpoint=str(cnn_run), suite="heldout", replications=500, device="cpu"))

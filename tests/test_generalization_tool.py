@@ -1,0 +1,42 @@
+"""tools/generalization.py end to end at toy scale."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TOOL = ROOT / "tools" / "generalization.py"
+
+
+def test_toy_generalization_writes_the_report(tmp_path):
+    common = ["--tasks", "2", "--models", "fcn", "--jobs", "1", "--suite-replications", "1000",
+              "--paper-replications", "100", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
+    toy = ["train.replications=60", "env.max_steps=30", "model.channels=[8,8]", "model.kernels=[3,3]",
+           "model.strides=[1,1]", "model.dilations=[1,2]", "model.hidden=8"]
+    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", *toy], check=True, capture_output=True)
+    results = json.loads((tmp_path / "out" / "generalization.json").read_text())
+    entry = results["2"]
+    assert list(entry["heldout"]) == ["fcn", "shortest_path", "rectilinear", "random"]
+    assert entry["heldout"]["fcn"]["replications"] == 1000 and entry["heldout"]["fcn"]["blocks"] == 10
+    assert entry["heldout"]["shortest_path"]["0"] == {"mean": 100.0, "std": 0.0}
+    assert list(entry["paper"]) == ["fcn", "trained on paper", "shortest_path", "rectilinear", "random"]
+    assert entry["paper"]["fcn"]["replications"] == 100
+    assert len(entry["per_map"]["fcn"]) == 10 and entry["training"]["fcn"]["replications"] >= 60
+    assert entry["paper"]["trained on paper"]["replications"] == 100
+    markdown = (tmp_path / "out" / "generalization.md").read_text()
+    assert "## 2 tasks" in markdown and "| crossdock |" in markdown and "zero-shot on the paper layout" in markdown
+    assert "env.max_steps=30" in markdown
+    before = (tmp_path / "out" / "generalization.json").read_text()
+    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--report-only"], check=True,
+                   capture_output=True)
+    assert (tmp_path / "out" / "generalization.json").read_text() == before
+
+
+def test_errors_name_the_argument(tmp_path):
+    out = subprocess.run([sys.executable, str(TOOL), "--jobs", "0"], capture_output=True, text=True)
+    assert out.returncode == 1 and "--jobs 0: must be at least 1" in out.stderr
+    out = subprocess.run([sys.executable, str(TOOL), "--models-dir", str(tmp_path)], capture_output=True, text=True)
+    assert out.returncode == 1 and "no " in out.stderr and "paper-<k>tasks.pt for --tasks [2, 3, 4]" in out.stderr
