@@ -10,7 +10,7 @@ from wh_rl.checkpoint import save_checkpoint
 from wh_rl.config import Config, LayoutConfig
 from wh_rl.decision import TaskSelector, select_task
 from wh_rl.env import make_env
-from wh_rl.layout import load_layout, parse_layout
+from wh_rl.layout import LayoutError, load_layout, parse_layout
 from wh_rl.models import make_actor
 from wh_rl.train import make_loss
 
@@ -59,7 +59,7 @@ def test_another_map_of_the_same_size_and_errors():
     checkpoint = always_down_checkpoint()
     mirrored = parse_layout("\n".join(load_layout("small").rows[::-1]), name="mirrored")  # racks upside down
     selector = TaskSelector(checkpoint, layout=mirrored)
-    assert tuple(selector.cfg.layout.map.splitlines()) == mirrored.rows
+    assert selector.env(1, 2).base_env.layout.rows == mirrored.rows
     # (4, 2) is an aisle cell of the mirrored map but a rack of the original
     assert selector([4, 1], [[6, 1], [7, 1]])["path"][:3].tolist() == [[4, 1], [5, 1], [6, 1]]
     with pytest.raises(ValueError, match=r"invalid scenario for env 0: vehicle_position is not a pathway cell"):
@@ -67,8 +67,11 @@ def test_another_map_of_the_same_size_and_errors():
     assert selector([4, 2], [[6, 1], [7, 1]])["steps"].item() == 250  # accepted; down bumps a rack
     with pytest.raises(ValueError, match=r"vehicle_position must be \[B, 2\] and task_positions \[B, K, 2\]"):
         TaskSelector(checkpoint)([[1, 1]], [[4, 1], [7, 1]])
-    with pytest.raises(ValueError, match=r"does not fit layout 'paper' \(26x26\)"):
+    with pytest.raises(LayoutError, match=r"paper.yaml: a 26x26 map does not fit the 10x10 frame"):
         TaskSelector(checkpoint, layout=load_layout("paper"))([1, 1], [[4, 2], [7, 2]])
+    smaller = parse_layout("#####\n#...#\n#.S.#\n#...#\n#####", name="five")  # padded with walls to 10x10
+    choice = TaskSelector(checkpoint, layout=smaller)([1, 1], [[2, 1], [2, 3]])
+    assert (choice["selected_task"].item(), choice["path"][:2].tolist()) == (0, [[1, 1], [2, 1]])
 
 
 def test_exported_model_is_small_and_selects_like_the_checkpoint(tmp_path):

@@ -22,8 +22,8 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.checkpoint import load_checkpoint, save_checkpoint
-from wh_rl.config import Config, LayoutConfig, config_from_saved
-from wh_rl.env import make_env
+from wh_rl.config import Config, config_from_saved
+from wh_rl.env import input_frame, make_env
 from wh_rl.layout import Layout
 from wh_rl.models import make_actor
 from wh_rl.trace import play_steps
@@ -49,6 +49,14 @@ def load_actor(checkpoint: dict, cfg: Config, env):
     return actor
 
 
+def on_other_maps(cfg: Config) -> Config:
+    """``cfg`` for playing its policy on a map it was not trained on (``make_env(...,
+    layout=...)``): the paper's CNN sees the map padded with walls to its input frame
+    (a larger map is a ``LayoutError``), the fully convolutional network sees it as it is."""
+    frame = list(input_frame(cfg)) if cfg.model.name == "paper_cnn" else None
+    return replace(cfg, env=replace(cfg.env, frame=frame, layout_sampling="fixed"))
+
+
 def export_model(checkpoint: str | Path, out: str | Path) -> Path:
     """Write the greedy policy of a training checkpoint as a small model file (config,
     online network, training counters and last evaluation; no optimizer or target
@@ -64,16 +72,17 @@ def export_model(checkpoint: str | Path, out: str | Path) -> Path:
 class TaskSelector:
     """A trained checkpoint as a batched task-selection call.
 
-    ``layout`` (optional) replaces the checkpoint's map by a ``Layout`` of the same
-    size (the paper's network has a fixed input size). One env is built per batch size
-    and task count and kept, so repeated calls pay only for the search.
+    ``layout`` (optional) replaces the checkpoint's map by another ``Layout``: any map
+    for ``model=fcn``, one that fits the paper CNN's input frame for ``paper_cnn``
+    (``on_other_maps``). One env is built per batch size and task count and kept, so
+    repeated calls pay only for the search.
     """
 
     def __init__(self, checkpoint: dict, *, layout: Layout | None = None, device: str = "cpu", source: str = "checkpoint"):
-        self.cfg = config_from_saved(checkpoint["config"], source=source)
-        self.cfg.device = device
-        if layout is not None:
-            self.cfg.layout = LayoutConfig(name=layout.name, cell_ft=layout.cell_ft, map="\n".join(layout.rows))
+        cfg = config_from_saved(checkpoint["config"], source=source)
+        cfg.device = device
+        self.cfg = cfg if layout is None else on_other_maps(cfg)
+        self.layout = layout
         self._checkpoint = checkpoint
         self._envs: dict[tuple[int, int], object] = {}
         self.actor = None
@@ -86,7 +95,8 @@ class TaskSelector:
         """The virtual warehouse for ``batch`` decisions among ``task_count`` tasks."""
         key = (batch, task_count)
         if key not in self._envs:
-            self._envs[key] = make_env(replace(self.cfg, task_count=task_count), num_envs=batch, seed=0)
+            self._envs[key] = make_env(replace(self.cfg, task_count=task_count), num_envs=batch, seed=0,
+                                       layout=self.layout)
             if self.actor is None:
                 self.actor = load_actor(self._checkpoint, self.cfg, self._envs[key])
         return self._envs[key]

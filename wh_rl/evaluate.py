@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -26,9 +25,9 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
-from wh_rl.decision import load_actor
+from wh_rl.decision import load_actor, on_other_maps
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
-from wh_rl.env import input_frame, make_env
+from wh_rl.env import make_env
 from wh_rl.layout import Layout, LayoutError, layout_from_config
 from wh_rl.metrics import FT_THRESHOLDS, block_report
 from wh_rl.oracle import baseline_selection
@@ -99,12 +98,10 @@ def _policy_config(run: EvaluateConfig):
 
 def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | None, replications: int,
           trace_path: Path | None = None) -> tuple[TensorDict, float]:
-    """Greedy replications of the checkpoint's policy, on ``layout`` when given: the
-    paper's CNN sees it padded to its input frame (a map too large is an error), the
-    fully convolutional network sees it as it is. Returns the rows and the cell size."""
+    """Greedy replications of the checkpoint's policy, on ``layout`` when given
+    (``wh_rl.decision.on_other_maps``). Returns the rows and the cell size."""
     if layout is not None:
-        frame = list(input_frame(cfg)) if cfg.model.name == "paper_cnn" else None
-        cfg = replace(cfg, env=replace(cfg.env, frame=frame, layout_sampling="fixed"))
+        cfg = on_other_maps(cfg)
     if replications % run.num_envs:
         raise ConfigError(f"replications={replications}{' on each map' if run.suite else ''}: "
                           f"must be a multiple of num_envs={run.num_envs}")
