@@ -1,0 +1,23 @@
+"""tools/greedy_traps.py on a policy whose failures are known: always moving down."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from test_decision import always_down_checkpoint
+
+from wh_rl.checkpoint import save_checkpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+from greedy_traps import traps  # noqa: E402
+
+
+def test_an_always_down_policy_fails_by_pushing_into_one_cell(tmp_path):
+    path = save_checkpoint(tmp_path / "checkpoint.pt", always_down_checkpoint())
+    counts = traps(path, replications=200, seed=5, window=20)
+    # down reaches a task only when one lies straight below; every other search ends pressed
+    # against the rack or wall beneath it for the rest of its 250 steps
+    assert 0 < counts["failed"] < 200
+    assert (counts["one cell"], counts["two cells"], counts["more"]) == (counts["failed"], 0, 0)
+    assert counts["bump share"] == 1.0
