@@ -118,3 +118,16 @@ def test_suite_argument_errors(cnn_run):
         EvaluateConfig(checkpoint="x", suite="heldout", trace=EvaluateTraceConfig(replications=10))
     with pytest.raises(ConfigError, match=r"replications=500: suite=heldout has 10 maps; give a multiple of 1000"):
         evaluate_suite(EvaluateConfig(checkpoint=str(cnn_run), suite="heldout", replications=500, device="cpu"))
+
+
+def test_evaluate_on_a_users_map_file(cnn_run, tmp_path):
+    site = tmp_path / "site.txt"
+    site.write_text("#######\n#.....#\n#.SSS.#\n#.....#\n#######\n")
+    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file",
+                          f"layout.path={site}", "replications=100", f"hydra.run.dir={tmp_path / 'a'}"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "a" / "baselines.json").read_text())["shortest_path"]["2"]["0"]["mean"] == 100.0
+    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file",
+                          f"hydra.run.dir={tmp_path / 'b'}"], capture_output=True, text=True)
+    assert out.returncode == 1 and out.stderr.strip() == "wh_rl.evaluate: error: layout=file: give the map file as layout.path=<file>"

@@ -92,9 +92,13 @@ class Layout:
         )
 
 
+FILE_OPTION = "file"
+"""The ``layout`` option that stands for a user's map file (``layout.path``), not a map."""
+
+
 def available_layouts() -> list[str]:
-    """Names of the layout options shipped in the Hydra group ``layout``."""
-    return sorted(p.stem for p in (config_dir() / "layout").glob("*.yaml"))
+    """Names of the maps shipped in the Hydra group ``layout`` (every option but ``file``)."""
+    return sorted(p.stem for p in (config_dir() / "layout").glob("*.yaml") if p.stem != FILE_OPTION)
 
 
 def load_layout(name_or_path: str | Path) -> Layout:
@@ -250,6 +254,8 @@ def layout_from_config(cfg) -> Layout:
     """
     if cfg.path:
         return load_layout(cfg.path)
+    if cfg.name == FILE_OPTION:
+        raise LayoutError(f"layout={FILE_OPTION}: give the map file as layout.path=<file>")
     if cfg.generator is not None:
         from wh_rl.generate import generate_layout  # wh_rl.generate builds on this module
 
