@@ -18,7 +18,8 @@ def test_toy_generalization_writes_the_report(tmp_path):
            "model.strides=[1,1]", "model.dilations=[1,2]", "model.hidden=8"]
     subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", *toy], check=True, capture_output=True)
     results = json.loads((tmp_path / "out" / "generalization.json").read_text())
-    entry = results["2"]
+    assert (results["evaluation"]["evaluations"], results["evaluation"]["jobs"]) == (3, 1)
+    entry = results["tasks"]["2"]
     assert list(entry["heldout"]) == ["fcn", "shortest_path", "rectilinear", "random"]
     assert entry["heldout"]["fcn"]["replications"] == 1000 and entry["heldout"]["fcn"]["blocks"] == 10
     assert entry["heldout"]["shortest_path"]["0"] == {"mean": 100.0, "std": 0.0}
@@ -28,7 +29,7 @@ def test_toy_generalization_writes_the_report(tmp_path):
     assert entry["paper"]["trained on paper"]["replications"] == 100
     markdown = (tmp_path / "out" / "generalization.md").read_text()
     assert "## 2 tasks" in markdown and "| crossdock |" in markdown and "zero-shot on the paper layout" in markdown
-    assert "env.max_steps=30" in markdown
+    assert "env.max_steps=30" in markdown and "Evaluation: 3 `wh_rl.evaluate` runs in" in markdown
     before = (tmp_path / "out" / "generalization.json").read_text()
     subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--report-only"], check=True,
                    capture_output=True)

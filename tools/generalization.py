@@ -30,6 +30,7 @@ import platform
 import shlex
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -50,10 +51,11 @@ MODELS = {
 RULES = ("shortest_path", "rectilinear", "random")
 
 
-def run_all(commands: list[tuple[list[str], Path]], jobs: int) -> None:
+def run_all(commands: list[tuple[list[str], Path]], jobs: int) -> float:
     """Run ``(command, log)`` pairs, ``jobs`` at a time, each with its share of the cores;
-    stop after them if any failed."""
+    stop after them if any failed. Returns the wall seconds they took."""
     threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    started = time.monotonic()
 
     def call(item: tuple[list[str], Path]) -> int:
         command, log = item
@@ -67,6 +69,7 @@ def run_all(commands: list[tuple[list[str], Path]], jobs: int) -> None:
         failed = [log for code, (_, log) in zip(pool.map(call, commands), commands) if code]
     if failed:
         sys.exit(f"generalization: {len(failed)} command(s) failed; see {', '.join(map(str, failed))}")
+    return time.monotonic() - started
 
 
 def train_command(args, model: str, task_count: int, run_dir: Path) -> list[str] | None:
@@ -114,7 +117,9 @@ def train_and_evaluate(args) -> None:
         evaluations.append((evaluate_command(reference, "layout=paper", args.paper_replications, args.seed,
                                              args.runs / f"trained-on-paper-{task_count}tasks"),
                             args.runs / "generalization.log"))
-    run_all(evaluations, args.jobs)
+    seconds = run_all(evaluations, args.jobs)
+    (args.runs / "evaluation.json").write_text(json.dumps(
+        {"evaluations": len(evaluations), "jobs": args.jobs, "wall_seconds": seconds}, indent=2) + "\n")
 
 
 def collect(args) -> dict:
@@ -137,7 +142,8 @@ def collect(args) -> dict:
         baselines = json.loads((reference / "baselines.json").read_text())
         entry["paper"].update({rule: baselines[rule][str(task_count)] for rule in RULES})
         results[str(task_count)] = entry
-    return results
+    timing = args.runs / "evaluation.json"
+    return {"tasks": results, "evaluation": json.loads(timing.read_text()) if timing.is_file() else None}
 
 
 def stat_table(reports: dict, title: str) -> list[str]:
@@ -149,7 +155,8 @@ def stat_table(reports: dict, title: str) -> list[str]:
     return lines
 
 
-def markdown(args, results: dict) -> str:
+def markdown(args, collected: dict) -> str:
+    results = collected["tasks"]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     suite_maps = f"{len(HELDOUT_SEEDS)} generated maps (seeds {HELDOUT_SEEDS.start:,}–{HELDOUT_SEEDS.stop - 1:,}) + " \
                  + ", ".join(f"`{name}`" for name in HANDMADE)
@@ -193,6 +200,10 @@ def markdown(args, results: dict) -> str:
         for model, progress in entry["training"].items():
             lines.append(f"| {model} | {task_count} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
                          f"{progress['replications']:,} |")
+    timing = collected["evaluation"]
+    if timing:
+        lines += ["", f"Evaluation: {timing['evaluations']} `wh_rl.evaluate` runs in {timing['wall_seconds'] / 60:.1f} "
+                      f"minutes, {timing['jobs']} at a time."]
     overrides = " ".join(args.overrides)
     lines += ["", "## How this was made", "", "```bash",
               f"python tools/generalization.py --tasks {' '.join(results)} --models {' '.join(args.models)} "
@@ -205,6 +216,7 @@ def markdown(args, results: dict) -> str:
               "```", "",
               f"- Commit {commit}, {datetime.date.today().isoformat()}; {platform.platform()}, "
               f"{os.cpu_count()} CPU cores, Python {platform.python_version()}; {args.jobs} runs at a time.",
+              "- Recipe, probes and why the greedy searches fail: `docs/recipe.md` (training across layouts).",
               "- Model overrides: " + "; ".join(f"`{m}`: {' '.join(MODELS[m]) or 'none'}" for m in args.models) + ".",
               f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
               "/<network>-<k>tasks` (training logs, checkpoints, `suite/` and `paper/` evaluations).", ""]
@@ -235,10 +247,10 @@ def main() -> None:
                  "(tools/reproduce_table1.py makes them)")
     if not args.report_only:
         train_and_evaluate(args)
-    results = collect(args)
+    collected = collect(args)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "generalization.json").write_text(json.dumps(results, indent=2) + "\n")
-    (args.out / "generalization.md").write_text(markdown(args, results))
+    (args.out / "generalization.json").write_text(json.dumps(collected, indent=2) + "\n")
+    (args.out / "generalization.md").write_text(markdown(args, collected))
     print(f"generalization: wrote {args.out / 'generalization.md'} and generalization.json")
 
 
