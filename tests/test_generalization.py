@@ -92,6 +92,7 @@ def test_trained_smoke_model_evaluates_on_the_heldout_suite(fcn_run, tmp_path):
     for key in ("dqn", "rectilinear", "random"):  # one block a map: pooled = mean over maps
         per_map = [reports[key]["0"]["mean"] for reports in saved["maps"].values()]
         assert pooled[key]["0"]["mean"] == pytest.approx(sum(per_map) / len(per_map))
+    assert "wh_rl.evaluate: crossdock (10/10): " in out.stderr
     table = (tmp_path / "table1.md").read_text()
     assert "| crossdock |" in table and "89.76" not in table  # the paper's figures belong to its layout only
 

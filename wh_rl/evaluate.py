@@ -75,11 +75,14 @@ def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
     if len({layout.cell_ft for layout in layouts}) > 1:
         raise ConfigError(f"suite={run.suite}: its maps' cell sizes differ, so their distances cannot be pooled")
     checkpoint, cfg = _policy_config(run)
-    played = [_play(checkpoint, cfg, run, layout, share)[0] for layout in layouts]
-    selections = [_select(rows, run) for rows in played]
     cell_ft = layouts[0].cell_ft
-    per_map = {layout.name: _score(rows, chosen, cell_ft, run.block_size)
-               for layout, rows, chosen in zip(layouts, played, selections)}
+    played, selections, per_map = [], [], {}
+    for i, layout in enumerate(layouts, 1):  # a map at a time, with a line each (minutes for a large suite)
+        played.append(_play(checkpoint, cfg, run, layout, share)[0])
+        selections.append(_select(played[-1], run))
+        per_map[layout.name] = _score(played[-1], selections[-1], cell_ft, run.block_size)
+        print(f"wh_rl.evaluate: {layout.name} ({i}/{len(layouts)}): "
+              f"{per_map[layout.name]['dqn']['0']['mean']:.2f}% within 0 ft", file=sys.stderr, flush=True)
     pooled = _score(torch.cat(played), torch.cat(selections), cell_ft, run.block_size)
     return cfg.task_count, pooled, per_map
 
