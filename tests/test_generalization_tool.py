@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +21,7 @@ def test_toy_generalization_writes_the_report(tmp_path):
     results = json.loads((tmp_path / "out" / "generalization.json").read_text())
     assert (results["evaluation"]["evaluations"], results["evaluation"]["jobs"]) == (3, 1)
     entry = results["tasks"]["2"]
-    assert list(entry["heldout"]) == ["fcn", "shortest_path", "rectilinear", "random"]
+    assert list(entry["heldout"]) == ["fcn", "shortest_path", "rectilinear", "random"]  # networks, then rules
     assert entry["heldout"]["fcn"]["replications"] == 1000 and entry["heldout"]["fcn"]["blocks"] == 10
     assert entry["heldout"]["shortest_path"]["0"] == {"mean": 100.0, "std": 0.0}
     assert list(entry["paper"]) == ["fcn", "trained on paper", "shortest_path", "rectilinear", "random"]
@@ -34,6 +35,15 @@ def test_toy_generalization_writes_the_report(tmp_path):
     subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--report-only"], check=True,
                    capture_output=True)
     assert (tmp_path / "out" / "generalization.json").read_text() == before
+    # a second network whose suite evaluation scored other scenarios is refused
+    other = tmp_path / "runs" / "paper_cnn-2tasks"
+    shutil.copytree(tmp_path / "runs" / "fcn-2tasks", other)
+    suite = json.loads((other / "suite" / "suite.json").read_text())
+    suite["maps"]["small"]["random"]["0"]["mean"] += 1.0
+    (other / "suite" / "suite.json").write_text(json.dumps(suite))
+    out = subprocess.run([sys.executable, str(TOOL), *common, "--models", "paper_cnn", "fcn", "--report-only"],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and "the 2-task suite evaluations of paper_cnn, fcn scored different scenarios" in out.stderr
 
 
 def test_errors_name_the_argument(tmp_path):

@@ -122,23 +122,34 @@ def train_and_evaluate(args) -> None:
         {"evaluations": len(evaluations), "jobs": args.jobs, "wall_seconds": seconds}, indent=2) + "\n")
 
 
+def rule_reports(suite: dict) -> dict:
+    """A suite evaluation's baseline reports on each map (equal for equal scenarios)."""
+    return {name: {rule: reports[rule] for rule in RULES} for name, reports in suite["maps"].items()}
+
+
 def collect(args) -> dict:
-    """Every figure of the report, as saved by the evaluations: ``{k: {...}}``."""
+    """Every figure of the report, as saved by the evaluations: the networks' columns first,
+    then the rules' (the same scenarios for every network: checked)."""
     results = {}
     for task_count in args.tasks:
         entry = {"heldout": {}, "paper": {}, "per_map": {}, "training": {}}
+        suites = {}
         for model in args.models:
             directory = run_dir(args, model, task_count)
-            suite = json.loads((directory / "suite" / "suite.json").read_text())
-            entry["heldout"][model] = suite["pooled"]["dqn"]
-            entry["heldout"].update({rule: suite["pooled"][rule] for rule in RULES})
-            entry["per_map"][model] = {name: reports["dqn"] for name, reports in suite["maps"].items()}
-            entry["per_map"].update({rule: {name: reports[rule] for name, reports in suite["maps"].items()}
-                                     for rule in RULES})
+            suites[model] = json.loads((directory / "suite" / "suite.json").read_text())
+            entry["heldout"][model] = suites[model]["pooled"]["dqn"]
+            entry["per_map"][model] = {name: reports["dqn"] for name, reports in suites[model]["maps"].items()}
             entry["paper"][model] = json.loads((directory / "paper" / "eval.json").read_text())[str(task_count)]
             entry["training"][model] = load_checkpoint(directory / "checkpoint.pt")["progress"]
         reference = args.runs / f"trained-on-paper-{task_count}tasks"
         entry["paper"]["trained on paper"] = json.loads((reference / "eval.json").read_text())[str(task_count)]
+        suite = suites[args.models[0]]
+        if any(rule_reports(other) != rule_reports(suite) for other in suites.values()):
+            sys.exit(f"generalization: the {task_count}-task suite evaluations of {', '.join(args.models)} scored "
+                     "different scenarios (their baselines differ); rerun them with one seed")
+        entry["heldout"].update({rule: suite["pooled"][rule] for rule in RULES})
+        entry["per_map"].update({rule: {name: reports[rule] for name, reports in suite["maps"].items()}
+                                 for rule in RULES})
         baselines = json.loads((reference / "baselines.json").read_text())
         entry["paper"].update({rule: baselines[rule][str(task_count)] for rule in RULES})
         results[str(task_count)] = entry
