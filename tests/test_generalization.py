@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from wh_rl.layout import LayoutError, load_layout
 from wh_rl.suite import heldout_layouts
 
 SUITE_NAMES = [f"generated-{seed}" for seed in range(1_000_000, 1_000_008)] + ["small", "crossdock"]
+SUITE_SHA256 = "cc7c97e3e62e7df17bf7a66ae88ac072ba4c018b0b2599698a82a3f1d052013c"
 TINY_FCN = ["model=fcn", "model.channels=[8,8]", "model.kernels=[3,3]", "model.strides=[1,1]",
             "model.dilations=[1,2]", "model.hidden=8"]
 
@@ -46,6 +48,10 @@ def test_heldout_suite_is_fixed_and_valid():
     assert [each.rows for each in heldout_layouts()] == [each.rows for each in layouts]  # same maps every call
     for each in layouts:
         each.check_task_count(4)
+    # the suite is fixed: a change to the generator or the hand-made maps that alters it must be deliberate
+    # (every published held-out figure was scored on these maps)
+    maps = "\n\n".join("\n".join(each.rows) for each in layouts)
+    assert hashlib.sha256(maps.encode()).hexdigest() == SUITE_SHA256
 
 
 def test_training_refuses_heldout_seeds():
