@@ -326,7 +326,8 @@ class Config:
         generator = self.layout.generator
         if generator is not None:
             seeds = range(generator.seed, generator.seed + generator.count)
-            _require(seeds.stop <= HELDOUT_SEEDS.start or seeds.start >= HELDOUT_SEEDS.stop, "layout.generator.seed", generator.seed,
+            apart = seeds.stop <= HELDOUT_SEEDS.start or seeds.start >= HELDOUT_SEEDS.stop
+            _require(apart, "layout.generator.seed", generator.seed,
                      f"seeds {seeds.start}..{seeds.stop - 1} overlap the held-out suite's seeds "
                      f"{HELDOUT_SEEDS.start}..{HELDOUT_SEEDS.stop - 1} (wh_rl.suite), which no run may train on")
         _require(not (self.trace.every and generator is not None and generator.count > 1), "trace.every",
