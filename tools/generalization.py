@@ -23,10 +23,8 @@ Then ``<out>/generalization.json`` and ``<out>/generalization.md``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -35,12 +33,15 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.config import HELDOUT_SEEDS  # noqa: E402
 from wh_rl.evaluate import format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
-from wh_rl.suite import HANDMADE  # noqa: E402
+from wh_rl.suite import HANDMADE, ZERO_SHOT  # noqa: E402
 
 MODELS = {
     "paper_cnn": [],
@@ -111,10 +112,10 @@ def train_and_evaluate(args) -> None:
             log = directory / "generalization.log"
             evaluations += [
                 (evaluate_command(directory, "suite=heldout", args.suite_replications, args.seed, directory / "suite"), log),
-                (evaluate_command(directory, "layout=paper", args.paper_replications, args.seed, directory / "paper"), log),
+                (evaluate_command(directory, f"layout={ZERO_SHOT}", args.paper_replications, args.seed, directory / "paper"), log),
             ]
         reference = args.models_dir / f"paper-{task_count}tasks.pt"
-        evaluations.append((evaluate_command(reference, "layout=paper", args.paper_replications, args.seed,
+        evaluations.append((evaluate_command(reference, f"layout={ZERO_SHOT}", args.paper_replications, args.seed,
                                              args.runs / f"trained-on-paper-{task_count}tasks"),
                             args.runs / "generalization.log"))
     seconds = run_all(evaluations, args.jobs)
@@ -168,7 +169,6 @@ def stat_table(reports: dict, title: str) -> list[str]:
 
 def markdown(args, collected: dict) -> str:
     results = collected["tasks"]
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     suite_maps = f"{len(HELDOUT_SEEDS)} generated maps (seeds {HELDOUT_SEEDS.start:,}–{HELDOUT_SEEDS.stop - 1:,}) + " \
                  + ", ".join(f"`{name}`" for name in HANDMADE)
     lines = ["# Generalisation to layouts never seen in training", "",
@@ -225,8 +225,7 @@ def markdown(args, collected: dict) -> str:
               f"python -m wh_rl.train experiment=generalize model=fcn {' '.join(MODELS['fcn'])} task_count=4",
               f"python -m wh_rl.evaluate checkpoint=<run dir> suite=heldout replications={args.suite_replications}",
               "```", "",
-              f"- Commit {commit}, {datetime.date.today().isoformat()}; {platform.platform()}, "
-              f"{os.cpu_count()} CPU cores, Python {platform.python_version()}; {args.jobs} runs at a time.",
+              f"- {provenance()}; {args.jobs} runs at a time.",
               "- Recipe, probes and why the greedy searches fail: `docs/recipe.md` (training across layouts).",
               "- Model overrides: " + "; ".join(f"`{m}`: {' '.join(MODELS[m]) or 'none'}" for m in args.models) + ".",
               f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"

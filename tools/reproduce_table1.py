@@ -24,10 +24,7 @@ date) and the learning curves ``<out>/curves_<k>tasks.png``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -37,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
+from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
@@ -120,7 +118,6 @@ def report(args) -> None:
 
 
 def markdown(args, table: dict, rows: list) -> str:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     tasks = [str(k) for k, *_ in rows]
     lines = ["# Table 1: reproduction", "",
              f"Our DQN (the paper's network, `experiment=table1`, seed {args.seed}) beside Li et al. (2018), Table 1:",
@@ -164,8 +161,7 @@ def markdown(args, table: dict, rows: list) -> str:
               "# or, per task count, from the shipped models:",
               f"python -m wh_rl.evaluate checkpoint=models/paper-4tasks.pt replications={args.replications} seed={args.seed}",
               "```", "",
-              f"- Commit {commit}, {datetime.date.today().isoformat()}; {platform.platform()}, "
-              f"{os.cpu_count()} CPU cores, Python {platform.python_version()}.",
+              f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
               "  results say: `docs/recipe.md`. Decision latency of these models: `docs/benchmarks.md`.",
               f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"

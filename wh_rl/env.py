@@ -397,23 +397,32 @@ def resolve_device(name: str) -> torch.device:
 
 
 def env_layouts(cfg: Config) -> tuple[Layout | list[Layout], tuple[int, int] | None]:
-    """The configured map(s) and the frame they are padded to: ``env.frame`` when set;
-    for a generated set (``layout.generator.count`` > 1) its largest allowed size."""
+    """The configured map(s) and the frame they are padded to (``configured_frame``)."""
     generator = cfg.layout.generator
     if generator is not None and generator.count > 1:
-        layouts = generate_layouts(generator, cell_ft=cfg.layout.cell_ft)
-        frame = (generator.height[1], generator.width[1])
-    else:
-        layouts, frame = layout_from_config(cfg.layout), None
+        return generate_layouts(generator, cell_ft=cfg.layout.cell_ft), configured_frame(cfg)
+    return layout_from_config(cfg.layout), configured_frame(cfg)
+
+
+def configured_frame(cfg: Config) -> tuple[int, int] | None:
+    """``env.frame`` when set; for a generated set (``layout.generator.count`` > 1) its
+    largest allowed size; otherwise none (a single map keeps its own size)."""
+    generator = cfg.layout.generator
     if cfg.env.frame is not None:
-        frame = tuple(cfg.env.frame)
-    return layouts, frame
+        return tuple(cfg.env.frame)
+    if generator is not None and generator.count > 1:
+        return generator.height[1], generator.width[1]
+    return None
 
 
 def input_frame(cfg: Config) -> tuple[int, int]:
-    """The (height, width) of the observations ``cfg`` trains on: its frame, else its map's size."""
-    layouts, frame = env_layouts(cfg)
-    return frame or (layouts.height, layouts.width)
+    """The (height, width) of the observations ``cfg`` trains on: its frame, else its map's
+    size (without generating a map set)."""
+    frame = configured_frame(cfg)
+    if frame is not None:
+        return frame
+    layout = layout_from_config(cfg.layout)
+    return layout.height, layout.width
 
 
 def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = None,
