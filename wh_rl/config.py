@@ -21,6 +21,10 @@ HELDOUT_SEEDS = range(1_000_000, 1_000_008)
 """Generator seeds of the held-out suite (``wh_rl.suite``); training refuses them."""
 
 
+RANDOM_MOVE_MASKS = {"uniform": None, "free": "action_mask", "unvisited": "exploration_mask"}
+"""``exploration.random_moves`` -> the env's mask key its random actions are drawn from."""
+
+
 class ConfigError(ValueError):
     """A configuration value out of range; the message names the key."""
 
@@ -130,7 +134,9 @@ class ModelConfig:
     """The Q-network. ``paper_cnn``: conv layers (channels, kernel, stride), then FC
     ``hidden``, for one input size. ``fcn``: "same"-padded conv layers (channels, kernel,
     ``dilations``; strides 1), a 1x1 conv of ``hidden`` channels and one Q-value map per
-    action, read at the vehicle's cell: any map size."""
+    action, read at the vehicle's cell: any map size. ``precision`` ``bf16``: every layer
+    but the last runs under bfloat16 autocast with channels-last memory (weights stay
+    float32); the Q-values come out of a float32 last layer."""
 
     name: str = "paper_cnn"
     channels: list[int] = field(default_factory=lambda: [32, 64, 64])
@@ -139,9 +145,11 @@ class ModelConfig:
     dilations: list[int] = field(default_factory=lambda: [1, 1, 1])
     hidden: int = 512
     obs_scale: float = 0.1
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         _require(self.name in ("paper_cnn", "fcn"), "model.name", self.name, "must be paper_cnn or fcn")
+        _require(self.precision in ("fp32", "bf16"), "model.precision", self.precision, "must be fp32 or bf16")
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
                  self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
         _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
@@ -151,17 +159,32 @@ class ModelConfig:
 
 @dataclass
 class ExplorationConfig:
-    """Epsilon-greedy: eps falls linearly from ``eps_start`` to ``eps_end`` over ``anneal_frames`` action steps."""
+    """Epsilon-greedy: eps falls linearly from ``eps_start`` to ``eps_end`` over ``anneal_frames``
+    action steps. ``random_moves``: what a random action is drawn from, uniformly: ``uniform``
+    all four moves (the paper's), ``free`` the moves that do not run into an obstacle,
+    ``unvisited`` the free moves onto unvisited cells where there is one, else the free moves."""
 
     eps_start: float = 1.0
     eps_end: float = 0.05
     anneal_frames: int = 500_000
+    random_moves: str = "uniform"
 
     def __post_init__(self) -> None:
+        _require(self.random_moves in RANDOM_MOVE_MASKS, "exploration.random_moves", self.random_moves,
+                 "must be " + ", ".join(RANDOM_MOVE_MASKS))
         for key in ("eps_start", "eps_end"):
             value = getattr(self, key)
             _require(0.0 <= value <= 1.0, f"exploration.{key}", value, "must lie in [0, 1]")
         _require(self.anneal_frames >= 1, "exploration.anneal_frames", self.anneal_frames, "must be at least 1")
+
+
+@dataclass
+class PolicyConfig:
+    """``mask_obstacles``: the Q-actor never picks a move into an obstacle (it reads the
+    env's ``action_mask``): in acting, in greedy evaluation and in both argmaxes of the
+    double-DQN target (TorchRL ``QValueActor(action_mask_key=...)``)."""
+
+    mask_obstacles: bool = False
 
 
 @dataclass
@@ -303,6 +326,7 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     buffer: BufferConfig = field(default_factory=BufferConfig)

@@ -14,7 +14,7 @@ from dataclasses import asdict
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import (
     CatFrames,
     Compose,
@@ -45,7 +45,11 @@ class WarehouseEnv(EnvBase):
     every output carries ``selected_task`` ``[B]`` (``-1`` while none) and
     ``task_distances`` ``[B, K]``: the exact shortest path, in cells, from the
     replication's start to each task (the oracle's answer, for scoring; the
-    policy reads only ``observation``).
+    Q-network reads only ``observation``). ``action_mask`` ``[B, 4]`` marks the
+    moves that do not run into an obstacle or off the grid (the vehicle knows its
+    map); ``exploration_mask`` ``[B, 4]`` narrows it to moves onto unvisited cells
+    where there is one (else it equals ``action_mask``). Policies may read them
+    (``policy.mask_obstacles``, ``exploration.random_moves``); the MDP does not.
 
     Reward, exactly one event per step: reaching a task ``rewards.task`` (the
     replication terminates, that task is selected); moving into an obstacle or off
@@ -164,6 +168,8 @@ class WarehouseEnv(EnvBase):
                 low=0, high=height * width, shape=(batch, k), dtype=torch.long, device=dev
             ),
             layout_index=Bounded(low=0, high=len(self.layouts) - 1, shape=(batch,), dtype=torch.long, device=dev),
+            action_mask=Binary(n=len(ACTIONS), shape=(batch, len(ACTIONS)), dtype=torch.bool, device=dev),
+            exploration_mask=Binary(n=len(ACTIONS), shape=(batch, len(ACTIONS)), dtype=torch.bool, device=dev),
             shape=(batch,),
             device=dev,
         )
@@ -336,15 +342,48 @@ class WarehouseEnv(EnvBase):
         plane.scatter_(1, vehicle.unsqueeze(1), self.codes.vehicle)
         return plane
 
+    def _move_masks(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``action_mask`` (moves that stay on pathway cells) and ``exploration_mask``
+        (those onto unvisited cells, where any; else the free moves), ``[B, 4]``."""
+        width = self._width
+        row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
+        target_row, target_col = row.unsqueeze(1) + self._moves[:, 0], col.unsqueeze(1) + self._moves[:, 1]
+        free = self._walkable_padded[self._map.unsqueeze(1), (target_row + 1) * (width + 2) + target_col + 1]
+        target = (target_row * width + target_col).clamp(0, self._visited.shape[1] - 1)
+        fresh = free & ~self._visited.gather(1, target)
+        return free, torch.where(fresh.any(1, keepdim=True), fresh, free)
+
+    def optimal_action_values(self, gamma: float) -> torch.Tensor:
+        """``[B, 4]`` Q*(s, a) of the current states from the exact distances, with every
+        move priced at ``rewards.step`` (the revisit penalty left out): a move onto a task
+        is worth ``rewards.task``; onto a cell ``d`` >= 1 steps from the nearest task
+        ``rewards.step + gamma * V(d)`` with ``V(d) = rewards.step * (1 + ... + gamma**(d-2))
+        + gamma**(d-1) * rewards.task``; a bump ``rewards.obstacle + gamma * V(here)``.
+        The regression targets of ``tools/capacity_fit.py`` (the network's ceiling)."""
+        free, _ = self._move_masks()
+        width = self._width
+        row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
+        neighbour = (row.unsqueeze(1) + self._moves[:, 0]) * width + col.unsqueeze(1) + self._moves[:, 1]
+        cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
+        nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
+        nearest = nearest.min(2).values.double()  # [B, 5]: after each move, and here
+        steps_cost = nearest - 1 if gamma == 1 else (1 - gamma ** (nearest - 1)) / (1 - gamma)
+        value = self.rewards.step * steps_cost + gamma ** (nearest - 1) * self.rewards.task
+        moved = torch.where(nearest[:, :4] == 0, self.rewards.task, self.rewards.step + gamma * value[:, :4])
+        return torch.where(free, moved, self.rewards.obstacle + gamma * value[:, 4:]).float()
+
     def _positions(self, cells: torch.Tensor) -> torch.Tensor:
         """Flat cell indices to (row, col) pairs."""
         return torch.stack((cells.div(self._width, rounding_mode="floor"), cells.remainder(self._width)), dim=-1)
 
     def _output(self, **entries: torch.Tensor) -> TensorDict:
         batch = self.batch_size[0]
+        action_mask, exploration_mask = self._move_masks()
         return TensorDict(
             {
                 "observation": self._plane.view(batch, self._height, self._width),
+                "action_mask": action_mask,
+                "exploration_mask": exploration_mask,
                 "vehicle_position": self._positions(self._vehicle),
                 "task_positions": self._positions(self._tasks),
                 "selected_task": self._selected.clone(),

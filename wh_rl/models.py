@@ -7,7 +7,24 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.modules import EGreedyModule, QValueActor
 
-from wh_rl.config import Config, ModelConfig
+from wh_rl.config import RANDOM_MOVE_MASKS, Config, ModelConfig
+
+
+class Precision:
+    """``model.precision``: ``bf16`` runs ``body`` under bfloat16 autocast on channels-last
+    input (about twice the updates per second on a CPU with AMX-BF16) and the last layer
+    in float32, so that Q-values near 1 are not rounded to bfloat16's 8-bit mantissa
+    (about 0.004, close to the 0.01 that separates actions)."""
+
+    def __init__(self, name: str):
+        self.bf16 = name == "bf16"
+
+    def __call__(self, body, last: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        if not self.bf16:
+            return last(body(x))
+        with torch.autocast(x.device.type, dtype=torch.bfloat16):
+            hidden = body(x.contiguous(memory_format=torch.channels_last))
+        return last(hidden.float())
 
 
 def conv_output_side(side: int, kernels, strides) -> int:
@@ -53,12 +70,17 @@ class PaperCNN(nn.Module):
         self.features = nn.Sequential(*layers, nn.Flatten())
         self.flat_features = channels * rows * cols
         self.head = nn.Sequential(nn.Linear(self.flat_features, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, num_actions))
+        self.precision = Precision(cfg.precision)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         x = observation.to(torch.float32) * self.obs_scale
         if self.pad_rows or self.pad_cols:
             x = nn.functional.pad(x, (0, self.pad_cols, 0, self.pad_rows), value=self.obstacle_value)
-        return self.head(self.features(x))
+        return self.precision(self.hidden, self.head[-1], x)
+
+    def hidden(self, x: torch.Tensor) -> torch.Tensor:
+        """Every layer but the last."""
+        return self.head[:-1](self.features(x))
 
 
 class FullyConvolutionalQ(nn.Module):
@@ -81,13 +103,18 @@ class FullyConvolutionalQ(nn.Module):
             channels = out_channels
         self.features = nn.Sequential(*layers)
         self.head = nn.Sequential(nn.Conv2d(channels, cfg.hidden, 1), nn.ReLU(), nn.Conv2d(cfg.hidden, num_actions, 1))
+        self.precision = Precision(cfg.precision)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         x = observation.to(torch.float32) * self.obs_scale
         x = nn.functional.pad(x, (self.first_pad,) * 4, value=self.obstacle_value)
-        q_maps = self.head(self.features(x))  # [..., A, H, W]
+        q_maps = self.precision(self.hidden, self.head[-1], x)  # [..., A, H, W]
         at_vehicle = (observation[..., -1, :, :] == self.vehicle_code).unsqueeze(-3)
         return (q_maps * at_vehicle).sum((-2, -1))
+
+    def hidden(self, x: torch.Tensor) -> torch.Tensor:
+        """Every layer but the last."""
+        return self.head[:-1](self.features(x))
 
 
 def make_q_network(cfg: Config, env) -> nn.Module:
@@ -100,17 +127,23 @@ def make_q_network(cfg: Config, env) -> nn.Module:
 
 
 def make_actor(cfg: Config, env) -> QValueActor:
-    """Greedy policy: ``observation`` -> ``action_value`` -> argmax ``action``."""
+    """Greedy policy: ``observation`` -> ``action_value`` -> argmax ``action`` (over the
+    moves of ``action_mask`` with ``policy.mask_obstacles``)."""
     network = make_q_network(cfg, env).to(env.device)
-    return QValueActor(network, in_keys=["observation"], spec=env.full_action_spec_unbatched["action"])
+    if cfg.model.precision == "bf16":
+        network = network.to(memory_format=torch.channels_last)
+    return QValueActor(network, in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
+                       action_mask_key="action_mask" if cfg.policy.mask_obstacles else None)
 
 
 def make_exploration_policy(cfg: Config, env, actor: QValueActor) -> tuple[TensorDictSequential, EGreedyModule]:
-    """The actor followed by epsilon-greedy exploration (linear decay over ``anneal_frames``)."""
+    """The actor followed by epsilon-greedy exploration (linear decay over ``anneal_frames``;
+    random actions drawn from the env mask that ``exploration.random_moves`` names)."""
     greedy = EGreedyModule(
         spec=env.full_action_spec_unbatched["action"],
         eps_init=cfg.exploration.eps_start,
         eps_end=cfg.exploration.eps_end,
         annealing_num_steps=cfg.exploration.anneal_frames,
+        action_mask_key=RANDOM_MOVE_MASKS[cfg.exploration.random_moves],
     )
     return TensorDictSequential(actor, greedy), greedy

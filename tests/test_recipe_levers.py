@@ -1,0 +1,199 @@
+"""The training levers of the Table 1 recipe, each against its exact behaviour: the move
+masks on scripted positions, random moves drawn from them, the mask in both argmaxes of
+the double-DQN target, bfloat16 against float32, and the progress bar's budget."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.modules import QValueActor
+
+from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, ModelConfig, TrainConfig
+from wh_rl.env import WarehouseEnv, make_env
+from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
+from wh_rl.train import BudgetBar, NStepTransitions, Progress, make_loss
+
+from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
+from test_models import LinearQ
+
+
+def masks(td) -> tuple[list[bool], list[bool]]:
+    return td["action_mask"][0].tolist(), td["exploration_mask"][0].tolist()
+
+
+def test_move_masks_on_scripted_positions(tiny_layout):
+    # col 012345 / row 1 #..T.# / row 2 #.SS.# / row 3 #T...#: the vehicle starts at (3, 3).
+    env = WarehouseEnv(tiny_layout, 1, batch_size=1)
+    td = env.reset(scenario(env, [3, 3], [[1, 3]]))
+    assert masks(td) == ([False, False, True, True], [False, False, True, True])  # rack above, wall below
+    td = step(env, td, RIGHT)  # (3, 4): (3, 3) behind is visited, the wall to the right
+    assert masks(td) == ([True, False, True, False], [True, False, False, False])
+    td = step(env, td, UP)  # (2, 4): left is the rack
+    assert masks(td) == ([True, True, False, False], [True, False, False, False])
+    td = step(env, td, DOWN)  # back to (3, 4): every free neighbour visited, so exploration may take any
+    assert masks(td) == ([True, False, True, False], [True, False, True, False])
+    td = step(env, td, UP)  # a bump into nothing: the masks follow the vehicle, not the action
+    td = step(env, td, UP)  # (1, 4)
+    assert masks(td) == ([False, True, True, False], [False, False, True, False])
+
+
+def test_masks_of_a_batch_follow_each_sub_env(tiny_layout):
+    env = WarehouseEnv(tiny_layout, 1, batch_size=2)
+    td = env.reset(scenario(env, [[3, 3], [1, 1]], [[[1, 3]], [[3, 1]]]))
+    assert td["action_mask"].tolist() == [[False, False, True, True], [False, True, False, True]]
+    td = step(env, td, LEFT, DOWN)
+    assert td["exploration_mask"].tolist() == [[False, False, True, False], [False, True, False, False]]
+
+
+@pytest.mark.parametrize("random_moves, allowed", [("uniform", {0, 1, 2, 3}), ("free", {2, 3}), ("unvisited", {2})])
+def test_random_moves_are_drawn_from_the_configured_mask(tiny_layout, random_moves, allowed):
+    cfg = Config(task_count=1, exploration=ExplorationConfig(eps_start=1.0, eps_end=1.0, random_moves=random_moves))
+    env = WarehouseEnv(tiny_layout, 1, batch_size=400)
+    td = env.reset(scenario(env, [[3, 3]] * 400, [[[1, 3]]] * 400))
+    td = step(env, td, *[RIGHT] * 400)
+    td = step(env, td, *[LEFT] * 400)  # back at (3, 3): (3, 2) unvisited, (3, 4) visited
+    td["observation"] = td["observation"].unsqueeze(1).expand(-1, 4, -1, -1)
+    policy, _ = make_exploration_policy(cfg, make_env(Config(task_count=1, layout=LayoutConfig(name="small"))),
+                                        QValueActor(LinearQ(), in_keys=["observation"],
+                                                    spec=env.full_action_spec_unbatched["action"]))
+    torch.manual_seed(0)
+    drawn = set(policy(td.clone())["action"].tolist())
+    assert drawn == allowed  # all 400 draws inside the mask, every allowed move drawn
+
+
+def test_unknown_random_moves_is_a_config_error():
+    with pytest.raises(ConfigError, match="exploration.random_moves='walls': must be uniform, free, unvisited"):
+        ExplorationConfig(random_moves="walls")
+
+
+def masked_loss_batch(next_mask: list[bool]) -> TensorDict:
+    one_hot = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    return TensorDict(
+        {
+            "observation": one_hot,
+            "action": torch.tensor([1]),
+            "action_mask": torch.tensor([[True, True, True, True]]),
+            "next": {
+                "observation": one_hot,
+                "action_mask": torch.tensor([next_mask]),
+                "reward": torch.tensor([[0.25]]),
+                "done": torch.tensor([[False]]),
+                "terminated": torch.tensor([[False]]),
+            },
+        },
+        batch_size=[1],
+    )
+
+
+@pytest.mark.parametrize(
+    "next_mask, y",
+    [
+        ([True, True, True, True], 0.25 + 0.5 * 8.0),  # online argmax 3; target's value of it
+        ([True, True, True, False], 0.25 + 0.5 * 70.0),  # 3 masked: online argmax 2 (3.0 > 2.0 > 1.0)
+        ([True, True, False, False], 0.25 + 0.5 * 6.0),  # 2 and 3 masked: action 1, never the target's max 70
+    ],
+)
+def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
+    cfg = Config()
+    cfg.loss.gamma = 0.5
+    cfg.policy.mask_obstacles = True
+    env = make_env(Config(task_count=2, layout=LayoutConfig(name="small")), num_envs=1)
+    actor = QValueActor(LinearQ(), in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
+                        action_mask_key="action_mask")
+    loss_module, _ = make_loss(cfg, actor)
+    online = torch.tensor([[1.0, 2.0, 3.0, 9.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
+    target = torch.tensor([[5.0, 6.0, 70.0, 8.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
+    loss_module.value_network_params["module", "0", "module", "weight"].data.copy_(online)
+    loss_module.target_value_network_params["module", "0", "module", "weight"].data.copy_(target)
+    loss = loss_module(masked_loss_batch(next_mask))["loss"]
+    assert loss.item() == pytest.approx((2.0 - y) ** 2)  # Q(s, a=1) = 2.0 online
+
+
+def test_masked_actor_never_picks_a_blocked_move():
+    cfg = Config(task_count=2, layout=LayoutConfig(name="small"))
+    cfg.policy.mask_obstacles = True
+    env = make_env(cfg, num_envs=64, seed=3)
+    actor = make_actor(cfg, env)
+    torch.manual_seed(0)
+    td = env.reset()
+    for _ in range(20):
+        td = actor(td)
+        assert td["action_mask"].gather(1, td["action"].unsqueeze(1)).all()
+        td = env.step(td)["next"]
+        assert (td["reward"] != cfg.env.rewards.obstacle).all()  # no bumps
+
+
+def test_n_step_transitions_carry_the_mask_of_their_next_state():
+    cfg = Config(task_count=2, layout=LayoutConfig(name="small"))
+    cfg.env.num_envs = cfg.collector.frames_per_batch = 8
+    env = make_env(cfg, seed=5)
+    policy, _ = make_exploration_policy(cfg, env, make_actor(cfg, env))
+    collector = Collector(env, policy, frames_per_batch=8, total_frames=8 * 40, auto_register_policy_transforms=False)
+    n_step = NStepTransitions(3, 0.99)
+    for data in collector:
+        out = n_step(data)
+        if out is None:
+            continue
+        # the mask is a function of the state: recompute it from the vehicle cell of the next observation
+        vehicle = (out["next", "observation"][:, -1] == cfg.env.codes.vehicle).flatten(1).int().argmax(1)
+        walkable = env.base_env.layout.pathway.flatten()
+        width = env.base_env.layout.width
+        neighbours = vehicle.unsqueeze(1) + torch.tensor([-width, width, -1, 1])
+        assert torch.equal(out["next", "action_mask"], walkable[neighbours])
+    collector.shutdown()
+
+
+def test_bf16_q_values_match_fp32_within_0_02():
+    """bf16 autocast (weights float32, last layer float32) against float32 on observations of
+    the paper layout: Q-values differ by at most 0.02 at initialisation and keep their dtype."""
+    torch.manual_seed(0)
+    cfg = Config()
+    env = make_env(cfg, num_envs=64, seed=1)
+    obs = env.reset()["observation"]
+    fp32 = PaperCNN(cfg.model, 4, 26, 26, 4, obstacle_code=-1)
+    bf16 = PaperCNN(ModelConfig(precision="bf16"), 4, 26, 26, 4, obstacle_code=-1)
+    bf16.load_state_dict(fp32.state_dict())  # same weights, same state-dict keys
+    exact, rounded = fp32(obs), bf16.to(memory_format=torch.channels_last)(obs)
+    assert rounded.dtype == torch.float32
+    assert (exact - rounded).abs().max().item() < 0.02
+    assert not torch.equal(exact, rounded)  # bf16 did run
+
+
+def test_unknown_precision_is_a_config_error():
+    with pytest.raises(ConfigError, match="model.precision='fp16': must be fp32 or bf16"):
+        ModelConfig(precision="fp16")
+
+
+@pytest.mark.parametrize(
+    "progress, shown",
+    [
+        (Progress(replications=100, frames=5_000, wall_seconds=60.0), "minutes 1.0/30"),
+        (Progress(replications=100, frames=250_000, wall_seconds=60.0), "action steps 250,000/300,000"),
+        (Progress(replications=79_000, frames=250_000, wall_seconds=60.0), "replications 79,000/80,000"),
+    ],
+)
+def test_progress_bar_follows_the_budget_that_ends_the_run_first(progress, shown):
+    cfg = Config(train=TrainConfig(replications=80_000, max_frames=300_000, max_minutes=30))
+    bar = BudgetBar(cfg, progress, enabled=False)
+    assert bar.description == shown
+    bar.close()
+
+
+def test_optimal_action_values_on_a_scripted_position(tiny_layout):
+    # Vehicle (3, 3), task (1, 3): 4 steps away via (3, 4), (2, 4), (1, 4); 6 via the left side.
+    env = WarehouseEnv(tiny_layout, 1, batch_size=1)
+    env.reset(scenario(env, [3, 3], [[1, 3]]))
+    gamma = 0.9
+
+    def value(d):  # d - 1 step costs, then the task reward
+        return sum(-0.01 * gamma**i for i in range(d - 1)) + gamma ** (d - 1) * 1.0
+
+    expected = [-1 + gamma * value(4), -1 + gamma * value(4), -0.01 + gamma * value(5), -0.01 + gamma * value(3)]
+    assert env.optimal_action_values(gamma)[0].tolist() == pytest.approx(expected, abs=1e-6)
+    td = step(env, scenario(env, [3, 3], [[1, 3]]), RIGHT)
+    td = step(env, td, UP)
+    td = step(env, td, UP)  # (1, 4), next to the task: moving left reaches it
+    q = env.optimal_action_values(1.0)[0].tolist()
+    assert q == pytest.approx([-1 + value(1), -0.01 + (-0.01 + 1.0), 1.0, -1 + value(1)], abs=1e-6)
