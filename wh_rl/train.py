@@ -95,6 +95,38 @@ class Progress:
     wall_seconds: float = 0.0
 
 
+class BudgetBar:
+    """A progress bar toward whichever budget ends the run first: ``train.replications``,
+    ``train.max_frames`` (action steps) or ``train.max_minutes``. It shows the budget with
+    the largest share used (the first to run out at the current pace) and its share; the
+    ETA is that budget's, not a replication count's (early replications are 250 steps
+    long, so a bar over replications overstates the time by hours)."""
+
+    def __init__(self, cfg: Config, progress: Progress, enabled: bool):
+        self.budgets = {"replications": cfg.train.replications, "action steps": cfg.train.max_frames,
+                        "minutes": cfg.train.max_minutes}
+        self.bar = tqdm(total=1.0, disable=not enabled, dynamic_ncols=True, file=sys.stderr,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]")
+        self.update(progress)
+
+    def update(self, progress: Progress) -> None:
+        used = {"replications": progress.replications, "action steps": progress.frames,
+                "minutes": progress.wall_seconds / 60}
+        shares = {name: used[name] / budget for name, budget in self.budgets.items() if budget}
+        name = max(shares, key=shares.get)
+        done = f"{used[name]:.1f}" if name == "minutes" else f"{used[name]:,}"
+        budget = self.budgets[name]
+        self.description = f"{name} {done}/{budget:g}" if name == "minutes" else f"{name} {done}/{budget:,}"
+        self.bar.set_description_str(self.description, refresh=False)
+        self.bar.update(min(shares[name], 1.0) - self.bar.n)
+
+    def set_postfix(self, **values) -> None:
+        self.bar.set_postfix(**values, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def make_collector(cfg: Config, env, policy) -> Collector:
     """TorchRL's Collector over the batched env; ``collector.num_collectors`` > 0 runs
     that many worker processes, each with its own batched env."""
@@ -244,8 +276,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     last_eval: dict | None = resume_from.get("last_eval") if resume_from else None
     frame_budget = cfg.train.max_frames or math.inf
     wall_budget = 60 * cfg.train.max_minutes if cfg.train.max_minutes else math.inf
-    bar = tqdm(total=cfg.train.replications, initial=progress.replications, unit="rep",
-               disable=not cfg.train.progress, dynamic_ncols=True, file=sys.stderr)
+    bar = BudgetBar(cfg, progress, enabled=cfg.train.progress)
     started = time.monotonic() - progress.wall_seconds
     loss_value = float("nan")
     stop = StopRequest()
@@ -263,7 +294,6 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 egreedy.step(data.shape[0])
                 ended = finished_replications(data)
                 progress.replications += ended.shape[0]
-                bar.update(ended.shape[0])
                 pending.append(ended)
                 done_so_far = torch.cat(pending)
                 while done_so_far.shape[0] >= TRAIN_BLOCK:
@@ -313,9 +343,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     eps=f"{float(egreedy.eps):.3f}",
                     loss=f"{loss_value:.4f}",
                     acc0=f"{last_eval['0']['mean']:.1f}%" if last_eval else "-",
-                    refresh=False,
                 )
                 progress.wall_seconds = time.monotonic() - started
+                bar.update(progress)
                 if progress.replications >= progress.next_checkpoint and not finished:
                     checkpoint()
                     progress.next_checkpoint = progress.replications + cfg.checkpoint.interval_replications
@@ -379,7 +409,8 @@ def main(dict_cfg: DictConfig) -> None:
     report = summary["last_eval"]
     if report:
         cells = ", ".join(f"{ft} ft {report[str(ft)]['mean']:.1f}%" for ft in FT_THRESHOLDS)
-        print(f"wh_rl.train: done in {run_dir}: greedy accuracy within {cells}", file=sys.stderr)
+        print(f"wh_rl.train: done in {run_dir}: greedy accuracy ({report['replications']} replications) within {cells}; "
+              f"no selection {report['no_selection']:.1f}%", file=sys.stderr)
 
 
 if __name__ == "__main__":
