@@ -1,0 +1,104 @@
+"""The network's ceiling: fit the Q-network by regression on the exact Q*, no RL.
+
+States come from ``make_env`` (the real stacked observations) along walks that take
+the optimal move with probability ``--optimal`` and otherwise a random move onto a free,
+preferably unvisited cell; each state's target is ``WarehouseEnv.optimal_action_values``
+(all four actions, from the oracle's distances). Every ``--eval-every`` updates the
+greedy policy plays Table-1 replications, as ``wh_rl.evaluate`` does. With exact
+targets this bounds what the DQN can reach after as many updates, and it ranks
+learning rate, batch, input scale, gamma and precision in minutes rather than hours.
+
+    python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
+    python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from wh_rl.config import register_schemas, validate
+from wh_rl.env import make_env
+from wh_rl.metrics import block_report
+from wh_rl.models import make_actor
+from wh_rl.paths import config_dir
+from wh_rl.rollouts import play_blocks
+
+
+def behaviour_actions(td, q_star: torch.Tensor, optimal: float, generator: torch.Generator) -> torch.Tensor:
+    """The optimal move with probability ``optimal``, else a uniform draw from ``exploration_mask``."""
+    best = q_star.argmax(1)
+    weights = td["exploration_mask"].float()
+    random = torch.multinomial(weights, 1, generator=generator).squeeze(1)
+    take_best = torch.rand(best.shape, generator=generator) < optimal
+    return torch.where(take_best, best, random)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--minutes", type=float, default=10.0, help="wall-time budget of the fit")
+    parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--gamma", type=float, default=0.99)
+    parser.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
+    parser.add_argument("--buffer", type=int, default=50_000, help="states kept for sampling")
+    parser.add_argument("--envs", type=int, default=16, help="walks stepped (new states) per update")
+    parser.add_argument("--eval-every", type=int, default=2_000, help="updates between greedy evaluations")
+    parser.add_argument("--eval-replications", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. task_count=2 model.precision=bf16")
+    args = parser.parse_args()
+    register_schemas()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = validate(compose("config", overrides=[f"seed={args.seed}", *args.overrides]))
+    torch.manual_seed(args.seed)
+    generator = torch.Generator().manual_seed(args.seed)
+    env = make_env(cfg, num_envs=args.envs)
+    eval_env = make_env(cfg, num_envs=100, seed=args.seed + 1_000_003)
+    actor = make_actor(cfg, env)
+    network = actor.module[0].module  # the Q-network inside QValueActor
+    optimizer = torch.optim.Adam(network.parameters(), lr=args.lr)
+    obs_shape = env.observation_spec["observation"].shape[1:]
+    states = torch.zeros(args.buffer, *obs_shape, dtype=torch.int8)
+    targets = torch.zeros(args.buffer, 4)
+    stored = 0
+    td = env.reset()
+    print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
+          f"{args.gamma}, {cfg.model.precision}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
+          f"{cfg.policy.mask_obstacles}, {torch.get_num_threads()} thread(s)")
+    print("| updates | minutes | mse | greedy within 0 ft | within 15 ft | no selection |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    started, updates, running_mse = time.monotonic(), 0, float("nan")
+    while True:
+        q_star = env.base_env.optimal_action_values(args.gamma)
+        slots = torch.arange(stored, stored + args.envs) % args.buffer
+        states[slots], targets[slots] = td["observation"], q_star
+        stored += args.envs
+        td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
+        _, td = env.step_and_maybe_reset(td)
+        if stored < 10 * args.batch:
+            continue
+        pick = torch.randint(min(stored, args.buffer), (args.batch,), generator=generator)
+        loss = torch.nn.functional.mse_loss(network(states[pick]), targets[pick])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        updates += 1
+        running_mse = loss.item() if updates == 1 else 0.98 * running_mse + 0.02 * loss.item()
+        minutes = (time.monotonic() - started) / 60
+        last = minutes >= args.minutes
+        if updates % args.eval_every == 0 or last:
+            played = play_blocks(eval_env, actor, args.eval_replications, skip_finished=True)
+            report = block_report(played["selected_task"], played["task_distances"], played["steps"],
+                                  eval_env.base_env.cell_ft)
+            print(f"| {updates:,} | {minutes:.1f} | {running_mse:.4f} | {report['0']['mean']:.1f}% | "
+                  f"{report['15']['mean']:.1f}% | {report['no_selection']:.1f}% |", flush=True)
+        if last:
+            break
+
+
+if __name__ == "__main__":
+    main()
