@@ -9,33 +9,71 @@ from pathlib import Path
 
 import pytest
 
+from wh_rl.checkpoint import load_checkpoint
+
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
 
 
 def test_toy_reproduction_writes_the_report(tmp_path):
-    common = ["--tasks", "2", "--replications", "200", "--check-replications", "100", "--runs", str(tmp_path / "runs"),
-              "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out")]
-    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "layout=small", "train.replications=120",
-                    "eval.interval_replications=50"],
+    common = ["--tasks", "2", "--seeds", "0", "1", "--paper-preset", "--replications", "200", "--check-replications", "100",
+              "--runs", str(tmp_path / "runs"), "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out")]
+    toy = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
+    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--jobs", "2", *toy],
                    check=True, capture_output=True, text=True)
+    runs = tmp_path / "runs"
     table = json.loads((tmp_path / "out" / "table1.json").read_text())
-    assert list(table) == ["2"] and table["2"]["replications"] == 200 and table["2"]["blocks"] == 2
+    assert list(table) == ["2", "paper_preset"] and sorted(table["2"]["seeds"]) == ["0", "1"]
+    seeds = [json.loads((runs / "2tasks" / f"seed{s}" / "evaluate" / "eval.json").read_text())["2"] for s in (0, 1)]
+    for seed, evaluation in zip(("0", "1"), seeds):
+        entry = dict(table["2"]["seeds"][seed])
+        assert entry.pop("minutes_to_paper") is None  # a toy run never reaches the paper's figure
+        assert entry == evaluation
+    # the mean over seeds of the block means; the std over all 4 blocks (2 a seed)
+    assert table["2"]["0"]["mean"] == pytest.approx((seeds[0]["0"]["mean"] + seeds[1]["0"]["mean"]) / 2, abs=1e-4)
+    assert (table["2"]["replications"], table["2"]["blocks"]) == (400, 4)
+    preset = json.loads((runs / "paper_preset" / "2tasks" / "evaluate" / "eval.json").read_text())["2"]
+    assert {k: v for k, v in table["paper_preset"]["2"].items() if k != "minutes_to_paper"} == preset
+    assert load_checkpoint(runs / "paper_preset" / "2tasks" / "model.pt")["config"]["experiment"] == "paper"
+    best = max((0, 1), key=lambda s: (seeds[s]["0"]["mean"], -s))
+    shipped = tmp_path / "models" / "paper-2tasks.pt"
+    assert shipped.read_bytes() == (runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
     check = json.loads((tmp_path / "out" / "table1_check.json").read_text())
     assert (check["replications"], check["seed"], list(check["eval"])) == (100, 0, ["2"])
     assert sorted(check["baselines"]) == ["random", "rectilinear", "shortest_path"]
     assert check["baselines"]["shortest_path"]["2"]["0"] == {"mean": 100.0, "std": 0.0}
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
-    assert "--tasks 2 --seed 0 --minutes 5.0 layout=small train.replications=120 eval.interval_replications=50" in markdown
+    assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 |" in markdown
+    assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset layout=small train.replications=120 "
+            "eval.interval_replications=50") in markdown
     assert (tmp_path / "out" / "curves_2tasks.png").read_bytes()[:4] == b"\x89PNG"
-    model = tmp_path / "models" / "paper-2tasks.pt"
-    assert model.is_file() and model.stat().st_size < (tmp_path / "runs" / "2tasks" / "checkpoint.pt").stat().st_size
     before = (tmp_path / "out" / "table1.json").read_text()
-    subprocess.run([sys.executable, str(TOOL), *common, "--report-only"], check=True, capture_output=True)
+    subprocess.run([sys.executable, str(TOOL), *common, "--jobs", "2", "--report-only"], check=True, capture_output=True)
     assert (tmp_path / "out" / "table1.json").read_text() == before
 
 
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), "--tasks", "5", "--out", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 1 and "--tasks [5]: the paper's Table 1 has 2, 3 and 4 tasks only" in out.stderr
+
+
+def test_toy_ablation_turns_one_lever_off_beside_the_recipe(tmp_path):
+    tool = ROOT / "tools" / "ablate_recipe.py"
+    common = ["--levers", "mask_obstacles", "--tasks", "2", "--minutes", "5", "--replications", "200",
+              "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
+    toy = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
+    subprocess.run([sys.executable, str(tool), *common, "--jobs", "2", *toy], check=True, capture_output=True, text=True)
+    table = json.loads((tmp_path / "out" / "ablation.json").read_text())
+    assert list(table) == ["none (the recipe)", "mask_obstacles"]
+    assert table["mask_obstacles"]["override"] == "policy.mask_obstacles=false"
+    ablated = load_checkpoint(tmp_path / "runs" / "ablation" / "mask_obstacles" / "model.pt")["config"]
+    recipe = load_checkpoint(tmp_path / "runs" / "2tasks" / "seed0" / "model.pt")["config"]
+    assert (ablated["policy"]["mask_obstacles"], recipe["policy"]["mask_obstacles"]) == (False, True)
+    assert {k: v for k, v in ablated.items() if k != "policy"} == {k: v for k, v in recipe.items() if k != "policy"}
+    for lever, run_dir in (("mask_obstacles", tmp_path / "runs" / "ablation" / "mask_obstacles"),
+                           ("none (the recipe)", tmp_path / "runs" / "2tasks" / "seed0")):
+        scored = json.loads((run_dir / "evaluate" / "eval.json").read_text())["2"]
+        assert {k: table[lever][k] for k in scored} == scored
+    markdown = (tmp_path / "out" / "ablation.md").read_text()
+    assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown

@@ -1,33 +1,38 @@
-"""Reproduce the paper's Table 1: train 2, 3 and 4 tasks, evaluate, write the report.
-
-For each task count, one after another (each in its own process, so the wall times
-are comparable):
+"""Reproduce the paper's Table 1: train 2, 3 and 4 tasks for several seeds, evaluate, report.
 
 1. ``python -m wh_rl.train experiment=table1 task_count=<k> seed=<s> train.max_minutes=<m>``
-   into ``<runs>/<k>tasks`` (a finished run is kept; an interrupted one is resumed);
-2. its greedy policy exported to ``<models>/paper-<k>tasks.pt`` (``wh_rl.decision.export_model``);
-3. ``python -m wh_rl.evaluate checkpoint=<models>/paper-<k>tasks.pt replications=10000 seed=<s>``
-   (the Table 1 protocol, with the baselines on the same scenarios), plus a
-   ``--check-replications`` evaluation kept for the test that the shipped models reproduce;
-4. the time to accuracy: the first greedy evaluation during training at or above the
-   paper's within-0-ft figure (wall time and action steps).
+   into ``<runs>/<k>tasks/seed<s>`` for every task count and seed, ``--jobs`` at a time
+   (each its own process, one thread each; a finished run is kept, an interrupted one
+   resumed); with ``--paper-preset`` also ``experiment=paper`` (the literal reading of the
+   paper) at the same budget into ``<runs>/paper_preset/<k>tasks`` (first seed);
+2. each run's greedy policy exported (``wh_rl.decision.export_model``) and evaluated with the
+   Table 1 protocol (``python -m wh_rl.evaluate ... replications=10000 seed=<eval seed>``:
+   every run on the same scenarios, the baselines beside it);
+3. the best seed's model (within 0 ft) copied to ``<models>/paper-<k>tasks.pt`` and
+   evaluated again on ``--check-replications`` for the test that the shipped models reproduce;
+4. the time to accuracy of each run: the first greedy evaluation during training at or above
+   the paper's within-0-ft figure (wall minutes and action steps).
 
-Then ``<out>/table1.json`` (``eval.json`` format, all task counts), ``<out>/table1.md``
-(ours beside the paper's, baselines, time to accuracy, commands, machine, commit,
-date) and the learning curves ``<out>/curves_<k>tasks.png``.
+Then ``<out>/table1.json`` (per task count: the mean over seeds, ``seeds``, and
+``paper_preset``), ``<out>/table1.md`` (seed mean, worst seed, paper, literal preset,
+baselines, time to accuracy, commands, machine, commit, date) and the learning curves
+``<out>/curves_<k>tasks.png`` of the best seeds.
 
-    python tools/reproduce_table1.py                         # 2, 3, 4 tasks, 28 minutes each
-    python tools/reproduce_table1.py --tasks 4 --minutes 60 optim.lr=5e-4
-    python tools/reproduce_table1.py --report-only           # rebuild the report from the runs
+    python tools/reproduce_table1.py --seeds 0 1 2 --paper-preset      # the whole table
+    python tools/reproduce_table1.py --tasks 4 --seeds 0 --minutes 60 optim.lr=5e-4
+    python tools/reproduce_table1.py --seeds 0 1 2 --report-only       # rebuild the report from the runs
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
+import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,6 +47,37 @@ from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
 
 BASELINES = ("shortest_path", "rectilinear", "random")
+STAT_FIELDS = ("no_selection", "mean_steps")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run of the reproduction: a task count, a seed and an experiment preset."""
+
+    task_count: int
+    seed: int
+    experiment: str
+    directory: Path
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def label(self) -> str:
+        return " ".join([self.experiment, f"{self.task_count} tasks", f"seed {self.seed}", *self.overrides])
+
+
+def planned_runs(args) -> list[Run]:
+    runs = [Run(k, seed, "table1", args.runs / f"{k}tasks" / f"seed{seed}") for k in args.tasks for seed in args.seeds]
+    if args.paper_preset:
+        runs += [Run(k, args.seeds[0], "paper", args.runs / "paper_preset" / f"{k}tasks") for k in args.tasks]
+    return runs
+
+
+def train_command(args, run: Run) -> list[str]:
+    if (run.directory / "checkpoint.pt").is_file():  # an interrupted run goes on from its checkpoint
+        return [sys.executable, "-m", "wh_rl.train", f"resume={run.directory}", "train.progress=false"]
+    return [sys.executable, "-m", "wh_rl.train", f"experiment={run.experiment}", f"task_count={run.task_count}",
+            f"seed={run.seed}", f"train.max_minutes={args.minutes}", "train.progress=false",
+            f"hydra.run.dir={run.directory}", *args.overrides, *run.overrides]
 
 
 def run(command: list[str], log: Path) -> None:
@@ -53,17 +89,62 @@ def run(command: list[str], log: Path) -> None:
         sys.exit(f"reproduce_table1: {command[2]} failed (exit {code}); see {log}")
 
 
-def train_command(args, task_count: int, run_dir: Path) -> list[str]:
-    saved = run_dir / "checkpoint.pt"
-    if saved.is_file():  # an interrupted run goes on from its checkpoint
-        return [sys.executable, "-m", "wh_rl.train", f"resume={run_dir}", "train.progress=false"]
-    return [sys.executable, "-m", "wh_rl.train", "experiment=table1", f"task_count={task_count}", f"seed={args.seed}",
-            f"train.max_minutes={args.minutes}", "train.progress=false", f"hydra.run.dir={run_dir}", *args.overrides]
+def train_all(args, runs: list[Run]) -> None:
+    """Train the unfinished runs, ``--jobs`` at a time, one thread each."""
+    todo = [r for r in runs if not ((r.directory / "checkpoint.pt").is_file()
+                                    and load_checkpoint(r.directory / "checkpoint.pt").get("finished"))]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"} if args.jobs > 1 else None
+    running: list[tuple[Run, subprocess.Popen]] = []
+    while todo or running:
+        while todo and len(running) < args.jobs:
+            job = todo.pop(0)
+            job.directory.mkdir(parents=True, exist_ok=True)
+            command = train_command(args, job)
+            print("+", shlex.join(command), flush=True)
+            log = open(job.directory / "reproduce.log", "a")
+            running.append((job, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)))
+        job, proc = running[0]
+        code = proc.wait()
+        running.pop(0)
+        if code:
+            for _, other in running:
+                other.terminate()  # they save a checkpoint on SIGTERM: rerunning resumes them
+            sys.exit(f"reproduce_table1: training {job.label} failed (exit {code}); see {job.directory / 'reproduce.log'}")
 
 
 def evaluate_command(model: Path, replications: int, seed: int, out: Path) -> list[str]:
     return [sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={model}", f"replications={replications}",
             f"seed={seed}", f"hydra.run.dir={out}"]
+
+
+def evaluate_runs(runs: list[Run], replications: int, eval_seed: int) -> None:
+    """Each run's greedy policy exported to ``model.pt`` and scored with the Table 1 protocol
+    (the same scenarios for all) into ``<run>/evaluate``; a run already scored is kept."""
+    for r in runs:
+        if (r.directory / "evaluate" / "eval.json").is_file():
+            continue
+        model = export_model(r.directory, r.directory / "model.pt")
+        run(evaluate_command(model, replications, eval_seed, r.directory / "evaluate"), r.directory / "reproduce.log")
+
+
+def evaluate_all(args, runs: list[Run]) -> None:
+    """The Table 1 protocol on every run, then the best seed of each task count exported to
+    ``<models>`` with its check evaluation."""
+    evaluate_runs(runs, args.replications, args.eval_seed)
+    for k in args.tasks:
+        best = best_run([r for r in runs if r.task_count == k and r.experiment == "table1"])
+        shipped = args.models / f"paper-{k}tasks.pt"
+        shutil.copyfile(best.directory / "model.pt", shipped)
+        run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
+            best.directory / "reproduce.log")
+
+
+def evaluation(r: Run) -> dict:
+    return json.loads((r.directory / "evaluate" / "eval.json").read_text())[str(r.task_count)]
+
+
+def best_run(runs: list[Run]) -> Run:
+    return max(runs, key=lambda r: (evaluation(r)["0"]["mean"], -r.seed))
 
 
 def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
@@ -79,101 +160,145 @@ def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
 
 
-def reproduce(args, task_count: int) -> None:
-    run_dir = args.runs / f"{task_count}tasks"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    log = run_dir / "reproduce.log"
-    saved = run_dir / "checkpoint.pt"
-    if not (saved.is_file() and load_checkpoint(saved).get("finished")):
-        run(train_command(args, task_count, run_dir), log)
-    model = export_model(run_dir, args.models / f"paper-{task_count}tasks.pt")
-    run(evaluate_command(model, args.replications, args.seed, run_dir / "evaluate"), log)
-    run(evaluate_command(model, args.check_replications, args.seed, run_dir / "evaluate_check"), log)
+def pooled(reports: list[dict]) -> dict:
+    """The seeds together: each cell's mean is the mean of the seeds' block means, its std the
+    standard deviation over all their blocks (exact from each seed's block count, mean and std)."""
+    out: dict = {}
+    blocks = [r["blocks"] for r in reports]
+    total = sum(blocks)
+    for ft in FT_THRESHOLDS:
+        means = [r[str(ft)]["mean"] for r in reports]
+        grand = sum(n * m for n, m in zip(blocks, means)) / total
+        spread = sum((n - 1) * r[str(ft)]["std"] ** 2 + n * (m - grand) ** 2 for n, m, r in zip(blocks, means, reports))
+        out[str(ft)] = {"mean": round(sum(means) / len(means), 4),
+                        "std": round((spread / (total - 1)) ** 0.5 if total > 1 else 0.0, 4)}
+    for key in STAT_FIELDS:
+        out[key] = round(sum(r[key] for r in reports) / len(reports), 4)
+    out["replications"] = sum(r["replications"] for r in reports)
+    out["blocks"] = total
+    return out
 
 
 def report(args) -> None:
-    table, check, check_baselines, rows = {}, {}, {}, []
-    for task_count in args.tasks:
-        run_dir = args.runs / f"{task_count}tasks"
-        evaluation = run_dir / "evaluate"
-        table.update(json.loads((evaluation / "eval.json").read_text()))
-        baselines = json.loads((evaluation / "baselines.json").read_text())
-        check.update(json.loads((run_dir / "evaluate_check" / "eval.json").read_text()))
-        for rule, report in json.loads((run_dir / "evaluate_check" / "baselines.json").read_text()).items():
-            check_baselines.setdefault(rule, {}).update(report)
-        progress = load_checkpoint(args.models / f"paper-{task_count}tasks.pt")["progress"]
-        reached, best = time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
-        rows.append((task_count, baselines, progress, reached, best))
+    runs = planned_runs(args)
+    table: dict = {}
+    baselines: dict = {}
+    timing: dict = {}
+    check, check_baselines = {}, {}
+    for k in args.tasks:
+        seeds = [r for r in runs if r.task_count == k and r.experiment == "table1"]
+        per_seed = {}
+        for r in seeds:
+            reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(k)]["0"][0])
+            progress = load_checkpoint(r.directory / "model.pt")["progress"]
+            timing[r] = (progress, reached, best)
+            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": round(reached["wall_minutes"], 2) if reached else None}
+        table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
+        baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
+        best = best_run(seeds)
+        check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
+        for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
+            check_baselines.setdefault(rule, {}).update(by_count)
         try:
-            plot_run(run_dir, args.out / f"curves_{task_count}tasks.png")
+            plot_run(best.directory, args.out / f"curves_{k}tasks.png", title_extra=f" (seed {best.seed})")
         except CurveError as err:  # a run shorter than one block of 100 replications
-            print(f"reproduce_table1: no curves for {task_count} tasks: {err}", file=sys.stderr)
+            print(f"reproduce_table1: no curves for {k} tasks: {err}", file=sys.stderr)
+    if args.paper_preset:  # the task counts whose literal run has been trained and scored
+        table["paper_preset"] = {}
+        for r in (r for r in runs if r.experiment == "paper" and (r.directory / "evaluate" / "eval.json").is_file()):
+            reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
+            timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best)
+            table["paper_preset"][str(r.task_count)] = {
+                **evaluation(r), "minutes_to_paper": round(reached["wall_minutes"], 2) if reached else None}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     (args.out / "table1_check.json").write_text(json.dumps(
-        {"replications": args.check_replications, "seed": args.seed, "eval": check, "baselines": check_baselines},
+        {"replications": args.check_replications, "seed": args.eval_seed, "eval": check, "baselines": check_baselines},
         indent=2) + "\n")
-    (args.out / "table1.md").write_text(markdown(args, table, rows))
+    (args.out / "table1.md").write_text(markdown(args, table, baselines, timing))
     print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json, table1_check.json and the curves")
 
 
-def markdown(args, table: dict, rows: list) -> str:
-    tasks = [str(k) for k, *_ in rows]
+def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
+    tasks = [str(k) for k in args.tasks]
+    seeds = " ".join(str(s) for s in args.seeds)
+    worst = {k: min(table[k]["seeds"].values(), key=lambda e: e["0"]["mean"]) for k in tasks}
     lines = ["# Table 1: reproduction", "",
-             f"Our DQN (the paper's network, `experiment=table1`, seed {args.seed}) beside Li et al. (2018), Table 1:",
-             f"% of {args.replications:,} greedy replications (blocks of 100) whose selected task is within X ft of the closest",
-             "task; mean over blocks (standard deviation). Baselines are scored on the same scenarios.", "",
-             "| within | " + " | ".join(f"{k} tasks: ours | {k} tasks: paper" for k in tasks) + " |",
-             "|---" + "|---:|---:" * len(tasks) + "|"]
+             f"Our DQN (the paper's network, `experiment=table1`, seeds {seeds}) beside Li et al. (2018), Table 1:",
+             f"% of {args.replications:,} greedy replications (blocks of 100, the same scenarios for every run) whose",
+             "selected task is within X ft of the closest task. Ours: the mean over seeds of their block means (standard",
+             "deviation over all their blocks); worst seed: the seed lowest within 0 ft. Baselines on the same scenarios.", "",
+             "| within | " + " | ".join(f"{k} tasks: ours | worst seed | paper" for k in tasks) + " |",
+             "|---" + "|---:|---:|---:" * len(tasks) + "|"]
     for ft in FT_THRESHOLDS:
         cells = []
         for k in tasks:
             ours, paper = table[k][str(ft)], PAPER_TABLE1[k][str(ft)]
             mark = " ✓" if ours["mean"] >= paper[0] else ""
-            cells += [format_stat(ours) + mark, f"{paper[0]:.2f} ({paper[1]:.2f})"]
+            cells += [format_stat(ours) + mark, format_stat(worst[k][str(ft)]), f"{paper[0]:.2f} ({paper[1]:.2f})"]
         lines.append(f"| {ft} ft | " + " | ".join(cells) + " |")
-    lines.append("| no selection | " + " | ".join(f"{table[k]['no_selection']:.2f}% | -" for k in tasks) + " |")
-    lines.append("| mean search steps | " + " | ".join(f"{table[k]['mean_steps']:.2f} | -" for k in tasks) + " |")
+    for key, label in (("no_selection", "no selection"), ("mean_steps", "mean search steps")):
+        unit = "%" if key == "no_selection" else ""
+        lines.append(f"| {label} | " + " | ".join(f"{table[k][key]:.2f}{unit} | {worst[k][key]:.2f}{unit} | -"
+                                                  for k in tasks) + " |")
     met = sum(table[k][str(ft)]["mean"] >= PAPER_TABLE1[k][str(ft)][0] for k in tasks for ft in FT_THRESHOLDS)
-    lines += ["", f"✓: at or above the paper's mean. {met} of {len(tasks) * len(FT_THRESHOLDS)} cells.", "",
-              "## Baselines on the same scenarios (within 0 ft / 15 ft)", "",
+    lines += ["", f"✓: the seed mean at or above the paper's mean. {met} of {len(tasks) * len(FT_THRESHOLDS)} cells.", ""]
+    if "paper_preset" in table:
+        lines += ["## The literal reading of the paper (`experiment=paper`), same budget", "",
+                  f"Seed {args.seeds[0]}, {args.minutes:g} minutes a task count, evaluated as above.", "",
+                  "| tasks | " + " | ".join(f"within {ft} ft" for ft in FT_THRESHOLDS) + " | no selection |",
+                  "|---:" + "|---:" * (len(FT_THRESHOLDS) + 1) + "|"]
+        for k, e in table["paper_preset"].items():
+            lines.append(f"| {k} | " + " | ".join(format_stat(e[str(ft)]) for ft in FT_THRESHOLDS)
+                         + f" | {e['no_selection']:.2f}% |")
+        lines.append("")
+    lines += ["## Baselines on the same scenarios (within 0 ft / 15 ft)", "",
               "| tasks | exact shortest path | rectilinear distance | random choice |", "|---:|---:|---:|---:|"]
-    for k, baselines, *_ in rows:
+    for k in tasks:
         lines.append(f"| {k} | " + " | ".join(
-            f"{baselines[rule][str(k)]['0']['mean']:.2f} / {baselines[rule][str(k)]['15']['mean']:.2f}"
+            f"{baselines[k][rule][k]['0']['mean']:.2f} / {baselines[k][rule][k]['15']['mean']:.2f}"
             for rule in BASELINES) + " |")
     lines += ["", "## Training budget and time to accuracy", "",
               "Time to accuracy: the first greedy evaluation during training (`eval.blocks` blocks of 100, every",
-              "`eval.interval_replications`) at or above the paper's within-0-ft figure.", "",
-              "| tasks | trained for | action steps | replications | time to paper's 0-ft figure | best greedy evaluation |",
-              "|---:|---:|---:|---:|---|---|"]
+              f"`eval.interval_replications`) at or above the paper's within-0-ft figure. {args.jobs} run(s) at a time",
+              "shared this machine's 2 cores (one thread each when more than one).", "",
+              "| run | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
+              "best greedy evaluation | final, within 0 ft |",
+              "|---|---:|---:|---:|---:|---|---|---:|"]
 
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
-    for k, _, progress, reached, best in rows:
-        lines.append(f"| {k} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
-                     f"{progress['replications']:,} | {when(reached) if reached else 'not reached'} | {when(best)} |")
+    for r, (progress, reached, best) in timing.items():
+        final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
+        lines.append(f"| {r.label} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
+                     f"{progress['updates']:,} | {progress['replications']:,} | {when(reached) if reached else 'not reached'} | "
+                     f"{when(best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
     lines += ["", "## How this was made", "", "```bash",
-              f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seed {args.seed} --minutes {args.minutes}"
-              + (f" {overrides}" if overrides else ""),
-              "# or, per task count, from the shipped models:",
-              f"python -m wh_rl.evaluate checkpoint=models/paper-4tasks.pt replications={args.replications} seed={args.seed}",
+              f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} --minutes {args.minutes:g} "
+              f"--jobs {args.jobs}" + (" --paper-preset" if args.paper_preset else "") + (f" {overrides}" if overrides else ""),
+              "# or, per task count, from the shipped models (the best seed):",
+              f"python -m wh_rl.evaluate checkpoint=models/paper-4tasks.pt replications={args.replications} seed={args.eval_seed}",
               "```", "",
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
               "  results say: `docs/recipe.md`. Decision latency of these models: `docs/benchmarks.md`.",
               f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
-              "/<k>tasks` (training logs, checkpoints, evaluations); curves: `curves_<k>tasks.png` beside this file.", ""]
+              "/<k>tasks/seed<s>` (training logs, checkpoints, evaluations); curves of the best seeds: "
+              "`curves_<k>tasks.png` beside this file.", ""]
     return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", type=int, nargs="+", default=[2, 3, 4])
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--minutes", type=float, default=28.0, help="training wall-time budget per task count")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (Table 1 goal: 0 1 2)")
+    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation scenarios (the same for every run)")
+    parser.add_argument("--minutes", type=float, default=30.0, help="training wall-time budget per run")
+    parser.add_argument("--jobs", type=int, default=1, help="training runs at a time (2 cores here: at most 2)")
+    parser.add_argument("--paper-preset", action="store_true",
+                        help="also train experiment=paper (the literal reading) at the same budget, first seed")
     parser.add_argument("--replications", type=int, default=10_000, help="evaluation replications (Table 1: 10,000)")
     parser.add_argument("--check-replications", type=int, default=500,
                         help="replications of the small evaluation that tests reproduce from the shipped models")
@@ -181,15 +306,20 @@ def main() -> None:
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
-    parser.add_argument("overrides", nargs="*", help="Hydra overrides for training, e.g. optim.lr=5e-4")
+    parser.add_argument("overrides", nargs="*",
+                        help="Hydra overrides for every run (the recipe itself lives in conf/experiment/table1.yaml), "
+                             "e.g. layout=small train.replications=120 for a toy run")
     args = parser.parse_args()
     bad = [k for k in args.tasks if str(k) not in PAPER_TABLE1]
     if bad:
         sys.exit(f"reproduce_table1: --tasks {bad}: the paper's Table 1 has 2, 3 and 4 tasks only")
+    if args.jobs < 1:
+        sys.exit(f"reproduce_table1: --jobs {args.jobs}: must be at least 1")
     if not args.report_only:
         args.models.mkdir(parents=True, exist_ok=True)
-        for task_count in args.tasks:
-            reproduce(args, task_count)
+        runs = planned_runs(args)
+        train_all(args, runs)
+        evaluate_all(args, runs)
     report(args)
 
 

@@ -1,0 +1,94 @@
+"""The recipe's ablation: ``experiment=table1`` with one lever off at a time, one task count and
+seed, the same wall-time budget as the recipe's own run.
+
+Trains ``<runs>/ablation/<lever>`` (``--jobs`` at a time; finished runs are kept, interrupted
+ones resumed), scores each with the Table 1 protocol on the same scenarios as the recipe's run
+``<runs>/<k>tasks/seed<s>`` (trained here too if ``tools/reproduce_table1.py`` has not), and
+writes ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time
+to the paper's figure and best greedy evaluation during training.
+
+    python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, 30 minutes
+    python tools/ablate_recipe.py --levers mask_obstacles bf16 --report-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+from provenance import provenance  # noqa: E402
+from reproduce_table1 import Run, evaluate_runs, evaluation, time_to_accuracy, train_all  # noqa: E402
+
+from wh_rl.checkpoint import load_checkpoint  # noqa: E402
+from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
+
+LEVERS = {
+    "bf16": "model.precision=fp32",
+    "mask_obstacles": "policy.mask_obstacles=false",
+    "unvisited_exploration": "exploration.random_moves=uniform",
+    "n_steps": "loss.n_steps=1",
+    "short_anneal": "exploration.anneal_frames=200000",
+}
+"""Each lever of ``conf/experiment/table1.yaml`` and the override that turns it off (back to the
+previous recipe's value)."""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--levers", nargs="+", default=list(LEVERS), choices=list(LEVERS))
+    parser.add_argument("--tasks", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-seed", type=int, default=0)
+    parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--replications", type=int, default=10_000)
+    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
+    args = parser.parse_args()
+    args.paper_preset = False
+    recipe = Run(args.tasks, args.seed, "table1", args.runs / f"{args.tasks}tasks" / f"seed{args.seed}")
+    runs = {"none (the recipe)": recipe} | {
+        lever: Run(args.tasks, args.seed, "table1", args.runs / "ablation" / lever, (LEVERS[lever],))
+        for lever in args.levers}
+    if not args.report_only:
+        train_all(args, list(runs.values()))
+        evaluate_runs(list(runs.values()), args.replications, args.eval_seed)
+    target = PAPER_TABLE1[str(args.tasks)]["0"][0]
+    rows, table = [], {}
+    for lever, r in runs.items():
+        reached, best = time_to_accuracy(r.directory, target)
+        progress = load_checkpoint(r.directory / "model.pt")["progress"]
+        e = evaluation(r)
+        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": reached and round(reached["wall_minutes"], 2),
+                        "best_during_training": best, "progress": progress}
+        when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
+        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+                    f"{when} | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {progress['frames']:,} | "
+                    f"{progress['updates']:,} |")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "ablation.json").write_text(json.dumps(table, indent=2) + "\n")
+    lines = ["# Ablation of the Table 1 recipe", "",
+             f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {args.minutes:g} minutes each, "
+             f"{args.jobs} run(s) at a time on this machine's 2 cores; greedy within 0 ft over {args.replications:,} "
+             f"replications (blocks of 100, the same scenarios for every row). Paper: {target:.2f}%.", "",
+             "| lever off | override | greedy within 0 ft | no selection | time to the paper's figure | "
+             "best greedy evaluation during training | action steps | updates |",
+             "|---|---|---:|---:|---|---|---:|---:|", *rows, "",
+             "```bash",
+             f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
+             f"--minutes {args.minutes:g} --jobs {args.jobs} --replications {args.replications}"
+             + "".join(f" {o}" for o in args.overrides),
+             "```", "", f"- {provenance()}.", ""]
+    (args.out / "ablation.md").write_text("\n".join(lines))
+    print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")
+
+
+if __name__ == "__main__":
+    main()
