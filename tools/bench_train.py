@@ -5,9 +5,11 @@ action steps, then, in the same process, times the bare network work that loop d
 the same number of double-DQN updates (loss forward, backward, clip, Adam) on batches
 of the same size, and the same number of policy forwards on ``env.num_envs``
 observations. The share of the loop's time that is network work is the figure of merit.
+Each ``--precisions`` entry (``model.precision``) gets its own row, in the same process,
+so their ratio is measured under the same load.
 
-    python tools/bench_train.py                        # 6,000 action steps, paper recipe
-    python tools/bench_train.py --frames 20000 optim.updates_per_batch=4
+    python tools/bench_train.py                        # 6,000 action steps, recipe, fp32 and bf16
+    python tools/bench_train.py --frames 20000 --precisions bf16 optim.updates_per_batch=4
 """
 
 from __future__ import annotations
@@ -52,29 +54,34 @@ def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=6000, help="action steps of the timed loop")
+    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. optim.updates_per_batch=2")
     args = parser.parse_args()
     register_schemas()
     fixed = ["train.progress=false", "logger.backend=none", "eval.interval_replications=0", "eval.at_end=false",
-             "train.replications=10000000", f"train.max_frames={args.frames}",
+             "train.replications=10000000", f"train.max_frames={args.frames}", "train.max_minutes=null",
              "buffer.warmup_frames=256", "checkpoint.interval_replications=10000000"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = validate(compose("config", overrides=fixed + args.overrides))
-    with tempfile.TemporaryDirectory() as run_dir:
-        summary = train(cfg, Path(run_dir))
-    progress = summary["progress"]
-    loop = progress["wall_seconds"]  # the loop itself, without set-up and the final checkpoint
-    policy_calls = progress["frames"] // cfg.env.num_envs
-    bare = bare_network_seconds(cfg, progress["updates"], policy_calls)
+    rows = []
+    for precision in args.precisions:
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            cfg = validate(compose("config", overrides=fixed + args.overrides + [f"model.precision={precision}"]))
+        with tempfile.TemporaryDirectory() as run_dir:
+            summary = train(cfg, Path(run_dir))
+        progress = summary["progress"]
+        loop = progress["wall_seconds"]  # the loop itself, without set-up and the final checkpoint
+        policy_calls = progress["frames"] // cfg.env.num_envs
+        bare = bare_network_seconds(cfg, progress["updates"], policy_calls)
+        rows.append((precision, progress, loop, bare, policy_calls))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; layout {cfg.layout.name}, "
           f"{cfg.task_count} tasks, {cfg.env.num_envs} envs, batch {cfg.optim.batch_size}, "
           f"{cfg.optim.updates_per_batch} update(s) per {cfg.collector.frames_per_batch} frames")
-    print("| | seconds | frames/s | updates/s |")
-    print("|---|---:|---:|---:|")
-    print(f"| training loop | {loop:.1f} | {progress['frames'] / loop:,.0f} | {progress['updates'] / loop:,.1f} |")
-    print(f"| bare network work ({progress['updates']} updates + {policy_calls} policy forwards) | {bare:.1f} | "
-          f"{progress['frames'] / bare:,.0f} | {progress['updates'] / bare:,.1f} |")
-    print(f"network share of the loop: {bare / loop:.0%} (goal: at least 85%)")
+    print("| precision | loop s | frames/s | updates/s | bare network s (updates + policy forwards) | network share |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for precision, progress, loop, bare, policy_calls in rows:
+        print(f"| {precision} | {loop:.1f} | {progress['frames'] / loop:,.0f} | {progress['updates'] / loop:,.1f} | "
+              f"{bare:.1f} ({progress['updates']} + {policy_calls}) | {bare / loop:.0%} |")
+    if len(rows) == 2:
+        print(f"updates/s {rows[1][0]} / {rows[0][0]}: {rows[0][2] / rows[1][2]:.2f}x")
 
 
 if __name__ == "__main__":
