@@ -5,7 +5,7 @@ defaults:
   - layout: paper
   - model: paper_cnn
   - _self_
-  - experiment: paper
+  - experiment: table1
 
 task_count: 4
 seed: 0

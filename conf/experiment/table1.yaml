@@ -1,13 +1,18 @@
 # @package _global_
-# Our recipe for the paper's Table 1 (tools/reproduce_table1.py): the paper's layout, network,
-# double DQN, rewards, target copy every 10,000 action steps and 250-step limit, trained within a
-# wall-time budget on a 2-core CPU. Each change from the paper's description, and why: docs/recipe.md.
+# Our recipe for the paper's Table 1 (tools/reproduce_table1.py), the default experiment: the paper's
+# layout, network, double DQN, rewards, target copy every 10,000 action steps and 250-step limit,
+# trained within a 30-minute wall-time budget on a 2-core CPU. Each change from the paper's
+# description, why, and the ablation of each lever: docs/recipe.md.
 experiment: table1
 env:
   num_envs: 40
   max_steps: 250
 collector:
   frames_per_batch: 40
+model:
+  precision: bf16
+policy:
+  mask_obstacles: true
 optim:
   lr: 0.0005
   batch_size: 64
@@ -16,13 +21,14 @@ buffer:
   size: 100000
   warmup_frames: 5000
 exploration:
-  anneal_frames: 200000
+  anneal_frames: 100000
+  random_moves: unvisited
 loss:
   target_update_frames: 10000
   n_steps: 3
 train:
   replications: 80000
-  max_minutes: 28
+  max_minutes: 30
 eval:
   interval_replications: 1000
   blocks: 1
