@@ -1,0 +1,88 @@
+"""The warehouse as a shift sees it: the map, its stations, the vehicles' start cells
+and the exact path length between any two cells.
+
+Cells are flat row-major indices (``row * width + col``) inside the simulation, so a
+distance is one lookup in the all-pairs table of ``wh_rl.oracle.distance_table``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from wh_rl.layout import Layout
+from wh_rl.oracle import distance_table
+from wh_rl.shift_config import ShiftConfig, ShiftError
+
+
+@dataclass(frozen=True, eq=False)
+class Site:
+    """A validated map with its stations and start cells (flat indices)."""
+
+    layout: Layout
+    stations: tuple[int, ...]
+    start_cells: tuple[int, ...]
+    distance: np.ndarray
+    """``[H*W, H*W]`` exact path lengths in cells (-1 off the pathway)."""
+
+    @property
+    def width(self) -> int:
+        return self.layout.width
+
+    def rc(self, cell: int) -> tuple[int, int]:
+        """(row, col) of a flat cell."""
+        return divmod(int(cell), self.width)
+
+    def rectilinear(self, a: int, b: int) -> int:
+        """Manhattan distance between two flat cells, ignoring racks and walls."""
+        (ra, ca), (rb, cb) = divmod(a, self.width), divmod(b, self.width)
+        return abs(ra - rb) + abs(ca - cb)
+
+
+def check_cell(layout: Layout, row: int, col: int, what: str, *, candidate: bool = False) -> int:
+    """The flat index of (row, col), or ``ShiftError`` naming ``what`` when it lies
+    outside the map, on a wall or rack, or (``candidate``) off the task candidates."""
+    where = f"{what} ({row}, {col})"
+    if not (0 <= row < layout.height and 0 <= col < layout.width):
+        raise ShiftError(f"{where} is outside the {layout.height}x{layout.width} map of layout '{layout.name}'")
+    if not bool(layout.pathway[row, col]):
+        kind = "a storage rack" if bool(layout.storage[row, col]) else "a wall"
+        raise ShiftError(f"{where} is {kind}, not a pathway cell of layout '{layout.name}'")
+    if candidate and not bool(layout.task_candidate[row, col]):
+        raise ShiftError(f"{where} is not a task candidate of layout '{layout.name}'")
+    return row * layout.width + col
+
+
+def layout_stations(path: str | None) -> list[list[int]] | None:
+    """The ``stations`` list of a YAML map file (``layout.path``), if it has one."""
+    if not path or Path(path).suffix not in (".yaml", ".yml") or not Path(path).is_file():
+        return None
+    doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    return doc.get("stations") if isinstance(doc, dict) else None
+
+
+def build_site(layout: Layout, shift: ShiftConfig, *, layout_path: str | None = None,
+               need_stations: bool = True) -> Site:
+    """Validate the stations (``shift.stations``, else the map file's ``stations``) and
+    the start cells; ``need_stations`` is false when the tasks bring their own drop-offs."""
+    key, stations = "shift.stations", shift.stations
+    if stations is None:
+        key, stations = f"{layout_path}: stations", layout_stations(layout_path)
+    if not stations and need_stations:
+        raise ShiftError(f"shift.stations: layout '{layout.name}' has no stations; give at least one drop-off "
+                         "cell, e.g. shift.stations=[[row,col]]")
+    station_cells = tuple(check_cell(layout, *cell, f"{key}[{i}]") for i, cell in enumerate(stations or []))
+    if shift.start_cells is None:
+        if not station_cells:
+            raise ShiftError("shift.start_cells: give the vehicles' start cells (there are no stations to start at)")
+        starts = tuple(station_cells[v % len(station_cells)] for v in range(shift.vehicles))
+    else:
+        if len(shift.start_cells) < shift.vehicles:
+            raise ShiftError(f"shift.start_cells: {len(shift.start_cells)} cells for shift.vehicles={shift.vehicles} "
+                             "(give at least one per vehicle)")
+        starts = tuple(check_cell(layout, *cell, f"shift.start_cells[{i}]")
+                       for i, cell in enumerate(shift.start_cells[:shift.vehicles]))
+    return Site(layout, station_cells, starts, distance_table(layout).numpy())
