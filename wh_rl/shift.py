@@ -1,0 +1,162 @@
+"""One shift of a vehicle fleet as a discrete-event simulation (SimPy).
+
+Model (every number a ``shift`` key):
+
+- Tasks join the open list at their arrival time. A vehicle with no task is free;
+  free vehicles choose among the open, unclaimed tasks by the rule
+  (``wh_rl.dispatch``) in the order they became free (ties: the lower vehicle id),
+  and a claimed task is offered to nobody else. Free vehicles that find no open task
+  wait where they are and choose when a task arrives.
+- A vehicle drives empty from its cell to the pickup on the exact shortest path
+  (one cell per ``cell_seconds``), takes ``pickup_seconds`` to load, drives loaded on
+  the exact shortest path to the drop-off, takes ``dropoff_seconds`` to unload and is
+  free again at the drop-off cell.
+- Vehicles do not block each other: any number may share a cell or an aisle.
+- The shift runs until every task is delivered; arrivals stop at the shift's end.
+
+All choices at one simulated moment are made in one step after every event of that
+moment (a zero-delay timeout queued behind them), so vehicles that become free
+together are asked together and a batched rule (``dqn``) runs their searches as one batch.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import simpy
+
+from wh_rl.dispatch import Choice
+from wh_rl.shift_config import ShiftConfig
+from wh_rl.shift_site import Site
+from wh_rl.shift_tasks import Task
+
+
+@dataclass(frozen=True, slots=True)
+class Delivery:
+    """What happened to one task: ``assigned_s`` (claimed by ``vehicle`` standing on
+    ``start_cell``), ``pickup_s`` (the vehicle reaches the pickup cell), ``done_s``
+    (unloaded); travel in cells."""
+
+    task: Task
+    vehicle: int
+    start_cell: int
+    assigned_s: float
+    empty_cells: int
+    pickup_s: float
+    loaded_cells: int
+    done_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """One choice: the rule's task and the exact-path choice (the nearest rule's) among
+    the ``open_tasks`` open, unclaimed tasks, with their path lengths; the rest as in
+    ``wh_rl.dispatch.Choice``."""
+
+    time_s: float
+    vehicle: int
+    cell: int
+    open_tasks: int
+    task: int
+    distance: int
+    nearest_task: int
+    nearest_distance: int
+    search: str | None
+    offered_nearest: bool | None
+    preselected: bool | None
+
+
+@dataclass(frozen=True)
+class ShiftRecord:
+    """A simulated shift: its tasks, their deliveries (by task id), every decision and
+    the wall time the rule took."""
+
+    tasks: list[Task]
+    deliveries: list[Delivery]
+    decisions: list[Decision]
+    rule_seconds: float
+    vehicles: int
+
+
+class _Dispatcher:
+    """The free vehicles and open tasks, and the choices made between them."""
+
+    def __init__(self, env: simpy.Environment, site: Site, rule, batch: bool):
+        self.env, self.site, self.rule = env, site, rule
+        self.batch = batch and rule.batchable
+        self.free: list[tuple[float, int, int, simpy.Event]] = []  # (free since, vehicle, cell, its request)
+        self.open: list[Task] = []  # unclaimed, in arrival order
+        self.decisions: list[Decision] = []
+        self.rule_seconds = 0.0
+        self._pending = False
+
+    def request(self, vehicle: int, cell: int) -> simpy.Event:
+        """An event that a free vehicle waits on; its value is the task it claims."""
+        event = self.env.event()
+        self.free.append((self.env.now, vehicle, cell, event))
+        self._wake()
+        return event
+
+    def arrive(self, event: simpy.Event) -> None:
+        self.open.append(event.value)
+        self._wake()
+
+    def _wake(self) -> None:
+        if not self._pending:
+            self._pending = True
+            self.env.timeout(0).callbacks.append(self._decide)
+
+    def _decide(self, _event) -> None:
+        self._pending = False
+        self.free.sort(key=lambda free: free[:2])
+        while self.free and self.open:
+            asked = self.free if self.batch else self.free[:1]
+            start = time.perf_counter()
+            choices = self.rule.choose([cell for _, _, cell, _ in asked], self.open)
+            self.rule_seconds += time.perf_counter() - start
+            claimed: set[int] = set()
+            for (_, vehicle, cell, event), choice in zip(asked, choices):
+                if choice.depends & claimed:
+                    break  # made before an earlier vehicle's claim changed its options: ask again
+                claimed.add(choice.task.id)
+                self._record(vehicle, cell, choice)
+                self.open.remove(choice.task)
+                event.succeed(choice.task)
+            del self.free[:len(claimed)]
+
+    def _record(self, vehicle: int, cell: int, choice: Choice) -> None:
+        distance = self.site.distance[cell]
+        nearest = min(self.open, key=lambda task: (distance[task.pickup], task.arrival_s, task.id))
+        self.decisions.append(Decision(
+            self.env.now, vehicle, cell, len(self.open), choice.task.id, int(distance[choice.task.pickup]),
+            nearest.id, int(distance[nearest.pickup]), choice.search, choice.offered_nearest, choice.preselected))
+
+
+def _vehicle(env: simpy.Environment, dispatcher: _Dispatcher, site: Site, shift: ShiftConfig, vehicle: int,
+             cell: int, deliveries: list):
+    """A vehicle's life: claim a task, drive empty, load, drive loaded, unload; again."""
+    while True:
+        task = yield dispatcher.request(vehicle, cell)
+        assigned = env.now
+        empty = int(site.distance[cell, task.pickup])
+        yield env.timeout(empty * shift.cell_seconds)
+        pickup = env.now
+        loaded = int(site.distance[task.pickup, task.dropoff])
+        yield env.timeout(shift.pickup_seconds + loaded * shift.cell_seconds + shift.dropoff_seconds)
+        deliveries[task.id] = Delivery(task, vehicle, cell, assigned, empty, pickup, loaded, env.now)
+        cell = task.dropoff
+
+
+def run_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> ShiftRecord:
+    """Simulate ``tasks`` (ids 0..n-1 in arrival order) served by ``len(site.start_cells)``
+    vehicles under ``rule``, until every task is delivered."""
+    env = simpy.Environment()
+    dispatcher = _Dispatcher(env, site, rule, shift.batch_decisions)
+    deliveries: list[Delivery | None] = [None] * len(tasks)
+    for task in tasks:  # queued now, so that arrivals at one moment keep their order
+        env.timeout(task.arrival_s, value=task).callbacks.append(dispatcher.arrive)
+    for vehicle, cell in enumerate(site.start_cells):
+        env.process(_vehicle(env, dispatcher, site, shift, vehicle, cell, deliveries))
+    env.run()
+    return ShiftRecord(tasks, deliveries, dispatcher.decisions, dispatcher.rule_seconds, len(site.start_cells))
