@@ -1,0 +1,205 @@
+"""A simulated shift in MCAP, for Foxglove (``shift.trace=true``).
+
+The conventions of ``wh_rl.trace``: Foxglove's own schema names, JSON messages,
+one frame ``map``, one cell = 1 m with map cell (row ``r``, column ``c``) centred at
+x = c + 0.5, y = H - 1 - r + 0.5, integer nanoseconds of simulated time from the
+shift's start. Topics:
+
+* ``/layout`` ``foxglove.Grid``: the map, once at time 0;
+* ``/scene`` ``foxglove.SceneUpdate`` every ``shift.trace_step_s``: each vehicle as
+  its own entity ``vehicle-<i>`` (blue when empty, red when loaded, labelled with its
+  task), the tasks waiting for pickup as entity ``tasks`` (coloured by priority class,
+  labelled ``T<id>`` and the claiming vehicle), the stations as entity ``stations``;
+* ``/log`` ``foxglove.Log``: one line per dispatch decision, the rule's choice beside
+  the exact-path choice (a warning where the rule's is farther);
+* ``/wh_rl/shift`` (``wh_rl.ShiftStatus``): open tasks, busy vehicles and deliveries
+  so far at every scene, for the Plot panel.
+
+Open it with the layout ``conf/foxglove/wh_rl_shift_layout.json``. The file is
+written to a temp name and renamed when complete (``wh_rl.atomic``).
+"""
+
+from __future__ import annotations
+
+import base64
+import bisect
+
+from mcap.writer import CompressionType, Writer
+
+import wh_rl
+from wh_rl.atomic import atomic_output
+from wh_rl.shift import Delivery, ShiftRecord
+from wh_rl.shift_config import SimulateConfig
+from wh_rl.shift_site import Site
+from wh_rl.trace import (
+    _INTEGER,
+    _LOG_INFO,
+    _LOG_WARNING,
+    _NUMBER,
+    CONFIG_RECORD,
+    FRAME_ID,
+    LAYOUT_RECORD,
+    PROFILE,
+    SCHEMAS,
+    _cube,
+    _dumps,
+    _Encoder,
+    _entity,
+    _layout_rgba,
+    _object,
+    _pose,
+    _stamp,
+    config_json,
+)
+
+SHIFT_RECORD = "wh_rl.shift"
+LAYOUT_TOPIC, SCENE_TOPIC, LOG_TOPIC, STATUS_TOPIC = "/layout", "/scene", "/log", "/wh_rl/shift"
+STATUS_SCHEMA = _object("wh_rl.ShiftStatus", {
+    "time_s": _NUMBER, "open_tasks": _INTEGER, "busy_vehicles": _INTEGER, "delivered": _INTEGER})
+TOPIC_SCHEMAS = {LAYOUT_TOPIC: "foxglove.Grid", SCENE_TOPIC: "foxglove.SceneUpdate", LOG_TOPIC: "foxglove.Log",
+                 STATUS_TOPIC: "wh_rl.ShiftStatus"}
+
+_EMPTY_COLOR = {"r": 0.1, "g": 0.35, "b": 0.9, "a": 1.0}
+_LOADED_COLOR = {"r": 0.85, "g": 0.1, "b": 0.1, "a": 1.0}
+_STATION_COLOR = {"r": 0.1, "g": 0.7, "b": 0.3, "a": 0.8}
+_PRIORITY_COLORS = ({"r": 0.95, "g": 0.85, "b": 0.1, "a": 1.0}, {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0},
+                    {"r": 0.8, "g": 0.0, "b": 0.6, "a": 1.0})
+"""Waiting tasks by priority class 0, 1, 2 (yellow, orange, purple; higher classes take the last)."""
+_TEXT_COLOR = {"r": 0.0, "g": 0.0, "b": 0.0, "a": 1.0}
+
+
+def route(site: Site, start: int, goal: int) -> list[int]:
+    """The cells of an exact shortest path from ``start`` to ``goal`` (both included),
+    stepping to the first of up, down, left, right that is one cell closer."""
+    width, height = site.width, site.layout.height
+    to_goal = site.distance[:, goal]
+    path = [start]
+    while path[-1] != goal:
+        row, col = divmod(path[-1], width)
+        steps = [(row + dr) * width + col + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))
+                 if 0 <= row + dr < height and 0 <= col + dc < width]
+        path.append(next(cell for cell in steps if to_goal[cell] == to_goal[path[-1]] - 1))
+    return path
+
+
+def _ns(seconds: float) -> int:
+    return int(round(seconds * 1e9))
+
+
+class _Positions:
+    """Where each vehicle is at a time, from its deliveries and the shift's timing."""
+
+    def __init__(self, site: Site, cfg: SimulateConfig, record: ShiftRecord):
+        self.site, self.shift = site, cfg.shift
+        self.jobs: list[list[Delivery]] = [[] for _ in range(record.vehicles)]
+        for delivery in sorted(record.deliveries, key=lambda d: d.assigned_s):
+            self.jobs[delivery.vehicle].append(delivery)
+        self.starts = [[d.assigned_s for d in jobs] for jobs in self.jobs]
+        self.home = list(site.start_cells)
+        self._routes: dict[tuple[int, int], list[int]] = {}
+
+    def _route(self, a: int, b: int) -> list[int]:
+        if (a, b) not in self._routes:
+            self._routes[a, b] = route(self.site, a, b)
+        return self._routes[a, b]
+
+    def at(self, vehicle: int, t: float) -> tuple[int, Delivery | None, bool]:
+        """(cell, the delivery under way or None, loaded) of ``vehicle`` at time ``t``."""
+        i = bisect.bisect_right(self.starts[vehicle], t) - 1
+        if i < 0:
+            return self.home[vehicle], None, False
+        job = self.jobs[vehicle][i]
+        if t >= job.done_s:
+            return job.task.dropoff, None, False
+        if t < job.pickup_s:
+            return self._along(self._route(job.start_cell, job.task.pickup), t - job.assigned_s), job, False
+        loaded = self._route(job.task.pickup, job.task.dropoff)
+        return self._along(loaded, t - job.pickup_s - self.shift.pickup_seconds), job, True
+
+    def _along(self, path: list[int], seconds: float) -> int:
+        """The cell reached ``seconds`` after setting off along ``path`` (its ends before and after)."""
+        return path[min(max(0, int(seconds / self.shift.cell_seconds)), len(path) - 1)]
+
+
+class _Scenes:
+    """``/scene`` and ``/wh_rl/shift`` messages at given times."""
+
+    def __init__(self, site: Site, cfg: SimulateConfig, record: ShiftRecord):
+        self.site, self.record = site, record
+        self.positions = _Positions(site, cfg, record)
+        height = site.layout.height
+        self.centre = lambda cell: (cell % site.width + 0.5, height - 1 - cell // site.width + 0.5)
+        self.claims = {d.task.id: d for d in record.deliveries}
+        self.done = sorted(d.done_s for d in record.deliveries)
+        self.stations = ",".join(_dumps(_cube(*self.centre(cell), 0.02, 0.9, 0.04, _STATION_COLOR))
+                                 for cell in site.stations)
+
+    def _text(self, cell: int, z: float, text: str) -> str:
+        x, y = self.centre(cell)
+        return _dumps({"pose": _pose(x, y, z), "billboard": True, "font_size": 0.5, "scale_invariant": False,
+                       "color": _TEXT_COLOR, "text": text})
+
+    def messages(self, t: float):
+        stamp, ns = _stamp(_ns(t)), _ns(t)
+        entities, busy = [], 0
+        for v in range(self.record.vehicles):
+            cell, job, loaded = self.positions.at(v, t)
+            busy += job is not None
+            label = f"V{v}" + ("" if job is None else f" T{job.task.id}")
+            cube = _dumps(_cube(*self.centre(cell), 0.3, 0.8, 0.6, _LOADED_COLOR if loaded else _EMPTY_COLOR))
+            entities.append(_entity(f"vehicle-{v}", stamp, cubes=cube, texts=self._text(cell, 1.2, label)))
+        waiting = [task for task in self.record.tasks if task.arrival_s <= t < self.claims[task.id].pickup_s]
+        cubes = ",".join(_dumps(_cube(*self.centre(task.pickup), 0.15, 0.6, 0.3,
+                                      _PRIORITY_COLORS[min(task.priority, len(_PRIORITY_COLORS) - 1)]))
+                         for task in waiting)
+        texts = ",".join(self._text(task.pickup, 0.8, f"T{task.id}" + (
+            f">V{self.claims[task.id].vehicle}" if self.claims[task.id].assigned_s <= t else "")) for task in waiting)
+        entities += [_entity("tasks", stamp, cubes=cubes, texts=texts), _entity("stations", stamp, cubes=self.stations)]
+        yield SCENE_TOPIC, ns, '{"deletions":[],"entities":[%s]}' % ",".join(entities)
+        yield STATUS_TOPIC, ns, _dumps({"time_s": t, "open_tasks": len(waiting), "busy_vehicles": busy,
+                                        "delivered": bisect.bisect_right(self.done, t)})
+
+
+def _decision_logs(site: Site, cfg: SimulateConfig, record: ShiftRecord):
+    for d in record.decisions:
+        rule = f"{cfg.shift.rule} chose T{d.task} at {site.rc(record.tasks[d.task].pickup)}, {d.distance} cells"
+        search = "" if d.search is None else f" (search {d.search})"
+        exact = f"exact-path choice T{d.nearest_task}, {d.nearest_distance} cells"
+        text = f"t={d.time_s:.1f} s: V{d.vehicle} at {site.rc(d.cell)}, {d.open_tasks} open: {rule}{search}; {exact}"
+        level = _LOG_WARNING if d.distance > d.nearest_distance else _LOG_INFO
+        yield LOG_TOPIC, _ns(d.time_s), _Encoder._log(_stamp(_ns(d.time_s)), level, text)
+
+
+def _layout_message(site: Site) -> str:
+    layout = site.layout
+    fields = [{"name": name, "offset": i, "type": 1} for i, name in enumerate(("red", "green", "blue", "alpha"))]
+    return _dumps({"timestamp": {"sec": 0, "nsec": 0}, "frame_id": FRAME_ID, "pose": _pose(0.0, 0.0, 0.0),
+                   "column_count": layout.width, "cell_size": {"x": 1.0, "y": 1.0}, "row_stride": 4 * layout.width,
+                   "cell_stride": 4, "fields": fields, "data": base64.b64encode(_layout_rgba(layout)).decode()})
+
+
+def write_shift_trace(path, site: Site, cfg: SimulateConfig, record: ShiftRecord) -> None:
+    """Record one simulated shift (``record``) to ``path``."""
+    scenes = _Scenes(site, cfg, record)
+    end = max(d.done_s for d in record.deliveries)
+    step = cfg.shift.trace_step_s
+    times = [k * step for k in range(int(end // step) + 1)] + ([end] if end % step else [])
+    messages = [(LAYOUT_TOPIC, 0, _layout_message(site)), *_decision_logs(site, cfg, record)]
+    for t in times:
+        messages += scenes.messages(t)
+    messages.sort(key=lambda message: message[1])
+    layout = site.layout
+    with atomic_output(path, "wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start(profile=PROFILE, library=f"wh_rl {wh_rl.__version__}")
+        schemas = {**SCHEMAS, "wh_rl.ShiftStatus": STATUS_SCHEMA}
+        channels = {topic: writer.register_channel(topic, "json", writer.register_schema(
+            name, "jsonschema", _dumps(schemas[name]).encode())) for topic, name in TOPIC_SCHEMAS.items()}
+        writer.add_metadata(LAYOUT_RECORD, {"name": layout.name, "map": layout.ascii_map, "cell_ft": repr(layout.cell_ft),
+                                            "height": str(layout.height), "width": str(layout.width)})
+        writer.add_metadata(SHIFT_RECORD, {"rule": cfg.shift.rule, "replication": "0", "frame_id": FRAME_ID,
+                                           "tasks": str(len(record.tasks)), "decisions": str(len(record.decisions))})
+        writer.add_metadata(CONFIG_RECORD, {"json": config_json(cfg)})
+        for sequence, (topic, ns, text) in enumerate(messages):
+            writer.add_message(channels[topic], ns, text.encode(), ns, sequence)
+        writer.finish()

@@ -1,0 +1,107 @@
+"""``python -m wh_rl.simulate``: a warehouse shift with a fleet of vehicles, replicated.
+
+    python -m wh_rl.simulate                                   # shift=paper, rule nearest, 5 replications
+    python -m wh_rl.simulate shift.rule=dqn shift.model=models/paper-4tasks.pt
+    python -m wh_rl.simulate shift.tasks=my_tasks.csv shift.vehicles=4 shift.start_cells=[[1,1],[1,2],[1,3],[1,4]]
+    python -m wh_rl.simulate -m shift.rule=nearest,rectilinear,fcfs   # the rules side by side
+    python -m wh_rl.simulate shift.trace=true                  # replication 0 to traces/shift.mcap
+
+Every input is checked before the first replication runs (the map, the stations and
+start cells, the task CSV, the model), so bad input stops with one line and leaves no
+output. Writes ``shift.json`` (``rule``, ``replications``, ``metrics``: mean and std of
+each figure of ``wh_rl.shift_metrics``, ``per_replication``, ``overrides``, ``config``)
+and ``shift.md`` to the run directory, each written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from wh_rl.atomic import write_text
+from wh_rl.checkpoint import CheckpointError
+from wh_rl.config import ConfigError
+from wh_rl.dispatch import load_selector, make_rule
+from wh_rl.layout import LayoutError, layout_from_config
+from wh_rl.paths import config_dir
+from wh_rl.shift import ShiftRecord, run_shift
+from wh_rl.shift_config import ShiftError, SimulateConfig, register_schemas
+from wh_rl.shift_metrics import replication_metrics, summarize
+from wh_rl.shift_report import run_markdown
+from wh_rl.shift_site import Site, build_site
+from wh_rl.shift_tasks import Task, draw_tasks, read_tasks_csv
+from wh_rl.shift_trace import write_shift_trace
+
+
+@dataclass
+class Plan:
+    """A checked shift, ready to run: the site, each replication's tasks, the dqn model."""
+
+    cfg: SimulateConfig
+    site: Site
+    tasks: list[list[Task]]
+    selector: object | None
+
+
+def prepare(cfg: SimulateConfig) -> Plan:
+    """Load and check every input (raises ``LayoutError``, ``ShiftError``)."""
+    shift = cfg.shift
+    layout = layout_from_config(cfg.layout)
+    site = build_site(layout, shift, layout_path=cfg.layout.path, need_stations=shift.tasks is None)
+    if shift.tasks:
+        tasks = [read_tasks_csv(shift.tasks, layout)] * shift.replications
+    else:
+        tasks = [draw_tasks(site, shift, r) for r in range(shift.replications)]
+    selector = load_selector(shift, site) if shift.rule == "dqn" else None
+    return Plan(cfg, site, tasks, selector)
+
+
+def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dict]]:
+    """Every replication's record and figures."""
+    shift = plan.cfg.shift
+    records, figures = [], []
+    for r, tasks in enumerate(plan.tasks):
+        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.selector)))
+        figures.append(replication_metrics(records[-1], shift.hours, plan.site.layout.cell_ft, shift.rule == "dqn"))
+        if progress:
+            print(f"wh_rl.simulate: replication {r + 1}/{len(plan.tasks)}: {len(tasks)} tasks, "
+                  f"mean wait {figures[-1]['wait_s_mean']:.1f} s", file=sys.stderr, flush=True)
+    return records, figures
+
+
+def report(plan: Plan, figures: list[dict], overrides: list[str] = ()) -> dict:
+    """The content of ``shift.json``."""
+    return {"rule": plan.cfg.shift.rule, "replications": len(figures), "metrics": summarize(figures),
+            "per_replication": figures, "overrides": list(overrides), "config": asdict(plan.cfg)}
+
+
+register_schemas()
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="simulate")
+def main(dict_cfg: DictConfig) -> None:
+    try:
+        cfg = OmegaConf.to_object(dict_cfg)
+        plan = prepare(cfg)
+    except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
+        sys.exit(f"wh_rl.simulate: error: {err}")
+    out = Path(HydraConfig.get().runtime.output_dir)
+    records, figures = run(plan, progress=True)
+    if cfg.shift.trace:
+        write_shift_trace(out / "traces" / "shift.mcap", plan.site, cfg, records[0])
+    result = report(plan, figures, HydraConfig.get().overrides.task)
+    markdown = run_markdown(result)
+    write_text(out / "shift.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
+    write_text(out / "shift.md", markdown)
+    print(markdown)
+    print(f"wh_rl.simulate: wrote shift.json and shift.md to {out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
