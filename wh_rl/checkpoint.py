@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
+
+from wh_rl.atomic import atomic_output
 
 CHECKPOINT_NAME = "checkpoint.pt"
 FORMAT_VERSION = 1
@@ -19,17 +19,8 @@ class CheckpointError(ValueError):
 def save_checkpoint(path: Path, payload: dict) -> Path:
     """Write ``payload`` to ``path`` so that a killed process leaves either the old
     file or the new one, never a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save({"format_version": FORMAT_VERSION, **payload}, stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(path, "wb") as stream:
+        torch.save({"format_version": FORMAT_VERSION, **payload}, stream)
     return path
 
 
