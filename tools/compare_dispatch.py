@@ -1,0 +1,228 @@
+"""Dispatching rules x fleet sizes x arrival rates over a shift: a Hydra multirun, then a report.
+
+1. ``python -m wh_rl.simulate -m shift.rule=<rules> shift.vehicles=<fleets>
+   shift.arrivals_per_hour=<rates> ...`` into ``<sweep>/rules`` (``shift=paper``: the paper
+   layout with two stations on its bottom aisle), and the ``dqn`` rule once per model
+   (``--models``) into ``<sweep>/dqn``; every job draws the same arrivals for its
+   replications (common random numbers), whatever the rule;
+2. ``<out>/shift.md`` (tables, the findings), ``<out>/shift.json`` (every job's report)
+   and ``<out>/shift_wait.png`` (mean waiting time against the arrival rate, a line per
+   rule, a panel per fleet size).
+
+    python tools/compare_dispatch.py                        # the committed docs/results/shift.md
+    python tools/compare_dispatch.py --rates 60 120 --vehicles 3 --hours 1 --replications 2
+    python tools/compare_dispatch.py --report-only          # rebuild the report from the sweep
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+from provenance import provenance  # noqa: E402
+
+from wh_rl.atomic import atomic_output, write_text  # noqa: E402
+from wh_rl.shift_report import collect, format_value  # noqa: E402
+
+CLASSIC = ["nearest", "rectilinear", "fcfs", "random", "priority_nearest"]
+COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("empty_travel_ft_per_task", "empty ft/task"),
+           ("loaded_travel_ft_per_task", "loaded ft/task"), ("tasks_per_hour", "done/h"), ("late_share", "late"),
+           ("lateness_s_mean", "lateness s"), ("utilisation", "utilisation"),
+           ("nearest_choice_share", "exact-nearest choices"), ("decision_ms", "ms/choice")]
+DQN_COLUMNS = [("dqn_search_share", "choices searched"), ("dqn_search_failed_share", "searches reaching no task"),
+               ("dqn_offered_nearest_share", "offered cells held an exact nearest"),
+               ("dqn_preselected_share", "open cells > K")]
+
+
+def label(report: dict) -> str:
+    """``dqn (paper-4tasks)`` for the dqn rule, else the rule."""
+    model = report["config"]["shift"]["model"]
+    return f"dqn ({Path(model).stem})" if report["rule"] == "dqn" else report["rule"]
+
+
+def sweep(args, name: str, rule_overrides: list[str]) -> list[str]:
+    """The command of one multirun into ``<sweep>/<name>``."""
+    return [sys.executable, "-m", "wh_rl.simulate", "-m", *rule_overrides,
+            "shift.vehicles=" + ",".join(map(str, args.vehicles)),
+            "shift.arrivals_per_hour=" + ",".join(map(str, args.rates)),
+            f"shift.hours={args.hours}", f"shift.replications={args.replications}", f"shift.seed={args.seed}",
+            f"hydra.sweep.dir={args.sweep / name}", *args.overrides]
+
+
+def stat(report: dict, name: str) -> str:
+    value = report["metrics"].get(name)
+    return "n/a" if value is None or value["mean"] is None else \
+        f"{format_value(value['mean'])} ± {format_value(value['std'])}"
+
+
+def mean(report: dict, name: str) -> float | None:
+    value = report["metrics"].get(name)
+    return None if value is None else value["mean"]
+
+
+def grid(reports: list[dict]) -> dict[tuple[int, float], dict[str, dict]]:
+    """``{(vehicles, rate): {label: report}}``."""
+    cells: dict[tuple[int, float], dict[str, dict]] = {}
+    for report in reports:
+        shift = report["config"]["shift"]
+        cells.setdefault((shift["vehicles"], shift["arrivals_per_hour"]), {})[label(report)] = report
+    return dict(sorted(cells.items()))
+
+
+def paired(a: dict, b: dict, name: str) -> tuple[float, float]:
+    """Mean and std over replications of ``a``'s figure minus ``b``'s, replication by replication
+    (the same arrivals: common random numbers)."""
+    diffs = [x[name] - y[name] for x, y in zip(a["per_replication"], b["per_replication"])]
+    mu = sum(diffs) / len(diffs)
+    return mu, (sum((d - mu) ** 2 for d in diffs) / (len(diffs) - 1)) ** 0.5 if len(diffs) > 1 else 0.0
+
+
+def findings(cells: dict) -> list[str]:
+    """The plain statements: the rule with the lowest mean wait at each point, then each dqn
+    against the exact-path rule, paired by replication, and where it loses."""
+    lines = []
+    for (vehicles, rate), by_rule in cells.items():
+        waits = {name: mean(report, "wait_s_mean") for name, report in by_rule.items()}
+        best = min(waits, key=waits.get)
+        head = f"- {vehicles} vehicles, {rate:g} arrivals/h: "
+        if max(waits.values()) - waits[best] < 1e-9:
+            lines.append(head + f"every rule waits {format_value(waits[best])} s on average (the same choices).")
+            continue
+        lines.append(head + f"lowest mean wait {best} ({format_value(waits[best])} s); " + "; ".join(
+            f"{name} {format_value(wait)} s" for name, wait in waits.items() if name != best) + ".")
+    for name in sorted({name for by_rule in cells.values() for name in by_rule if name.startswith("dqn")}):
+        verdicts = {"loses": [], "wins": [], "ties": []}
+        for (vehicles, rate), by_rule in cells.items():
+            if name in by_rule and "nearest" in by_rule:
+                wait, wait_sd = paired(by_rule[name], by_rule["nearest"], "wait_s_mean")
+                empty, _ = paired(by_rule[name], by_rule["nearest"], "empty_travel_ft_per_task")
+                verdict = "ties" if abs(wait) < 1e-9 else "loses" if wait > 0 else "wins"
+                verdicts[verdict].append(f"{vehicles} vehicles at {rate:g}/h ({wait:+.3g} ± {wait_sd:.3g} s wait, "
+                                         f"{empty:+.3g} ft empty travel a task)")
+        lines.append(f"- {name} against nearest, paired by replication: " + "; ".join(
+            f"{verdict} at {', '.join(points)}" for verdict, points in verdicts.items() if points) + ".")
+    return lines
+
+
+def markdown(reports: list[dict], minutes: float) -> str:
+    cells = grid(reports)
+    shift = reports[0]["config"]["shift"]
+    models = sorted({r["config"]["shift"]["model"] for r in reports if r["rule"] == "dqn"})
+    rules = list(dict.fromkeys(r["rule"] for r in reports if r["rule"] != "dqn"))
+    command = (f"--rules {' '.join(rules)} --models {' '.join(models) or '(none)'} "
+               f"--vehicles {' '.join(str(v) for v in sorted({v for v, _ in cells}))} "
+               f"--rates {' '.join(f'{r:g}' for r in sorted({r for _, r in cells}))} "
+               f"--hours {shift['hours']:g} --replications {reports[0]['replications']} --seed {shift['seed']}")
+    lines = [
+        "# Dispatching rules over a warehouse shift",
+        "",
+        f"Regenerate with `tools/run python tools/compare_dispatch.py` (the defaults: `{command}`); the sweep "
+        f"took {minutes:.1f} min. {provenance()}; shared with another developer's training runs, one process.",
+        "",
+        f"Setup: `shift=paper` (the paper layout, stations at {shift['stations']}, vehicles starting at the "
+        f"stations in turn), {shift['cell_seconds']:g} s a cell, {shift['pickup_seconds']:g} s to load and "
+        f"{shift['dropoff_seconds']:g} s to unload, priority classes {shift['priority_shares']} due "
+        f"{shift['due_after_s']} s after arrival; Poisson arrivals for {shift['hours']:g} h, then the shift runs "
+        f"until every task is delivered; {reports[0]['replications']} replications a point, the same arrivals for every "
+        "rule (common random numbers); mean ± std over replications. Vehicles do not block each other. "
+        "A free vehicle chooses among the open tasks (vehicle-initiated dispatching); `dqn` searches toward the K "
+        "open pickup cells nearest by Manhattan distance (K: the model's task count) and falls back to the "
+        "Manhattan-nearest of them when its search reaches no task (`wh_rl.dispatch.DqnRule`). The models are "
+        "those of `models/`, whatever they are when this is run.",
+        "",
+        "## Findings",
+        "",
+        *findings(cells),
+        "",
+        "![mean waiting time against the arrival rate](shift_wait.png)",
+        "",
+    ]
+    for vehicles in sorted({v for v, _ in cells}):
+        lines += [f"## {vehicles} vehicles", "", "| arrivals/h | rule | " + " | ".join(h for _, h in COLUMNS) + " |",
+                  "|---:|---" + "|---:" * len(COLUMNS) + "|"]
+        for (v, rate), by_rule in cells.items():
+            if v == vehicles:
+                lines += [f"| {rate:g} | {name} | " + " | ".join(stat(report, key) for key, _ in COLUMNS) + " |"
+                          for name, report in by_rule.items()]
+        lines.append("")
+    lines += ["## The dqn rule's searches", "",
+              "Shares of its choices and searches; a choice among one open pickup cell, or at a vehicle standing "
+              "on one, needs no search.", "",
+              "| vehicles | arrivals/h | rule | " + " | ".join(h for _, h in DQN_COLUMNS) + " |",
+              "|---:|---:|---" + "|---:" * len(DQN_COLUMNS) + "|"]
+    for (vehicles, rate), by_rule in cells.items():
+        lines += [f"| {vehicles} | {rate:g} | {name} | " + " | ".join(stat(report, key) for key, _ in DQN_COLUMNS) + " |"
+                  for name, report in by_rule.items() if name.startswith("dqn")]
+    return "\n".join(lines) + "\n"
+
+
+def plot(reports: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = grid(reports)
+    fleets = sorted({v for v, _ in cells})
+    figure, axes = plt.subplots(1, len(fleets), figsize=(5.5 * len(fleets), 4.2), squeeze=False)
+    for ax, vehicles in zip(axes[0], fleets):
+        names = list(dict.fromkeys(name for (v, _), by_rule in cells.items() if v == vehicles for name in by_rule))
+        for name in names:
+            points = [(rate, by_rule[name]["metrics"]["wait_s_mean"]) for (v, rate), by_rule in cells.items()
+                      if v == vehicles and name in by_rule]
+            ax.errorbar([r for r, _ in points], [s["mean"] for _, s in points], yerr=[s["std"] for _, s in points],
+                        marker="o", capsize=3, label=name)
+        ax.set(title=f"{vehicles} vehicles", xlabel="arrivals per hour", ylabel="mean wait to pickup (s)", yscale="log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    figure.tight_layout()
+    with atomic_output(path, "wb") as stream:
+        figure.savefig(stream, format="png", dpi=110)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rules", nargs="+", default=CLASSIC, choices=CLASSIC)
+    parser.add_argument("--models", nargs="*", default=["models/paper-2tasks.pt", "models/paper-4tasks.pt"],
+                        help="one dqn rule per model (none: no dqn)")
+    parser.add_argument("--vehicles", nargs="+", type=int, default=[3, 6])
+    parser.add_argument("--rates", nargs="+", type=float, default=[60, 120, 180, 240])
+    parser.add_argument("--hours", type=float, default=2.0)
+    parser.add_argument("--replications", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sweep", type=Path, default=ROOT / "runs" / "compare_dispatch")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--report-only", action="store_true", help="rebuild the report from the sweep's outputs")
+    parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides, e.g. shift.cell_seconds=1.5")
+    args = parser.parse_args(argv)
+    timing = args.sweep / "timing.json"
+    if not args.report_only:
+        started = time.monotonic()
+        commands = [sweep(args, "rules", ["shift.rule=" + ",".join(args.rules)])]
+        if args.models:
+            commands.append(sweep(args, "dqn", ["shift.rule=dqn", "shift.model=" + ",".join(args.models)]))
+        for command in commands:
+            if subprocess.call(command, cwd=ROOT) != 0:
+                print(f"compare_dispatch: failed: {' '.join(command)}", file=sys.stderr)
+                return 1
+        write_text(timing, json.dumps({"minutes": (time.monotonic() - started) / 60}) + "\n")
+    reports = collect(args.sweep / "rules") + collect(args.sweep / "dqn")
+    if not reports or not timing.is_file():
+        print(f"compare_dispatch: no finished sweep under {args.sweep}", file=sys.stderr)
+        return 1
+    write_text(args.out / "shift.json", json.dumps(reports, indent=1, allow_nan=False) + "\n")
+    write_text(args.out / "shift.md", markdown(reports, json.loads(timing.read_text())["minutes"]))
+    plot(reports, args.out / "shift_wait.png")
+    print(f"compare_dispatch: wrote shift.md, shift.json and shift_wait.png to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
