@@ -166,6 +166,7 @@ def test_every_rule_sees_the_same_arrivals():
     plans = {rule: prepare(busy_config(rule=rule)) for rule in ("nearest", "fcfs", "random", "priority_nearest")}
     first = plans["nearest"].tasks
     assert all(plan.tasks == first for plan in plans.values())
+    assert prepare(busy_config(rule="dqn", model=str(ROOT / "models" / "paper-2tasks.pt"))).tasks == first
     assert first[0] != first[1]  # replications draw their own arrivals
     records = {rule: run(plan)[0] for rule, plan in plans.items()}
     assert all([r.tasks for r in recs] == first for recs in records.values())
@@ -237,6 +238,8 @@ def test_cells_and_keys_are_checked(script):
         ShiftConfig(rule="dqn")
     with pytest.raises(ConfigError, match=r"^shift.due_after_s=\[60.0\]: must be null or 2 positive values"):
         ShiftConfig(priority_shares=[0.5, 0.5], due_after_s=[60.0])
+    with pytest.raises(ShiftError, match="^shift.arrivals_per_hour=0.01: replication 0 drew no task in shift.hours=1"):
+        prepare(SimulateConfig(shift=ShiftConfig(stations=[[24, 7]], hours=1, arrivals_per_hour=0.01)))
 
 
 def test_stations_may_come_from_the_map_file(tmp_path):

@@ -31,7 +31,7 @@ def test_toy_comparison_writes_tables_plot_and_findings(tmp_path):
     rows = markdown.splitlines()
     assert [row.split(" | ")[1] for row in rows if row.startswith("| 150 | ")] == ["nearest", "fcfs", "dqn (paper-2tasks)"]
     assert any(row.startswith("| 2 | 150 | dqn (paper-2tasks) |") for row in rows)
-    assert "- dqn (paper-2tasks) against nearest, paired by replication:" in markdown
+    assert "- dqn (paper-2tasks) against nearest (mean wait, paired by replication):" in markdown
     assert "--rules nearest fcfs" in markdown and "--rates 30 150 --hours 0.25 --replications 2" in markdown
     png = (tmp_path / "out" / "shift_wait.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"

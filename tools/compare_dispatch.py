@@ -84,30 +84,65 @@ def paired(a: dict, b: dict, name: str) -> tuple[float, float]:
     return mu, (sum((d - mu) ** 2 for d in diffs) / (len(diffs) - 1)) ** 0.5 if len(diffs) > 1 else 0.0
 
 
+def share_range(reports: list[dict], name: str) -> str | None:
+    """``a–b%``: the lowest and highest mean of a share over ``reports`` (None where none has it)."""
+    values = [mean(report, name) for report in reports if mean(report, name) is not None]
+    if not values:
+        return None
+    low, high = f"{100 * min(values):.0f}", f"{100 * max(values):.0f}"
+    return f"{low}%" if low == high else f"{low}–{high}%"
+
+
+def against_nearest(name: str, cells: dict) -> str:
+    """One line: where rule ``name``'s mean wait is higher, lower or the same as nearest's, paired by
+    replication, with the largest gap; its exact-nearest choices; for dqn, its failed searches."""
+    points = []  # (vehicles, rate, wait difference, its std)
+    for (vehicles, rate), by_rule in cells.items():
+        if name in by_rule and "nearest" in by_rule:
+            points.append((vehicles, rate, *paired(by_rule[name], by_rule["nearest"], "wait_s_mean")))
+    parts = []
+    for word, group in (("longer (it loses)", [p for p in points if p[2] > 1e-9]),
+                        ("shorter (it wins)", [p for p in points if p[2] < -1e-9])):
+        if group:
+            v, r, mu, sd = max(group, key=lambda p: abs(p[2]))
+            low, high = f"{min(p[2] for p in group):+.3g}", f"{max(p[2] for p in group):+.3g}"
+            by = low if low == high else f"{low} to {high}"
+            parts.append(f"{word} at {len(group)} of {len(points)} points, by {by} s "
+                         f"(most at {v} vehicles and {r:g}/h: {mu:+.3g} ± {sd:.3g} s)")
+    same = [f"{v} vehicles and {r:g}/h" for v, r, mu, _ in points if abs(mu) <= 1e-9]
+    if same:
+        parts.append(f"the same at {len(same)} ({', '.join(same)})")
+    reports = [by_rule[name] for by_rule in cells.values() if name in by_rule]
+    line = f"- {name} against nearest (mean wait, paired by replication): " + "; ".join(parts) + "."
+    chose = share_range(reports, "nearest_choice_share")
+    if chose:
+        line += f" It chose an exact-nearest task in {chose} of its choices among two or more tasks."
+    failed = share_range(reports, "dqn_search_failed_share")
+    if failed:
+        line += (f" {failed} of its searches reached no task (it then takes the Manhattan-nearest offered cell); "
+                 f"the offered cells held an exact-nearest task in {share_range(reports, 'dqn_offered_nearest_share')} "
+                 "of its searches.")
+    return line
+
+
 def findings(cells: dict) -> list[str]:
-    """The plain statements: the rule with the lowest mean wait at each point, then each dqn
-    against the exact-path rule, paired by replication, and where it loses."""
-    lines = []
+    """The plain statements: where the rules cannot differ, which rule waits least at each other
+    point, and every rule against the exact-path rule ``nearest``."""
+    lines, alike = [], []
     for (vehicles, rate), by_rule in cells.items():
         waits = {name: mean(report, "wait_s_mean") for name, report in by_rule.items()}
         best = min(waits, key=waits.get)
-        head = f"- {vehicles} vehicles, {rate:g} arrivals/h: "
         if max(waits.values()) - waits[best] < 1e-9:
-            lines.append(head + f"every rule waits {format_value(waits[best])} s on average (the same choices).")
+            alike.append(f"{vehicles} vehicles and {rate:g}/h ({format_value(waits[best])} s)")
             continue
-        lines.append(head + f"lowest mean wait {best} ({format_value(waits[best])} s); " + "; ".join(
-            f"{name} {format_value(wait)} s" for name, wait in waits.items() if name != best) + ".")
-    for name in sorted({name for by_rule in cells.values() for name in by_rule if name.startswith("dqn")}):
-        verdicts = {"loses": [], "wins": [], "ties": []}
-        for (vehicles, rate), by_rule in cells.items():
-            if name in by_rule and "nearest" in by_rule:
-                wait, wait_sd = paired(by_rule[name], by_rule["nearest"], "wait_s_mean")
-                empty, _ = paired(by_rule[name], by_rule["nearest"], "empty_travel_ft_per_task")
-                verdict = "ties" if abs(wait) < 1e-9 else "loses" if wait > 0 else "wins"
-                verdicts[verdict].append(f"{vehicles} vehicles at {rate:g}/h ({wait:+.3g} ± {wait_sd:.3g} s wait, "
-                                         f"{empty:+.3g} ft empty travel a task)")
-        lines.append(f"- {name} against nearest, paired by replication: " + "; ".join(
-            f"{verdict} at {', '.join(points)}" for verdict, points in verdicts.items() if points) + ".")
+        lines.append(f"- {vehicles} vehicles, {rate:g} arrivals/h: the lowest mean wait is {best}'s "
+                     f"({format_value(waits[best])} s); " + ", ".join(
+                         f"{name} {format_value(wait)} s" for name, wait in waits.items() if name != best) + ".")
+    if alike:
+        lines.insert(0, f"- Every rule waits the same at {', '.join(alike)}: there a free vehicle (almost) never "
+                        "has two open tasks to choose from.")
+    lines += [against_nearest(name, cells)
+              for name in dict.fromkeys(n for by_rule in cells.values() for n in by_rule if n != "nearest")]
     return lines
 
 
@@ -135,7 +170,8 @@ def markdown(reports: list[dict], minutes: float) -> str:
         "A free vehicle chooses among the open tasks (vehicle-initiated dispatching); `dqn` searches toward the K "
         "open pickup cells nearest by Manhattan distance (K: the model's task count) and falls back to the "
         "Manhattan-nearest of them when its search reaches no task (`wh_rl.dispatch.DqnRule`). The models are "
-        "those of `models/`, whatever they are when this is run.",
+        "those of `models/`, whatever they are when this is run. \"Against nearest\" compares each replication's "
+        "mean wait with nearest's on the same arrivals: mean ± std of the differences.",
         "",
         "## Findings",
         "",

@@ -41,6 +41,7 @@ from wh_rl.trace import (
     LAYOUT_RECORD,
     PROFILE,
     SCHEMAS,
+    _TEXT_COLOR,
     _cube,
     _dumps,
     _Encoder,
@@ -65,7 +66,6 @@ _STATION_COLOR = {"r": 0.1, "g": 0.7, "b": 0.3, "a": 0.8}
 _PRIORITY_COLORS = ({"r": 0.95, "g": 0.85, "b": 0.1, "a": 1.0}, {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0},
                     {"r": 0.8, "g": 0.0, "b": 0.6, "a": 1.0})
 """Waiting tasks by priority class 0, 1, 2 (yellow, orange, purple; higher classes take the last)."""
-_TEXT_COLOR = {"r": 0.0, "g": 0.0, "b": 0.0, "a": 1.0}
 
 
 def route(site: Site, start: int, goal: int) -> list[int]:
@@ -122,7 +122,7 @@ class _Positions:
 
 
 class _Scenes:
-    """``/scene`` and ``/wh_rl/shift`` messages at given times."""
+    """``/scene`` and ``/wh_rl/shift`` messages at given times, in increasing order."""
 
     def __init__(self, site: Site, cfg: SimulateConfig, record: ShiftRecord):
         self.site, self.record = site, record
@@ -133,6 +133,8 @@ class _Scenes:
         self.done = sorted(d.done_s for d in record.deliveries)
         self.stations = ",".join(_dumps(_cube(*self.centre(cell), 0.02, 0.9, 0.04, _STATION_COLOR))
                                  for cell in site.stations)
+        self.waiting: list = []  # arrived, not yet picked up
+        self.arrived = 0
 
     def _text(self, cell: int, z: float, text: str) -> str:
         x, y = self.centre(cell)
@@ -148,7 +150,11 @@ class _Scenes:
             label = f"V{v}" + ("" if job is None else f" T{job.task.id}")
             cube = _dumps(_cube(*self.centre(cell), 0.3, 0.8, 0.6, _LOADED_COLOR if loaded else _EMPTY_COLOR))
             entities.append(_entity(f"vehicle-{v}", stamp, cubes=cube, texts=self._text(cell, 1.2, label)))
-        waiting = [task for task in self.record.tasks if task.arrival_s <= t < self.claims[task.id].pickup_s]
+        tasks = self.record.tasks
+        while self.arrived < len(tasks) and tasks[self.arrived].arrival_s <= t:
+            self.waiting.append(tasks[self.arrived])
+            self.arrived += 1
+        waiting = self.waiting = [task for task in self.waiting if t < self.claims[task.id].pickup_s]
         cubes = ",".join(_dumps(_cube(*self.centre(task.pickup), 0.15, 0.6, 0.3,
                                       _PRIORITY_COLORS[min(task.priority, len(_PRIORITY_COLORS) - 1)]))
                          for task in waiting)

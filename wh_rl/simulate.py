@@ -58,6 +58,10 @@ def prepare(cfg: SimulateConfig) -> Plan:
         tasks = [read_tasks_csv(shift.tasks, layout)] * shift.replications
     else:
         tasks = [draw_tasks(site, shift, r) for r in range(shift.replications)]
+        empty = next((r for r, drawn in enumerate(tasks) if not drawn), None)
+        if empty is not None:
+            raise ShiftError(f"shift.arrivals_per_hour={shift.arrivals_per_hour:g}: replication {empty} drew no task "
+                             f"in shift.hours={shift.hours:g}; raise either")
     selector = load_selector(shift, site) if shift.rule == "dqn" else None
     return Plan(cfg, site, tasks, selector)
 
