@@ -15,12 +15,26 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
 
 
-def test_toy_reproduction_writes_the_report(tmp_path):
-    common = ["--tasks", "2", "--seeds", "0", "1", "--paper-preset", "--replications", "200", "--check-replications", "100",
-              "--runs", str(tmp_path / "runs"), "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out")]
-    toy = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
-    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--jobs", "2", *toy],
+TOY = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
+
+
+def reproduction_args(tmp_path: Path) -> list[str]:
+    return ["--tasks", "2", "--seeds", "0", "1", "--paper-preset", "--replications", "200", "--check-replications", "100",
+            "--runs", str(tmp_path / "runs"), "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out")]
+
+
+@pytest.fixture(scope="module")
+def toy_reproduction(tmp_path_factory) -> Path:
+    """Two seeds and the literal preset of a toy Table 1 (2 tasks, the small map), two runs at a time."""
+    tmp_path = tmp_path_factory.mktemp("toy_table1")
+    subprocess.run([sys.executable, str(TOOL), *reproduction_args(tmp_path), "--minutes", "5", "--jobs", "2", *TOY],
                    check=True, capture_output=True, text=True)
+    return tmp_path
+
+
+def test_toy_reproduction_writes_the_report(toy_reproduction):
+    tmp_path = toy_reproduction
+    common = reproduction_args(tmp_path)
     runs = tmp_path / "runs"
     table = json.loads((tmp_path / "out" / "table1.json").read_text())
     assert list(table) == ["2", "paper_preset"] and sorted(table["2"]["seeds"]) == ["0", "1"]
@@ -58,13 +72,15 @@ def test_rejects_task_counts_the_paper_does_not_have(tmp_path):
     assert out.returncode == 1 and "--tasks [5]: the paper's Table 1 has 2, 3 and 4 tasks only" in out.stderr
 
 
-def test_toy_ablation_turns_one_lever_off_beside_the_recipe(tmp_path):
+def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
+    tmp_path = toy_reproduction  # the recipe's own run (seed 0) is the reproduction's: only the ablated run trains
+    before = (tmp_path / "runs" / "2tasks" / "seed0" / "checkpoint.pt").read_bytes()
     tool = ROOT / "tools" / "ablate_recipe.py"
     common = ["--levers", "mask_obstacles", "--tasks", "2", "--minutes", "5", "--replications", "200",
-              "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
-    toy = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
-    subprocess.run([sys.executable, str(tool), *common, "--jobs", "2", *toy], check=True, capture_output=True, text=True)
-    table = json.loads((tmp_path / "out" / "ablation.json").read_text())
+              "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "ablation_out")]
+    subprocess.run([sys.executable, str(tool), *common, *TOY], check=True, capture_output=True, text=True)
+    assert (tmp_path / "runs" / "2tasks" / "seed0" / "checkpoint.pt").read_bytes() == before
+    table = json.loads((tmp_path / "ablation_out" / "ablation.json").read_text())
     assert list(table) == ["none (the recipe)", "mask_obstacles"]
     assert table["mask_obstacles"]["override"] == "policy.mask_obstacles=false"
     ablated = load_checkpoint(tmp_path / "runs" / "ablation" / "mask_obstacles" / "model.pt")["config"]
@@ -75,5 +91,5 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(tmp_path):
                            ("none (the recipe)", tmp_path / "runs" / "2tasks" / "seed0")):
         scored = json.loads((run_dir / "evaluate" / "eval.json").read_text())["2"]
         assert {k: table[lever][k] for k in scored} == scored
-    markdown = (tmp_path / "out" / "ablation.md").read_text()
+    markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
     assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown

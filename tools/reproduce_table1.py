@@ -9,7 +9,8 @@
    Table 1 protocol (``python -m wh_rl.evaluate ... replications=10000 seed=<eval seed>``:
    every run on the same scenarios, the baselines beside it);
 3. the best seed's model (within 0 ft) copied to ``<models>/paper-<k>tasks.pt`` and
-   evaluated again on ``--check-replications`` for the test that the shipped models reproduce;
+   evaluated again on ``--check-replications`` for the test that the shipped models reproduce
+   (``--no-ship`` leaves the shipped models and ``table1_check.json`` alone);
 4. the time to accuracy of each run: the first greedy evaluation during training at or above
    the paper's within-0-ft figure (wall minutes and action steps).
 
@@ -131,6 +132,8 @@ def evaluate_all(args, runs: list[Run]) -> None:
     """The Table 1 protocol on every run, then the best seed of each task count exported to
     ``<models>`` with its check evaluation."""
     evaluate_runs(runs, args.replications, args.eval_seed)
+    if args.no_ship:
+        return
     for k in args.tasks:
         best = best_run([r for r in runs if r.task_count == k and r.experiment == "table1"])
         shipped = args.models / f"paper-{k}tasks.pt"
@@ -196,9 +199,10 @@ def report(args) -> None:
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
         best = best_run(seeds)
-        check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
-        for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
-            check_baselines.setdefault(rule, {}).update(by_count)
+        if not args.no_ship:
+            check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
+            for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
+                check_baselines.setdefault(rule, {}).update(by_count)
         try:
             plot_run(best.directory, args.out / f"curves_{k}tasks.png", title_extra=f" (seed {best.seed})")
         except CurveError as err:  # a run shorter than one block of 100 replications
@@ -212,11 +216,13 @@ def report(args) -> None:
                 **evaluation(r), "minutes_to_paper": round(reached["wall_minutes"], 2) if reached else None}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
-    (args.out / "table1_check.json").write_text(json.dumps(
-        {"replications": args.check_replications, "seed": args.eval_seed, "eval": check, "baselines": check_baselines},
-        indent=2) + "\n")
+    if not args.no_ship:
+        (args.out / "table1_check.json").write_text(json.dumps(
+            {"replications": args.check_replications, "seed": args.eval_seed, "eval": check, "baselines": check_baselines},
+            indent=2) + "\n")
     (args.out / "table1.md").write_text(markdown(args, table, baselines, timing))
-    print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json, table1_check.json and the curves")
+    print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json" + ("" if args.no_ship else ", table1_check.json")
+          + " and the curves")
 
 
 def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
@@ -277,9 +283,11 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
     overrides = " ".join(args.overrides)
     lines += ["", "## How this was made", "", "```bash",
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} --minutes {args.minutes:g} "
-              f"--jobs {args.jobs}" + (" --paper-preset" if args.paper_preset else "") + (f" {overrides}" if overrides else ""),
-              "# or, per task count, from the shipped models (the best seed):",
-              f"python -m wh_rl.evaluate checkpoint=models/paper-4tasks.pt replications={args.replications} seed={args.eval_seed}",
+              f"--jobs {args.jobs}" + (" --paper-preset" if args.paper_preset else "") + (" --no-ship" if args.no_ship else "")
+              + (f" {overrides}" if overrides else ""),
+              "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed):",
+              f"python -m wh_rl.evaluate checkpoint=runs/table1/4tasks/seed{args.seeds[0]}/model.pt "
+              f"replications={args.replications} seed={args.eval_seed}",
               "```", "",
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
@@ -306,6 +314,8 @@ def main() -> None:
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
+    parser.add_argument("--no-ship", action="store_true",
+                        help="leave <models> and table1_check.json as they are (runs that should not replace the shipped models)")
     parser.add_argument("overrides", nargs="*",
                         help="Hydra overrides for every run (the recipe itself lives in conf/experiment/table1.yaml), "
                              "e.g. layout=small train.replications=120 for a toy run")
