@@ -197,3 +197,20 @@ def test_optimal_action_values_on_a_scripted_position(tiny_layout):
     td = step(env, td, UP)  # (1, 4), next to the task: moving left reaches it
     q = env.optimal_action_values(1.0)[0].tolist()
     assert q == pytest.approx([-1 + value(1), -0.01 + (-0.01 + 1.0), 1.0, -1 + value(1)], abs=1e-6)
+
+
+def test_the_default_run_is_the_recipe_and_experiment_paper_the_literal_reading():
+    from hydra import compose, initialize_config_dir
+
+    from wh_rl.config import register_schemas, validate
+    from wh_rl.paths import config_dir
+
+    register_schemas()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        default = validate(compose("config", overrides=["task_count=4"]))
+        paper = validate(compose("config", overrides=["experiment=paper"]))
+    assert (default.experiment, default.model.precision, default.policy.mask_obstacles) == ("table1", "bf16", True)
+    assert (default.exploration.random_moves, default.loss.n_steps, default.train.max_minutes) == ("unvisited", 3, 30)
+    assert (default.loss.target_update_frames, default.env.max_steps, default.loss.double_dqn) == (10_000, 250, True)
+    assert (paper.experiment, paper.model.precision, paper.policy.mask_obstacles) == ("paper", "fp32", False)
+    assert (paper.exploration.random_moves, paper.loss.n_steps, paper.train.max_minutes) == ("uniform", 1, None)
