@@ -59,7 +59,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
     assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 |" in markdown
-    assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset layout=small train.replications=120 "
+    assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 layout=small train.replications=120 "
             "eval.interval_replications=50") in markdown
     assert (tmp_path / "out" / "curves_2tasks.png").read_bytes()[:4] == b"\x89PNG"
     before = (tmp_path / "out" / "table1.json").read_text()

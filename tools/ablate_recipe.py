@@ -52,7 +52,6 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
-    args.paper_preset = False
     recipe = Run(args.tasks, args.seed, "table1", args.runs / f"{args.tasks}tasks" / f"seed{args.seed}")
     runs = {"none (the recipe)": recipe} | {
         lever: Run(args.tasks, args.seed, "table1", args.runs / "ablation" / lever, (LEVERS[lever],))

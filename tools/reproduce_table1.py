@@ -68,9 +68,15 @@ class Run:
 
 def planned_runs(args) -> list[Run]:
     runs = [Run(k, seed, "table1", args.runs / f"{k}tasks" / f"seed{seed}") for k in args.tasks for seed in args.seeds]
-    if args.paper_preset:
-        runs += [Run(k, args.seeds[0], "paper", args.runs / "paper_preset" / f"{k}tasks") for k in args.tasks]
+    runs += [Run(k, args.seeds[0], "paper", args.runs / "paper_preset" / f"{k}tasks") for k in preset_tasks(args)]
     return runs
+
+
+def preset_tasks(args) -> list[int]:
+    """The task counts of the literal ``experiment=paper`` runs: ``--paper-preset`` alone means all."""
+    if args.paper_preset is None:
+        return []
+    return args.paper_preset or list(args.tasks)
 
 
 def train_command(args, run: Run) -> list[str]:
@@ -207,7 +213,7 @@ def report(args) -> None:
             plot_run(best.directory, args.out / f"curves_{k}tasks.png", title_extra=f" (seed {best.seed})")
         except CurveError as err:  # a run shorter than one block of 100 replications
             print(f"reproduce_table1: no curves for {k} tasks: {err}", file=sys.stderr)
-    if args.paper_preset:  # the task counts whose literal run has been trained and scored
+    if preset_tasks(args):  # the task counts whose literal run has been trained and scored
         table["paper_preset"] = {}
         for r in (r for r in runs if r.experiment == "paper" and (r.directory / "evaluate" / "eval.json").is_file()):
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
@@ -281,9 +287,11 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
                      f"{progress['updates']:,} | {progress['replications']:,} | {when(reached) if reached else 'not reached'} | "
                      f"{when(best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
+    preset = preset_tasks(args)
     lines += ["", "## How this was made", "", "```bash",
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} --minutes {args.minutes:g} "
-              f"--jobs {args.jobs}" + (" --paper-preset" if args.paper_preset else "") + (" --no-ship" if args.no_ship else "")
+              f"--jobs {args.jobs}" + (f" --paper-preset {' '.join(map(str, preset))}" if preset else "")
+              + (" --no-ship" if args.no_ship else "")
               + (f" {overrides}" if overrides else ""),
               "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed):",
               f"python -m wh_rl.evaluate checkpoint=runs/table1/4tasks/seed{args.seeds[0]}/model.pt "
@@ -305,8 +313,9 @@ def main() -> None:
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation scenarios (the same for every run)")
     parser.add_argument("--minutes", type=float, default=30.0, help="training wall-time budget per run")
     parser.add_argument("--jobs", type=int, default=1, help="training runs at a time (2 cores here: at most 2)")
-    parser.add_argument("--paper-preset", action="store_true",
-                        help="also train experiment=paper (the literal reading) at the same budget, first seed")
+    parser.add_argument("--paper-preset", type=int, nargs="*", metavar="K",
+                        help="also train experiment=paper (the literal reading) at the same budget, first seed, "
+                             "for these task counts (none given: every --tasks)")
     parser.add_argument("--replications", type=int, default=10_000, help="evaluation replications (Table 1: 10,000)")
     parser.add_argument("--check-replications", type=int, default=500,
                         help="replications of the small evaluation that tests reproduce from the shipped models")
