@@ -210,7 +210,7 @@ def report(args) -> None:
             for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
                 check_baselines.setdefault(rule, {}).update(by_count)
         try:
-            plot_run(best.directory, args.out / f"curves_{k}tasks.png", title_extra=f" (seed {best.seed})")
+            plot_run(best.directory, args.out / f"curves_{k}tasks.png")
         except CurveError as err:  # a run shorter than one block of 100 replications
             print(f"reproduce_table1: no curves for {k} tasks: {err}", file=sys.stderr)
     if preset_tasks(args):  # the task counts whose literal run has been trained and scored
