@@ -342,14 +342,19 @@ class WarehouseEnv(EnvBase):
         plane.scatter_(1, vehicle.unsqueeze(1), self.codes.vehicle)
         return plane
 
-    def _move_masks(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``action_mask`` (moves that stay on pathway cells) and ``exploration_mask``
-        (those onto unvisited cells, where any; else the free moves), ``[B, 4]``."""
+    def _neighbours(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The flat cell of each move from the vehicle's cell and whether it stays on a
+        pathway cell (``[B, 4]`` each; a move off the grid is clamped and not free)."""
         width = self._width
         row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
         target_row, target_col = row.unsqueeze(1) + self._moves[:, 0], col.unsqueeze(1) + self._moves[:, 1]
         free = self._walkable_padded[self._map.unsqueeze(1), (target_row + 1) * (width + 2) + target_col + 1]
-        target = (target_row * width + target_col).clamp(0, self._visited.shape[1] - 1)
+        return (target_row * width + target_col).clamp(0, self._visited.shape[1] - 1), free
+
+    def _move_masks(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``action_mask`` (moves that stay on pathway cells) and ``exploration_mask``
+        (those onto unvisited cells, where any; else the free moves), ``[B, 4]``."""
+        target, free = self._neighbours()
         fresh = free & ~self._visited.gather(1, target)
         return free, torch.where(fresh.any(1, keepdim=True), fresh, free)
 
@@ -360,10 +365,7 @@ class WarehouseEnv(EnvBase):
         ``rewards.step + gamma * V(d)`` with ``V(d) = rewards.step * (1 + ... + gamma**(d-2))
         + gamma**(d-1) * rewards.task``; a bump ``rewards.obstacle + gamma * V(here)``.
         The regression targets of ``tools/capacity_fit.py`` (the network's ceiling)."""
-        free, _ = self._move_masks()
-        width = self._width
-        row, col = self._vehicle.div(width, rounding_mode="floor"), self._vehicle.remainder(width)
-        neighbour = (row.unsqueeze(1) + self._moves[:, 0]) * width + col.unsqueeze(1) + self._moves[:, 1]
+        neighbour, free = self._neighbours()
         cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
         nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
         nearest = nearest.min(2).values.double()  # [B, 5]: after each move, and here

@@ -11,20 +11,20 @@ from wh_rl.config import RANDOM_MOVE_MASKS, Config, ModelConfig
 
 
 class Precision:
-    """``model.precision``: ``bf16`` runs ``body`` under bfloat16 autocast on channels-last
-    input (about twice the updates per second on a CPU with AMX-BF16) and the last layer
-    in float32, so that Q-values near 1 are not rounded to bfloat16's 8-bit mantissa
+    """``model.precision`` for a network of ``features`` then ``head``: ``bf16`` runs every
+    layer but the head's last under bfloat16 autocast on channels-last input (about twice the
+    updates per second on a CPU with AMX-BF16) and the last layer in float32, so that Q-values near 1 are not rounded to bfloat16's 8-bit mantissa
     (about 0.004, close to the 0.01 that separates actions)."""
 
     def __init__(self, name: str):
         self.bf16 = name == "bf16"
 
-    def __call__(self, body, last: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, network: nn.Module, x: torch.Tensor) -> torch.Tensor:
         if not self.bf16:
-            return last(body(x))
+            return network.head(network.features(x))
         with torch.autocast(x.device.type, dtype=torch.bfloat16):
-            hidden = body(x.contiguous(memory_format=torch.channels_last))
-        return last(hidden.float())
+            hidden = network.head[:-1](network.features(x.contiguous(memory_format=torch.channels_last)))
+        return network.head[-1](hidden.float())
 
 
 def conv_output_side(side: int, kernels, strides) -> int:
@@ -76,11 +76,7 @@ class PaperCNN(nn.Module):
         x = observation.to(torch.float32) * self.obs_scale
         if self.pad_rows or self.pad_cols:
             x = nn.functional.pad(x, (0, self.pad_cols, 0, self.pad_rows), value=self.obstacle_value)
-        return self.precision(self.hidden, self.head[-1], x)
-
-    def hidden(self, x: torch.Tensor) -> torch.Tensor:
-        """Every layer but the last."""
-        return self.head[:-1](self.features(x))
+        return self.precision(self, x)
 
 
 class FullyConvolutionalQ(nn.Module):
@@ -108,13 +104,9 @@ class FullyConvolutionalQ(nn.Module):
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         x = observation.to(torch.float32) * self.obs_scale
         x = nn.functional.pad(x, (self.first_pad,) * 4, value=self.obstacle_value)
-        q_maps = self.precision(self.hidden, self.head[-1], x)  # [..., A, H, W]
+        q_maps = self.precision(self, x)  # [..., A, H, W]
         at_vehicle = (observation[..., -1, :, :] == self.vehicle_code).unsqueeze(-3)
         return (q_maps * at_vehicle).sum((-2, -1))
-
-    def hidden(self, x: torch.Tensor) -> torch.Tensor:
-        """Every layer but the last."""
-        return self.head[:-1](self.features(x))
 
 
 def make_q_network(cfg: Config, env) -> nn.Module:
