@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
-from reproduce_table1 import Run, evaluate_runs, evaluation, time_to_accuracy, train_all  # noqa: E402
+from reproduce_table1 import Run, evaluate_runs, evaluation, minutes_to_paper, time_to_accuracy, train_all  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -65,7 +65,7 @@ def main() -> None:
         reached, best = time_to_accuracy(r.directory, target)
         progress = load_checkpoint(r.directory / "model.pt")["progress"]
         e = evaluation(r)
-        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": reached and round(reached["wall_minutes"], 2),
+        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
                         "best_during_training": best, "progress": progress}
         when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
         rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "

@@ -169,6 +169,11 @@ def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
 
 
+def minutes_to_paper(reached: dict | None) -> float | None:
+    """The wall minutes of ``time_to_accuracy``'s first evaluation at the paper's figure."""
+    return round(reached["wall_minutes"], 2) if reached else None
+
+
 def pooled(reports: list[dict]) -> dict:
     """The seeds together: each cell's mean is the mean of the seeds' block means, its std the
     standard deviation over all their blocks (exact from each seed's block count, mean and std)."""
@@ -201,7 +206,7 @@ def report(args) -> None:
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(k)]["0"][0])
             progress = load_checkpoint(r.directory / "model.pt")["progress"]
             timing[r] = (progress, reached, best)
-            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": round(reached["wall_minutes"], 2) if reached else None}
+            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
         best = best_run(seeds)
@@ -219,7 +224,7 @@ def report(args) -> None:
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
             timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best)
             table["paper_preset"][str(r.task_count)] = {
-                **evaluation(r), "minutes_to_paper": round(reached["wall_minutes"], 2) if reached else None}
+                **evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     if not args.no_ship:
