@@ -91,7 +91,7 @@ def main() -> None:
         minutes = (time.monotonic() - started) / 60
         last = minutes >= args.minutes
         if updates % args.eval_every == 0 or last:
-            played = play_blocks(eval_env, actor, args.eval_replications, skip_finished=True)
+            played = play_blocks(eval_env, actor, args.eval_replications, skip_finished=True, stop_loops=True)
             report = block_report(played["selected_task"], played["task_distances"], played["steps"],
                                   eval_env.base_env.cell_ft)
             print(f"| {updates:,} | {minutes:.1f} | {running_mse:.4f} | {report['0']['mean']:.1f}% | "

@@ -117,7 +117,7 @@ def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | N
         trace_path.parent.mkdir(parents=True, exist_ok=True)
         played.append(record_replications(env, actor, trace_path, replications=traced * run.num_envs, config=cfg,
                                           epsilon=0.0))
-    played += [play_replications(env, actor, skip_finished=True) for _ in range(batches - traced)]
+    played += [play_replications(env, actor, skip_finished=True, stop_loops=True) for _ in range(batches - traced)]
     return torch.cat(played), env.base_env.cell_ft
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, StepCounter
 from torchrl.envs.utils import step_mdp
 
 SUMMARY_KEYS = ("vehicle_position", "task_positions", "task_distances")
@@ -12,7 +12,7 @@ SUMMARY_KEYS = ("vehicle_position", "task_positions", "task_distances")
 
 @torch.no_grad()
 def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = None, *,
-                      skip_finished: bool = False) -> TensorDict:
+                      skip_finished: bool = False, stop_loops: bool = False) -> TensorDict:
     """One replication per sub-env of ``env`` (a ``make_env`` env), played to its end.
 
     ``scenarios`` (optional): ``vehicle_position`` ``[B, 2]`` and ``task_positions``
@@ -22,6 +22,12 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     runs the policy only on the replications still searching (for a policy that acts
     on each row alone, like the Q-network actor: a batch then costs network work only
     for its unfinished searches).
+
+    ``stop_loops`` (for a deterministic policy of the observation, like the greedy
+    actor): the frame stack holds the whole search state, so a replication that sees
+    a frame stack it saw before repeats itself until the step limit. It is ended there
+    with the outcome it would reach, no task after ``max_steps`` steps, and ``return``
+    NaN (not played out). Stacks are compared by a 64-bit hash (``LoopDetector``).
     """
     td = env.reset(scenarios.clone() if scenarios is not None else None)
     summary = td.select(*SUMMARY_KEYS).clone()
@@ -30,7 +36,15 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     selected = torch.full((batch,), -1, dtype=torch.long, device=env.device)
     steps = torch.zeros(batch, dtype=torch.long, device=env.device)
     returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
+    loops = LoopDetector(td["observation"], step_limit(env)) if stop_loops else None
     while not finished.all():
+        if loops is not None:
+            looping = loops.repeated(td["observation"]) & ~finished
+            steps = torch.where(looping, loops.max_steps, steps)
+            returns = torch.where(looping, torch.nan, returns)
+            finished |= looping
+            if finished.all():
+                break
         td = env.step(act_where(policy, td, ~finished) if skip_finished else policy(td))
         nxt = td["next"]
         done = nxt["done"].squeeze(-1) & ~finished
@@ -41,6 +55,34 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
         td = step_mdp(td)
     summary.update({"selected_task": selected, "steps": steps, "return": returns})
     return summary
+
+
+def step_limit(env: EnvBase) -> int:
+    """``max_steps`` of the env's ``StepCounter`` (``make_env`` adds one)."""
+    return next(t.max_steps for t in env.transform if isinstance(t, StepCounter))
+
+
+class LoopDetector:
+    """Per row, whether the current frame stack was seen before in this replication.
+
+    Each stack is reduced to a 64-bit linear hash (random weights, int64 wrap-around);
+    two different stacks collide with probability about 2^-57 (code differences are
+    below 2^7), so a replication's 250 stacks are told apart for all practical purposes.
+    """
+
+    def __init__(self, observation: torch.Tensor, max_steps: int):
+        generator = torch.Generator().manual_seed(0)
+        weights = torch.randint(-2**62, 2**62, (observation[0].numel(),), generator=generator) | 1
+        self.weights = weights.to(observation.device)
+        self.max_steps = max_steps
+        self.seen = torch.empty((0, observation.shape[0]), dtype=torch.long, device=observation.device)
+
+    def repeated(self, observation: torch.Tensor) -> torch.Tensor:
+        """Whether each row's ``observation`` was seen before; then remembers it."""
+        current = (observation.reshape(observation.shape[0], -1).long() * self.weights).sum(1)
+        repeated = (self.seen == current).any(0)
+        self.seen = torch.cat([self.seen, current.unsqueeze(0)])
+        return repeated
 
 
 def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBase:
@@ -54,9 +96,10 @@ def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBas
     return td.set("action", action)
 
 
-def play_blocks(env: EnvBase, policy, replications: int, *, skip_finished: bool = False) -> TensorDict:
+def play_blocks(env: EnvBase, policy, replications: int, *, skip_finished: bool = False,
+                stop_loops: bool = False) -> TensorDict:
     """``replications`` replications, ``env.batch_size`` at a time (random starts)."""
     batch = env.batch_size[0]
     if replications % batch:
         raise ValueError(f"replications={replications} is not a multiple of the env batch size {batch}")
-    return torch.cat([play_replications(env, policy, skip_finished=skip_finished) for _ in range(replications // batch)])
+    return torch.cat([play_replications(env, policy, skip_finished=skip_finished, stop_loops=stop_loops) for _ in range(replications // batch)])

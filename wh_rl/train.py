@@ -371,7 +371,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
 
 def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float) -> dict:
     """Table-1 figures of the greedy policy over ``eval.blocks`` fresh blocks."""
-    played = play_blocks(eval_env, actor, cfg.eval.blocks * cfg.eval.block_size, skip_finished=True)
+    played = play_blocks(eval_env, actor, cfg.eval.blocks * cfg.eval.block_size, skip_finished=True,
+                        stop_loops=True)
     return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
 
 
