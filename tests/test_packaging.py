@@ -28,6 +28,9 @@ def test_wheel_ships_the_config(tmp_path):
         cwd=tmp_path, env=env, capture_output=True, text=True, check=True,
     ).stdout.split()
     assert where == [str(site / "wh_rl" / "__init__.py"), str(site / "wh_rl" / "conf")]
+    for layout in ("wh_rl_layout.json", "wh_rl_shift_layout.json"):  # the Foxglove layouts travel too
+        shipped = site / "wh_rl" / "conf" / "foxglove" / layout
+        assert shipped.read_bytes() == (ROOT / "conf" / "foxglove" / layout).read_bytes()
     out = subprocess.run(
         [sys.executable, "-m", "wh_rl.train", "experiment=smoke", "layout=crossdock", "--cfg", "job"],
         cwd=tmp_path, env=env, capture_output=True, text=True,
