@@ -26,6 +26,7 @@ exploration:
 loss:
   target_update_frames: 10000
   n_steps: 3
+  gamma: 0.95  # twice the action gap of 0.99 on paths under 26 cells: the exact-Q* fit needs half the updates
 train:
   replications: 80000
   max_minutes: 30
