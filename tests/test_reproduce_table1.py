@@ -67,6 +67,22 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     assert (tmp_path / "out" / "table1.json").read_text() == before
 
 
+def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_reproduction):
+    tmp_path = toy_reproduction
+    args = [a if a != str(tmp_path / "out") else str(tmp_path / "partial") for a in reproduction_args(tmp_path)]
+    seeds = args.index("--seeds") + 1
+    args[seeds:seeds + 2] = ["0", "1", "2"]  # seed 2 was never trained
+    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
+    assert not (tmp_path / "runs" / "2tasks" / "seed2").exists()
+    table = json.loads((tmp_path / "partial" / "table1.json").read_text())
+    full = json.loads((tmp_path / "out" / "table1.json").read_text())
+    assert sorted(table["2"]["seeds"]) == ["0", "1"] and table["2"]["seeds_missing"] == [2]
+    assert {k: v for k, v in table["2"].items() if k != "seeds_missing"} == full["2"]
+    assert "seeds_missing" not in full["2"]
+    assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 0 1 2)." in (
+        tmp_path / "partial" / "table1.md").read_text()
+
+
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), "--tasks", "5", "--out", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 1 and "--tasks [5]: the paper's Table 1 has 2, 3 and 4 tasks only" in out.stderr

@@ -22,6 +22,10 @@ baselines, time to accuracy, commands, machine, commit, date) and the learning c
     python tools/reproduce_table1.py --seeds 0 1 2 --paper-preset      # the whole table
     python tools/reproduce_table1.py --tasks 4 --seeds 0 --minutes 60 optim.lr=5e-4
     python tools/reproduce_table1.py --seeds 0 1 2 --report-only       # rebuild the report from the runs
+    python tools/reproduce_table1.py --seeds 0 1 2 --no-train          # evaluate and report the finished runs
+
+A report covers the runs that have been evaluated: a planned seed without one is left out of
+the means and named as missing (``seeds_missing`` in ``table1.json``, a line in ``table1.md``).
 """
 
 from __future__ import annotations
@@ -96,10 +100,19 @@ def run(command: list[str], log: Path) -> None:
         sys.exit(f"reproduce_table1: {command[2]} failed (exit {code}); see {log}")
 
 
+def finished(r: Run) -> bool:
+    """Whether the run's training has ended (its checkpoint says so)."""
+    return (r.directory / "checkpoint.pt").is_file() and bool(load_checkpoint(r.directory / "checkpoint.pt").get("finished"))
+
+
+def scored(r: Run) -> bool:
+    """Whether the run has its Table 1 evaluation."""
+    return (r.directory / "evaluate" / "eval.json").is_file()
+
+
 def train_all(args, runs: list[Run]) -> None:
     """Train the unfinished runs, ``--jobs`` at a time, one thread each."""
-    todo = [r for r in runs if not ((r.directory / "checkpoint.pt").is_file()
-                                    and load_checkpoint(r.directory / "checkpoint.pt").get("finished"))]
+    todo = [r for r in runs if not finished(r)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"} if args.jobs > 1 else None
     running: list[tuple[Run, subprocess.Popen]] = []
     while todo or running:
@@ -128,7 +141,7 @@ def evaluate_runs(runs: list[Run], replications: int, eval_seed: int) -> None:
     """Each run's greedy policy exported to ``model.pt`` and scored with the Table 1 protocol
     (the same scenarios for all) into ``<run>/evaluate``; a run already scored is kept."""
     for r in runs:
-        if (r.directory / "evaluate" / "eval.json").is_file():
+        if scored(r):
             continue
         model = export_model(r.directory, r.directory / "model.pt")
         run(evaluate_command(model, replications, eval_seed, r.directory / "evaluate"), r.directory / "reproduce.log")
@@ -141,7 +154,10 @@ def evaluate_all(args, runs: list[Run]) -> None:
     if args.no_ship:
         return
     for k in args.tasks:
-        best = best_run([r for r in runs if r.task_count == k and r.experiment == "table1"])
+        candidates = [r for r in runs if r.task_count == k and r.experiment == "table1"]
+        if not candidates:
+            continue  # nothing trained for k yet: the report names it
+        best = best_run(candidates)
         shipped = args.models / f"paper-{k}tasks.pt"
         shutil.copyfile(best.directory / "model.pt", shipped)
         run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
@@ -194,7 +210,13 @@ def pooled(reports: list[dict]) -> dict:
 
 
 def report(args) -> None:
-    runs = planned_runs(args)
+    planned = planned_runs(args)
+    runs = [r for r in planned if scored(r)]
+    missing = {k: [r.seed for r in planned if r.task_count == k and r.experiment == "table1" and not scored(r)]
+               for k in args.tasks}
+    empty = [k for k in args.tasks if not any(r.task_count == k and r.experiment == "table1" for r in runs)]
+    if empty:
+        sys.exit(f"reproduce_table1: no evaluated run for --tasks {empty} under {args.runs}: train them first")
     table: dict = {}
     baselines: dict = {}
     timing: dict = {}
@@ -208,6 +230,8 @@ def report(args) -> None:
             timing[r] = (progress, reached, best)
             per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
+        if missing[k]:
+            table[str(k)]["seeds_missing"] = missing[k]
         baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
         best = best_run(seeds)
         if not args.no_ship:
@@ -220,7 +244,7 @@ def report(args) -> None:
             print(f"reproduce_table1: no curves for {k} tasks: {err}", file=sys.stderr)
     if preset_tasks(args):  # the task counts whose literal run has been trained and scored
         table["paper_preset"] = {}
-        for r in (r for r in runs if r.experiment == "paper" and (r.directory / "evaluate" / "eval.json").is_file()):
+        for r in (r for r in runs if r.experiment == "paper"):
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
             timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best)
             table["paper_preset"][str(r.task_count)] = {
@@ -260,6 +284,10 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
                                                   for k in tasks) + " |")
     met = sum(table[k][str(ft)]["mean"] >= PAPER_TABLE1[k][str(ft)][0] for k in tasks for ft in FT_THRESHOLDS)
     lines += ["", f"✓: the seed mean at or above the paper's mean. {met} of {len(tasks) * len(FT_THRESHOLDS)} cells.", ""]
+    absent = [f"{k} tasks: seed{'s' if len(table[k]['seeds_missing']) > 1 else ''} "
+              + ", ".join(map(str, table[k]["seeds_missing"])) for k in tasks if "seeds_missing" in table[k]]
+    if absent:
+        lines += [f"**Not trained or not evaluated, so not in the figures above:** {'; '.join(absent)} (of seeds {seeds}).", ""]
     if "paper_preset" in table:
         lines += ["## The literal reading of the paper (`experiment=paper`), same budget", "",
                   f"Seed {args.seeds[0]}, {args.minutes:g} minutes a task count, evaluated as above.", "",
@@ -328,6 +356,8 @@ def main() -> None:
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
+    parser.add_argument("--no-train", action="store_true",
+                        help="skip training: evaluate the finished runs and report them (missing seeds are named)")
     parser.add_argument("--no-ship", action="store_true",
                         help="leave <models> and table1_check.json as they are (runs that should not replace the shipped models)")
     parser.add_argument("overrides", nargs="*",
@@ -342,8 +372,9 @@ def main() -> None:
     if not args.report_only:
         args.models.mkdir(parents=True, exist_ok=True)
         runs = planned_runs(args)
-        train_all(args, runs)
-        evaluate_all(args, runs)
+        if not args.no_train:
+            train_all(args, runs)
+        evaluate_all(args, [r for r in runs if finished(r)])
     report(args)
 
 
