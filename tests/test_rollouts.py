@@ -54,7 +54,7 @@ def test_stop_loops_gives_the_full_play_outcome_in_fewer_steps():
 
 def test_loop_detector_flags_exactly_the_repeated_rows():
     frames = torch.tensor([[[1, 0], [0, 0]], [[0, 1], [0, 0]]], dtype=torch.int8)  # two rows, 2x2 "stacks"
-    detector = rollouts.LoopDetector(frames, max_steps=250)
+    detector = rollouts.LoopDetector(frames)
     assert detector.repeated(frames).tolist() == [False, False]
     moved = frames.clone()
     moved[1] = torch.tensor([[0, 0], [1, 0]])

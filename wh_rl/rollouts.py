@@ -36,11 +36,11 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     selected = torch.full((batch,), -1, dtype=torch.long, device=env.device)
     steps = torch.zeros(batch, dtype=torch.long, device=env.device)
     returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
-    loops = LoopDetector(td["observation"], step_limit(env)) if stop_loops else None
+    loops, limit = (LoopDetector(td["observation"]), step_limit(env)) if stop_loops else (None, None)
     while not finished.all():
         if loops is not None:
             looping = loops.repeated(td["observation"]) & ~finished
-            steps = torch.where(looping, loops.max_steps, steps)
+            steps = torch.where(looping, limit, steps)
             returns = torch.where(looping, torch.nan, returns)
             finished |= looping
             if finished.all():
@@ -70,11 +70,10 @@ class LoopDetector:
     below 2^7), so a replication's 250 stacks are told apart for all practical purposes.
     """
 
-    def __init__(self, observation: torch.Tensor, max_steps: int):
+    def __init__(self, observation: torch.Tensor):
         generator = torch.Generator().manual_seed(0)
         weights = torch.randint(-2**62, 2**62, (observation[0].numel(),), generator=generator) | 1
         self.weights = weights.to(observation.device)
-        self.max_steps = max_steps
         self.seen = torch.empty((0, observation.shape[0]), dtype=torch.long, device=observation.device)
 
     def repeated(self, observation: torch.Tensor) -> torch.Tensor:
@@ -102,4 +101,5 @@ def play_blocks(env: EnvBase, policy, replications: int, *, skip_finished: bool 
     batch = env.batch_size[0]
     if replications % batch:
         raise ValueError(f"replications={replications} is not a multiple of the env batch size {batch}")
-    return torch.cat([play_replications(env, policy, skip_finished=skip_finished, stop_loops=stop_loops) for _ in range(replications // batch)])
+    return torch.cat([play_replications(env, policy, skip_finished=skip_finished, stop_loops=stop_loops)
+                      for _ in range(replications // batch)])
