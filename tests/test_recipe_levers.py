@@ -1,6 +1,7 @@
 """The training levers of the Table 1 recipe, each against its exact behaviour: the move
 masks on scripted positions, random moves drawn from them, the mask in both argmaxes of
-the double-DQN target, bfloat16 against float32, and the progress bar's budget."""
+the double-DQN target, bfloat16 against float32, the progress bar's budget and the
+learning-rate decay over it."""
 
 from __future__ import annotations
 
@@ -10,10 +11,10 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.modules import QValueActor
 
-from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, ModelConfig, TrainConfig
+from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, ModelConfig, OptimConfig, TrainConfig
 from wh_rl.env import WarehouseEnv, make_env
 from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
-from wh_rl.train import BudgetBar, NStepTransitions, Progress, make_loss
+from wh_rl.train import BudgetBar, NStepTransitions, Progress, make_loss, scheduled_lr
 
 from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
 from test_models import LinearQ
@@ -179,6 +180,33 @@ def test_progress_bar_follows_the_budget_that_ends_the_run_first(progress, shown
     bar = BudgetBar(cfg, progress, enabled=False)
     assert bar.description == shown
     bar.close()
+
+
+@pytest.mark.parametrize(
+    "share, lr",
+    [(0.0, 1e-3), (0.5, 1e-3), (0.75, 5.5e-4), (1.0, 1e-4), (1.2, 1e-4)],
+)
+def test_learning_rate_falls_linearly_from_the_decay_start_to_the_budget_end(share, lr):
+    cfg = Config(optim=OptimConfig(lr=1e-3, lr_end=1e-4, lr_decay_from=0.5))
+    assert scheduled_lr(cfg, share) == pytest.approx(lr, rel=1e-12)
+
+
+def test_learning_rate_without_an_end_is_constant():
+    cfg = Config(optim=OptimConfig(lr=1e-3))
+    assert [scheduled_lr(cfg, share) for share in (0.0, 0.9, 1.0)] == [1e-3, 1e-3, 1e-3]
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(lr=1e-3, lr_end=2e-3), r"optim.lr_end=0.002: must lie in \[0, optim.lr=0.001\]"),
+        (dict(lr=1e-3, lr_end=-1.0), r"optim.lr_end=-1.0: must lie in \[0, optim.lr=0.001\]"),
+        (dict(lr_decay_from=1.0), r"optim.lr_decay_from=1.0: must lie in \[0, 1\)"),
+    ],
+)
+def test_bad_learning_rate_schedule_is_a_config_error(kwargs, message):
+    with pytest.raises(ConfigError, match=message):
+        OptimConfig(**kwargs)
 
 
 def test_optimal_action_values_on_a_scripted_position(tiny_layout):

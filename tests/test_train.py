@@ -54,6 +54,20 @@ def test_smoke_run_writes_metrics_and_checkpoint(tmp_path):
     assert (tmp_path / ".hydra" / "config.yaml").is_file()
 
 
+def test_learning_rate_decays_over_the_action_step_budget(tmp_path):
+    # 3,200 action steps in batches of 32 (smoke): updates from the 500-step warm-up on, at
+    # 1e-3 until 1,600 steps, then linearly to 1e-4 at the last batch (3,200 of 3,200).
+    run_train(*QUICK, "train.replications=100000", "train.max_frames=3200", "eval.at_end=false",
+              "optim.lr_end=1e-4", "optim.lr_decay_from=0.5", f"hydra.run.dir={tmp_path}", cwd=tmp_path.parent)
+    checkpoint = load_checkpoint(tmp_path)
+    assert checkpoint["progress"]["frames"] == 3200
+    assert checkpoint["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-4, rel=1e-9)
+    lrs = [lr for _, lr in read_csv(tmp_path / "logs" / "scalars" / "train/lr.csv")]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-4)
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert any(1e-4 < lr < 1e-3 for lr in lrs)
+
+
 def test_multirun_two_jobs(tmp_path):
     run_train("-m", *QUICK, "train.replications=20", "eval.interval_replications=0", "seed=0,1",
               f"hydra.sweep.dir={tmp_path}")

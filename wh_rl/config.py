@@ -209,13 +209,22 @@ class LossConfig:
 
 @dataclass
 class OptimConfig:
+    """Adam at ``lr``; with ``lr_end`` set, the rate falls linearly from ``lr`` to ``lr_end``
+    between ``lr_decay_from`` and all of the run's budget (shares of the budget that ends
+    the run first, as the progress bar shows it: minutes, action steps or replications)."""
+
     lr: float = 2.5e-4
+    lr_end: Optional[float] = None
+    lr_decay_from: float = 0.0
     batch_size: int = 128
     updates_per_batch: int = 1
     max_grad_norm: float = 10.0
 
     def __post_init__(self) -> None:
         _require(self.lr > 0, "optim.lr", self.lr, "must be positive")
+        _require(self.lr_end is None or 0 <= self.lr_end <= self.lr, "optim.lr_end", self.lr_end,
+                 f"must lie in [0, optim.lr={self.lr}] (or null: a constant rate)")
+        _require(0 <= self.lr_decay_from < 1, "optim.lr_decay_from", self.lr_decay_from, "must lie in [0, 1)")
         _require(self.batch_size >= 1, "optim.batch_size", self.batch_size, "must be at least 1")
         _require(self.updates_per_batch >= 0, "optim.updates_per_batch", self.updates_per_batch, "must be >= 0")
         _require(self.max_grad_norm > 0, "optim.max_grad_norm", self.max_grad_norm, "must be positive")

@@ -95,6 +95,28 @@ class Progress:
     wall_seconds: float = 0.0
 
 
+def budget_used(cfg: Config, progress: Progress) -> tuple[str, float, float, float]:
+    """The budget with the largest share used (the first to run out at the current pace):
+    its name, the amount used, the budget and the share."""
+    budgets = {"replications": cfg.train.replications, "action steps": cfg.train.max_frames,
+               "minutes": cfg.train.max_minutes}
+    used = {"replications": progress.replications, "action steps": progress.frames,
+            "minutes": progress.wall_seconds / 60}
+    name = max((n for n in budgets if budgets[n]), key=lambda n: used[n] / budgets[n])
+    return name, used[name], budgets[name], used[name] / budgets[name]
+
+
+def scheduled_lr(cfg: Config, share: float) -> float:
+    """``optim.lr`` until ``optim.lr_decay_from`` of the budget, then linear to ``optim.lr_end``
+    at the budget's end (``lr_end`` null: constant). A wall-time budget has no known step
+    count, so torch's step-based schedulers cannot express this."""
+    optim = cfg.optim
+    if optim.lr_end is None:
+        return optim.lr
+    fraction = min(max((share - optim.lr_decay_from) / (1 - optim.lr_decay_from), 0.0), 1.0)
+    return optim.lr + fraction * (optim.lr_end - optim.lr)
+
+
 class BudgetBar:
     """A progress bar toward whichever budget ends the run first: ``train.replications``,
     ``train.max_frames`` (action steps) or ``train.max_minutes``. It shows the budget with
@@ -103,22 +125,17 @@ class BudgetBar:
     long, so a bar over replications overstates the time by hours)."""
 
     def __init__(self, cfg: Config, progress: Progress, enabled: bool):
-        self.budgets = {"replications": cfg.train.replications, "action steps": cfg.train.max_frames,
-                        "minutes": cfg.train.max_minutes}
+        self.cfg = cfg
         self.bar = tqdm(total=1.0, disable=not enabled, dynamic_ncols=True, file=sys.stderr,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}{postfix}]")
         self.update(progress)
 
     def update(self, progress: Progress) -> None:
-        used = {"replications": progress.replications, "action steps": progress.frames,
-                "minutes": progress.wall_seconds / 60}
-        shares = {name: used[name] / budget for name, budget in self.budgets.items() if budget}
-        name = max(shares, key=shares.get)
-        done = f"{used[name]:.1f}" if name == "minutes" else f"{used[name]:,}"
-        budget = self.budgets[name]
-        self.description = f"{name} {done}/{budget:g}" if name == "minutes" else f"{name} {done}/{budget:,}"
+        name, used, budget, share = budget_used(self.cfg, progress)
+        done = f"{used:.1f}/{budget:g}" if name == "minutes" else f"{used:,}/{budget:,}"
+        self.description = f"{name} {done}"
         self.bar.set_description_str(self.description, refresh=False)
-        self.bar.update(min(shares[name], 1.0) - self.bar.n)
+        self.bar.update(min(share, 1.0) - self.bar.n)
 
     def set_postfix(self, **values) -> None:
         self.bar.set_postfix(**values, refresh=False)
@@ -307,6 +324,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
 
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
                 if progress.frames >= cfg.buffer.warmup_frames and len(buffer):
+                    progress.wall_seconds = time.monotonic() - started
+                    for group in optimizer.param_groups:
+                        group["lr"] = scheduled_lr(cfg, budget_used(cfg, progress)[3])
                     for _ in range(cfg.optim.updates_per_batch):
                         losses = loss_module(buffer.sample())
                         loss = losses["loss"]
@@ -338,6 +358,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     progress.next_eval = progress.replications + cfg.eval.interval_replications
                 if logger is not None and progress.updates:
                     logger.log_scalar("train/loss", loss_value, step=progress.replications)
+                    logger.log_scalar("train/lr", optimizer.param_groups[0]["lr"], step=progress.replications)
                 bar.set_postfix(
                     frames=progress.frames,
                     eps=f"{float(egreedy.eps):.3f}",
