@@ -11,10 +11,10 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.modules import QValueActor
 
-from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, ModelConfig, OptimConfig, TrainConfig
+from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, LossConfig, ModelConfig, OptimConfig, PolicyConfig, TrainConfig
 from wh_rl.env import WarehouseEnv, make_env
 from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
-from wh_rl.train import BudgetBar, NStepTransitions, Progress, make_loss, scheduled_lr
+from wh_rl.train import AdvantageLearning, BudgetBar, NStepTransitions, Progress, make_loss, scheduled_lr
 
 from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
 from test_models import LinearQ
@@ -69,6 +69,13 @@ def test_unknown_random_moves_is_a_config_error():
         ExplorationConfig(random_moves="walls")
 
 
+def test_uniform_random_moves_under_the_obstacle_mask_is_a_config_error():
+    # A uniform move into an obstacle would be stored with the mask's Q-value, finfo.min: the loss is inf.
+    with pytest.raises(ConfigError, match="exploration.random_moves='uniform': policy.mask_obstacles=true needs"):
+        Config(policy=PolicyConfig(mask_obstacles=True), exploration=ExplorationConfig(random_moves="uniform"))
+    assert Config(policy=PolicyConfig(mask_obstacles=True), exploration=ExplorationConfig(random_moves="free"))
+
+
 def masked_loss_batch(next_mask: list[bool]) -> TensorDict:
     one_hot = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
     return TensorDict(
@@ -110,6 +117,38 @@ def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
     loss_module.target_value_network_params["module", "0", "module", "weight"].data.copy_(target)
     loss = loss_module(masked_loss_batch(next_mask))["loss"]
     assert loss.item() == pytest.approx((2.0 - y) ** 2)  # Q(s, a=1) = 2.0 online
+
+
+@pytest.mark.parametrize(
+    "mask, gap",
+    [
+        ([True, True, True, True], 70.0 - 6.0),  # target network at S: V = 70 (action 2), Q(S, 1) = 6
+        ([True, True, False, True], 8.0 - 6.0),  # 2 masked at S: V = 8
+    ],
+)
+def test_advantage_learning_subtracts_alpha_times_the_target_networks_gap(mask, gap):
+    cfg = Config()
+    cfg.loss.gamma = 0.5
+    cfg.policy.mask_obstacles = True
+    env = make_env(Config(task_count=2, layout=LayoutConfig(name="small")), num_envs=1)
+    actor = QValueActor(LinearQ(), in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
+                        action_mask_key="action_mask")
+    loss_module, _ = make_loss(cfg, actor)
+    online = torch.tensor([[1.0, 2.0, 3.0, 9.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
+    target = torch.tensor([[5.0, 6.0, 70.0, 8.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
+    loss_module.value_network_params["module", "0", "module", "weight"].data.copy_(online)
+    loss_module.target_value_network_params["module", "0", "module", "weight"].data.copy_(target)
+    batch = masked_loss_batch([True] * 4)
+    batch["action_mask"] = torch.tensor([mask])
+    corrected = AdvantageLearning(loss_module, alpha=0.25)(batch)
+    assert corrected["next", "reward"].item() == pytest.approx(0.25 - 0.25 * gap)
+    y = 0.25 - 0.25 * gap + 0.5 * 8.0  # the double-DQN bootstrap as before: online argmax 3, target 8
+    assert loss_module(corrected)["loss"].item() == pytest.approx((2.0 - y) ** 2)
+
+
+def test_advantage_learning_outside_0_1_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"loss.advantage_learning=1.0: must lie in \[0, 1\) \(0: off\)"):
+        LossConfig(advantage_learning=1.0)
 
 
 def test_masked_actor_never_picks_a_blocked_move():

@@ -30,7 +30,7 @@ from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 LEVERS = {
     "bf16": "model.precision=fp32",
     "mask_obstacles": "policy.mask_obstacles=false",
-    "unvisited_exploration": "exploration.random_moves=uniform",
+    "unvisited_exploration": "exploration.random_moves=free",
     "n_steps": "loss.n_steps=1",
     "short_anneal": "exploration.anneal_frames=200000",
     "gamma_095": "loss.gamma=0.99",

@@ -190,16 +190,21 @@ class PolicyConfig:
 @dataclass
 class LossConfig:
     """Double-DQN target Y = R + gamma * Q(S', argmax_a Q(S', a; online); target); with
-    ``n_steps`` = n, R sums n discounted rewards and S' is n steps on (gamma**n)."""
+    ``n_steps`` = n, R sums n discounted rewards and S' is n steps on (gamma**n).
+    ``advantage_learning`` = alpha > 0 subtracts alpha * (V(S) - Q(S, A)) from Y, both by the
+    target network (Bellemare et al., 2016): the optimal policy is kept, the action gap widened."""
 
     gamma: float = 0.99
     loss_function: str = "l2"
     double_dqn: bool = True
     target_update_frames: int = 10_000
     n_steps: int = 1
+    advantage_learning: float = 0.0
 
     def __post_init__(self) -> None:
         _require(self.n_steps >= 1, "loss.n_steps", self.n_steps, "must be at least 1 (1: one-step targets)")
+        _require(0.0 <= self.advantage_learning < 1.0, "loss.advantage_learning", self.advantage_learning,
+                 "must lie in [0, 1) (0: off)")
         _require(0.0 <= self.gamma <= 1.0, "loss.gamma", self.gamma, "must lie in [0, 1]")
         _require(self.loss_function in ("l2", "l1", "smooth_l1"), "loss.loss_function", self.loss_function,
                  "must be l2, l1 or smooth_l1")
@@ -356,6 +361,10 @@ class Config:
                  self.loss.target_update_frames,
                  f"must be a multiple of collector.frames_per_batch={self.collector.frames_per_batch} "
                  "(the target is copied between collected batches)")
+        _require(not (self.policy.mask_obstacles and self.exploration.random_moves == "uniform"),
+                 "exploration.random_moves", self.exploration.random_moves,
+                 "policy.mask_obstacles=true needs random moves the mask allows (free or unvisited): a uniform "
+                 "move into an obstacle has no Q-value under the mask")
         generator = self.layout.generator
         if generator is not None:
             seeds = range(generator.seed, generator.seed + generator.count)

@@ -197,6 +197,26 @@ class NStepTransitions:
         return out.reshape(-1)
 
 
+class AdvantageLearning:
+    """Advantage learning (Bellemare et al., 2016, "Increasing the action gap") as a correction
+    of the sampled reward: the target becomes Y - alpha * (V(S) - Q(S, A)), with Q and
+    V = max over the actor's allowed moves read from the target network. The optimal policy is
+    unchanged, but at the fixed point every other move's gap to the best grows by 1 / (1 - alpha),
+    so the fit error that flips a greedy argmax must be that much larger (``docs/recipe.md``)."""
+
+    def __init__(self, loss_module: DQNLoss, alpha: float):
+        self.loss_module, self.alpha = loss_module, alpha
+
+    @torch.no_grad()
+    def __call__(self, batch: TensorDict) -> TensorDict:
+        actor = self.loss_module.value_network
+        with self.loss_module.target_value_network_params.to_module(actor):
+            values = actor(batch.select(*actor.in_keys).clone(False))["action_value"]
+        gap = values.max(-1).values - values.gather(-1, batch["action"].unsqueeze(-1)).squeeze(-1)
+        batch["next", "reward"] = batch["next", "reward"] - self.alpha * gap.unsqueeze(-1)
+        return batch
+
+
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
     return TensorDictReplayBuffer(
@@ -251,6 +271,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
     buffer = make_replay_buffer(cfg, env)
     n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
+    advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
@@ -328,7 +349,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     for group in optimizer.param_groups:
                         group["lr"] = scheduled_lr(cfg, budget_used(cfg, progress)[3])
                     for _ in range(cfg.optim.updates_per_batch):
-                        losses = loss_module(buffer.sample())
+                        batch = buffer.sample()
+                        losses = loss_module(batch if advantage is None else advantage(batch))
                         loss = losses["loss"]
                         if not torch.isfinite(loss):
                             raise TrainingDiverged(
