@@ -109,3 +109,29 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
         assert {k: table[lever][k] for k in scored} == scored
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
     assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown
+
+
+def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reproduction):
+    runs = toy_reproduction / "runs"
+    seed0, preset = runs / "2tasks" / "seed0", runs / "paper_preset" / "2tasks"
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(seed0), str(preset)],
+                          check=True, capture_output=True, text=True)
+    header, rule, *rows = proc.stdout.splitlines()
+    assert header.startswith("| run | overrides | threads | updates |") and len(rows) == 2
+    for directory, row in zip((seed0, preset), rows):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        summary = json.loads((directory / "train_summary.json").read_text())
+        figures = json.loads((directory / "evaluate" / "eval.json").read_text())["2"]
+        assert cells[0] == str(directory)
+        assert cells[2] == str(summary["threads"])  # the toy runs two at a time, one thread each
+        assert cells[3:5] == [f"{summary['progress']['updates']:,}", f"{summary['progress']['frames']:,}"]
+        assert cells[5] == f"{figures['0']['mean']:.2f} ({figures['0']['std']:.2f})"
+        assert cells[8] == "not reached"
+    assert "`experiment=paper`" in rows[1] and "`seed=0`" in rows[0]
+
+
+def test_compare_runs_names_an_unfinished_run(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == f"compare_runs: {tmp_path}/train_summary.json not found: {tmp_path} is not a finished training run"

@@ -407,7 +407,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
         collector.shutdown()
     progress.wall_seconds = time.monotonic() - started
     checkpoint(finished=True)
-    summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path)}
+    summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path),
+               "threads": torch.get_num_threads()}
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
