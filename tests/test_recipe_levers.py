@@ -281,3 +281,5 @@ def test_the_default_run_is_the_recipe_and_experiment_paper_the_literal_reading(
     assert (default.loss.target_update_frames, default.env.max_steps, default.loss.double_dqn) == (10_000, 250, True)
     assert (paper.experiment, paper.model.precision, paper.policy.mask_obstacles) == ("paper", "fp32", False)
     assert (paper.exploration.random_moves, paper.loss.n_steps, paper.train.max_minutes) == ("uniform", 1, None)
+    assert (default.loss.gamma, default.loss.advantage_learning, paper.loss.gamma, paper.loss.advantage_learning) == (
+        0.95, 0.9, 0.99, 0.0)

@@ -34,6 +34,7 @@ LEVERS = {
     "n_steps": "loss.n_steps=1",
     "short_anneal": "exploration.anneal_frames=200000",
     "gamma_095": "loss.gamma=0.99",
+    "advantage_learning": "loss.advantage_learning=0",
 }
 """Each lever of ``conf/experiment/table1.yaml`` and the override that turns it off (back to the
 previous recipe's value)."""
