@@ -95,15 +95,9 @@ def masked_loss_batch(next_mask: list[bool]) -> TensorDict:
     )
 
 
-@pytest.mark.parametrize(
-    "next_mask, y",
-    [
-        ([True, True, True, True], 0.25 + 0.5 * 8.0),  # online argmax 3; target's value of it
-        ([True, True, True, False], 0.25 + 0.5 * 70.0),  # 3 masked: online argmax 2 (3.0 > 2.0 > 1.0)
-        ([True, True, False, False], 0.25 + 0.5 * 6.0),  # 2 and 3 masked: action 1, never the target's max 70
-    ],
-)
-def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
+def scripted_masked_loss():
+    """A masked double-DQN loss (gamma 0.5) whose online and target networks give the first
+    observation the Q-values [1, 2, 3, 9] and [5, 6, 70, 8]."""
     cfg = Config()
     cfg.loss.gamma = 0.5
     cfg.policy.mask_obstacles = True
@@ -115,6 +109,19 @@ def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
     target = torch.tensor([[5.0, 6.0, 70.0, 8.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
     loss_module.value_network_params["module", "0", "module", "weight"].data.copy_(online)
     loss_module.target_value_network_params["module", "0", "module", "weight"].data.copy_(target)
+    return loss_module
+
+
+@pytest.mark.parametrize(
+    "next_mask, y",
+    [
+        ([True, True, True, True], 0.25 + 0.5 * 8.0),  # online argmax 3; target's value of it
+        ([True, True, True, False], 0.25 + 0.5 * 70.0),  # 3 masked: online argmax 2 (3.0 > 2.0 > 1.0)
+        ([True, True, False, False], 0.25 + 0.5 * 6.0),  # 2 and 3 masked: action 1, never the target's max 70
+    ],
+)
+def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
+    loss_module = scripted_masked_loss()
     loss = loss_module(masked_loss_batch(next_mask))["loss"]
     assert loss.item() == pytest.approx((2.0 - y) ** 2)  # Q(s, a=1) = 2.0 online
 
@@ -127,17 +134,7 @@ def test_mask_applies_in_both_argmaxes_of_the_double_dqn_target(next_mask, y):
     ],
 )
 def test_advantage_learning_subtracts_alpha_times_the_target_networks_gap(mask, gap):
-    cfg = Config()
-    cfg.loss.gamma = 0.5
-    cfg.policy.mask_obstacles = True
-    env = make_env(Config(task_count=2, layout=LayoutConfig(name="small")), num_envs=1)
-    actor = QValueActor(LinearQ(), in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
-                        action_mask_key="action_mask")
-    loss_module, _ = make_loss(cfg, actor)
-    online = torch.tensor([[1.0, 2.0, 3.0, 9.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
-    target = torch.tensor([[5.0, 6.0, 70.0, 8.0], [0.0] * 4, [0.0] * 4, [0.0] * 4])
-    loss_module.value_network_params["module", "0", "module", "weight"].data.copy_(online)
-    loss_module.target_value_network_params["module", "0", "module", "weight"].data.copy_(target)
+    loss_module = scripted_masked_loss()
     batch = masked_loss_batch([True] * 4)
     batch["action_mask"] = torch.tensor([mask])
     corrected = AdvantageLearning(loss_module, alpha=0.25)(batch)

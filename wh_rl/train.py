@@ -211,7 +211,7 @@ class AdvantageLearning:
     def __call__(self, batch: TensorDict) -> TensorDict:
         actor = self.loss_module.value_network
         with self.loss_module.target_value_network_params.to_module(actor):
-            values = actor(batch.select(*actor.in_keys).clone(False))["action_value"]
+            values = actor(batch.select(*actor.in_keys))["action_value"]  # a new td: batch keeps its keys
         gap = values.max(-1).values - values.gather(-1, batch["action"].unsqueeze(-1)).squeeze(-1)
         batch["next", "reward"] = batch["next", "reward"] - self.alpha * gap.unsqueeze(-1)
         return batch
@@ -346,8 +346,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
                 if progress.frames >= cfg.buffer.warmup_frames and len(buffer):
                     progress.wall_seconds = time.monotonic() - started
+                    lr = scheduled_lr(cfg, budget_used(cfg, progress)[3])
                     for group in optimizer.param_groups:
-                        group["lr"] = scheduled_lr(cfg, budget_used(cfg, progress)[3])
+                        group["lr"] = lr
                     for _ in range(cfg.optim.updates_per_batch):
                         batch = buffer.sample()
                         losses = loss_module(batch if advantage is None else advantage(batch))
