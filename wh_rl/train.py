@@ -13,7 +13,6 @@ with ``trace.every=k``, every k-th training replication in ``traces/train.mcap``
 from __future__ import annotations
 
 import json
-import math
 import signal
 import sys
 import threading
@@ -312,8 +311,6 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     collector = make_collector(cfg, env, policy)
     pending: list[TensorDict] = []
     last_eval: dict | None = resume_from.get("last_eval") if resume_from else None
-    frame_budget = cfg.train.max_frames or math.inf
-    wall_budget = 60 * cfg.train.max_minutes if cfg.train.max_minutes else math.inf
     bar = BudgetBar(cfg, progress, enabled=cfg.train.progress)
     started = time.monotonic() - progress.wall_seconds
     loss_value = float("nan")
@@ -369,8 +366,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     collector.update_policy_weights_()
 
                 # 3. Greedy evaluation, logging, checkpoints.
-                finished = (progress.replications >= cfg.train.replications or progress.frames >= frame_budget
-                            or time.monotonic() - started >= wall_budget)
+                progress.wall_seconds = time.monotonic() - started
+                finished = budget_used(cfg, progress)[3] >= 1
                 due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
                 if due or (finished and cfg.eval.at_end):
                     last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
