@@ -71,6 +71,24 @@ def test_trace_replications_records_the_first_batches_without_changing_results(s
     assert check_trace(trace) == []
 
 
+def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp_path):
+    runs = {name: evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=5", *extra,
+                           f"hydra.run.dir={tmp_path / name}")
+            for name, extra in (("greedy", ()), ("fallback", ("revisit_fallback=true",)))}
+    assert all(out.returncode == 0 for out in runs.values()), runs["fallback"].stderr
+    greedy, fallback = (json.loads((tmp_path / name / "eval.json").read_text())["2"] for name in runs)
+    assert fallback.pop("revisit_fallback") is True and "revisit_fallback" not in greedy
+    # a search the greedy policy ends at a task never revisits a frame stack, so it plays the same
+    assert all(fallback[ft]["mean"] >= greedy[ft]["mean"] for ft in ("0", "5", "10", "15"))
+    assert fallback["no_selection"] < greedy["no_selection"]  # the untrained smoke policy loops often
+    assert (tmp_path / "greedy" / "baselines.json").read_text() == (tmp_path / "fallback" / "baselines.json").read_text()
+    assert "| within (2 tasks) | DQN + revisit fallback | paper |" in (tmp_path / "fallback" / "table1.md").read_text()
+    traced = evaluate(f"checkpoint={smoke_run}", "revisit_fallback=true", "trace.replications=100",
+                      f"hydra.run.dir={tmp_path / 'traced'}")
+    assert traced.returncode == 1 and "Traceback" not in traced.stderr
+    assert "trace.replications=100: traces record the greedy policy; drop revisit_fallback=true" in traced.stderr
+
+
 @pytest.mark.parametrize("task_count", [2, 3, 4])
 def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path):
     """models/paper-<k>tasks.pt, evaluated as tools/reproduce_table1.py did for its check, gives

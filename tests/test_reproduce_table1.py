@@ -37,7 +37,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     common = reproduction_args(tmp_path)
     runs = tmp_path / "runs"
     table = json.loads((tmp_path / "out" / "table1.json").read_text())
-    assert list(table) == ["2", "paper_preset"] and sorted(table["2"]["seeds"]) == ["0", "1"]
+    assert list(table) == ["2", "paper_preset", "revisit_fallback"] and sorted(table["2"]["seeds"]) == ["0", "1"]
     seeds = [json.loads((runs / "2tasks" / f"seed{s}" / "evaluate" / "eval.json").read_text())["2"] for s in (0, 1)]
     for seed, evaluation in zip(("0", "1"), seeds):
         entry = dict(table["2"]["seeds"][seed])
@@ -50,6 +50,10 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     assert {k: v for k, v in table["paper_preset"]["2"].items() if k != "minutes_to_paper"} == preset
     assert load_checkpoint(runs / "paper_preset" / "2tasks" / "model.pt")["config"]["experiment"] == "paper"
     best = max((0, 1), key=lambda s: (seeds[s]["0"]["mean"], -s))
+    fallback = json.loads((runs / "2tasks" / f"seed{best}" / "evaluate_fallback" / "eval.json").read_text())["2"]
+    assert fallback.pop("revisit_fallback") is True and fallback["replications"] == 200
+    assert table["revisit_fallback"]["2"] == {**fallback, "seed": best, "greedy_0ft": seeds[best]["0"]["mean"]}
+    assert fallback["0"]["mean"] >= seeds[best]["0"]["mean"] and fallback["no_selection"] <= seeds[best]["no_selection"]
     shipped = tmp_path / "models" / "paper-2tasks.pt"
     assert shipped.read_bytes() == (runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
     check = json.loads((tmp_path / "out" / "table1_check.json").read_text())
@@ -59,6 +63,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
     assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 |" in markdown
+    assert f"| 2 | {best} | {seeds[best]['0']['mean']:.2f} | {fallback['0']['mean']:.2f} (" in markdown
     assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 layout=small train.replications=120 "
             "eval.interval_replications=50") in markdown
     assert (tmp_path / "out" / "curves_2tasks.png").read_bytes()[:4] == b"\x89PNG"

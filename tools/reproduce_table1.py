@@ -52,6 +52,7 @@ from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
 
 BASELINES = ("shortest_path", "rectilinear", "random")
+FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure
 STAT_FIELDS = ("no_selection", "mean_steps")
 
 
@@ -132,9 +133,9 @@ def train_all(args, runs: list[Run]) -> None:
             sys.exit(f"reproduce_table1: training {job.label} failed (exit {code}); see {job.directory / 'reproduce.log'}")
 
 
-def evaluate_command(model: Path, replications: int, seed: int, out: Path) -> list[str]:
+def evaluate_command(model: Path, replications: int, seed: int, out: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={model}", f"replications={replications}",
-            f"seed={seed}", f"hydra.run.dir={out}"]
+            f"seed={seed}", f"hydra.run.dir={out}", *extra]
 
 
 def evaluate_runs(runs: list[Run], replications: int, eval_seed: int) -> None:
@@ -151,13 +152,16 @@ def evaluate_all(args, runs: list[Run]) -> None:
     """The Table 1 protocol on every run, then the best seed of each task count exported to
     ``<models>`` with its check evaluation."""
     evaluate_runs(runs, args.replications, args.eval_seed)
-    if args.no_ship:
-        return
     for k in args.tasks:
         candidates = [r for r in runs if r.task_count == k and r.experiment == "table1"]
         if not candidates:
             continue  # nothing trained for k yet: the report names it
         best = best_run(candidates)
+        if not (best.directory / FALLBACK_DIR / "eval.json").is_file():  # the evaluation-time fallback's own row
+            run(evaluate_command(best.directory / "model.pt", args.replications, args.eval_seed,
+                                 best.directory / FALLBACK_DIR, "revisit_fallback=true"), best.directory / "reproduce.log")
+        if args.no_ship:
+            continue
         shipped = args.models / f"paper-{k}tasks.pt"
         shutil.copyfile(best.directory / "model.pt", shipped)
         run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
@@ -221,6 +225,7 @@ def report(args) -> None:
     baselines: dict = {}
     timing: dict = {}
     check, check_baselines = {}, {}
+    fallbacks: dict = {}
     for k in args.tasks:
         seeds = [r for r in runs if r.task_count == k and r.experiment == "table1"]
         per_seed = {}
@@ -234,6 +239,10 @@ def report(args) -> None:
             table[str(k)]["seeds_missing"] = missing[k]
         baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
         best = best_run(seeds)
+        fallback = best.directory / FALLBACK_DIR / "eval.json"
+        if fallback.is_file():
+            fallbacks[str(k)] = {
+                **json.loads(fallback.read_text())[str(k)], "seed": best.seed, "greedy_0ft": evaluation(best)["0"]["mean"]}
         if not args.no_ship:
             check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
             for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
@@ -249,6 +258,8 @@ def report(args) -> None:
             timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best)
             table["paper_preset"][str(r.task_count)] = {
                 **evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
+    if fallbacks:
+        table["revisit_fallback"] = fallbacks
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     if not args.no_ship:
@@ -296,6 +307,18 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
         for k, e in table["paper_preset"].items():
             lines.append(f"| {k} | " + " | ".join(format_stat(e[str(ft)]) for ft in FT_THRESHOLDS)
                          + f" | {e['no_selection']:.2f}% |")
+        lines.append("")
+    if "revisit_fallback" in table:
+        lines += ["## An evaluation-time fallback (not the greedy figure)", "",
+                  "The best seed's model with `revisit_fallback=true`: on a return to a frame stack it takes the",
+                  "next-best move on the pathway instead of the greedy one (`wh_rl.rollouts.next_best_move`), so a",
+                  "loop is left, not repeated. A search the greedy policy ends at a task plays the same.", "",
+                  "| tasks | seed | greedy, within 0 ft | " + " | ".join(f"fallback, within {ft} ft" for ft in FT_THRESHOLDS)
+                  + " | no selection |",
+                  "|---:|---:|---:" + "|---:" * (len(FT_THRESHOLDS) + 1) + "|"]
+        for k, e in table["revisit_fallback"].items():
+            lines.append(f"| {k} | {e['seed']} | {e['greedy_0ft']:.2f} | "
+                         + " | ".join(format_stat(e[str(ft)]) for ft in FT_THRESHOLDS) + f" | {e['no_selection']:.2f}% |")
         lines.append("")
     lines += ["## Baselines on the same scenarios (within 0 ft / 15 ft)", "",
               "| tasks | exact shortest path | rectilinear distance | random choice |", "|---:|---:|---:|---:|"]

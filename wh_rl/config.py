@@ -396,7 +396,10 @@ class EvaluateConfig:
 
     ``layout`` (a ``conf/layout`` option, e.g. ``layout=crossdock``) scores on another
     map than the checkpoint's; ``suite=heldout`` on each map of the held-out suite
-    (``wh_rl.suite``), ``replications`` split evenly over its maps."""
+    (``wh_rl.suite``), ``replications`` split evenly over its maps. ``revisit_fallback``
+    scores greedy-with-a-fallback instead of the greedy policy: on a return to a frame
+    stack the next-best move (``wh_rl.rollouts.next_best_move``); its own row, never the
+    greedy figure."""
 
     checkpoint: str = MISSING
     task_count: Optional[int] = None
@@ -409,6 +412,7 @@ class EvaluateConfig:
     layout: Optional[LayoutConfig] = None
     suite: Optional[str] = None
     trace: EvaluateTraceConfig = field(default_factory=EvaluateTraceConfig)
+    revisit_fallback: bool = False
 
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
@@ -420,6 +424,8 @@ class EvaluateConfig:
         _require(not (self.suite and self.layout), "suite", self.suite, "give a suite or a layout, not both")
         _require(not (self.suite and self.trace.replications), "trace.replications", self.trace.replications,
                  "traces record one layout; drop suite= to trace")
+        _require(not (self.revisit_fallback and self.trace.replications), "trace.replications",
+                 self.trace.replications, "traces record the greedy policy; drop revisit_fallback=true to trace")
 
 
 def register_schemas() -> None:

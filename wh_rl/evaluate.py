@@ -4,6 +4,7 @@
                              [trace.replications=N]   # record the first N to traces/eval.mcap
                              [layout=crossdock]       # another map than the checkpoint's
                              [suite=heldout]          # each held-out map (wh_rl.suite), pooled
+                             [revisit_fallback=true]  # leave loops by the next-best move (own row)
 
 Greedy replications (epsilon = 0) in blocks of 100 on seeded scenarios; the
 dispatching baselines (exact shortest path, rectilinear distance, random choice) are
@@ -117,7 +118,8 @@ def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | N
         trace_path.parent.mkdir(parents=True, exist_ok=True)
         played.append(record_replications(env, actor, trace_path, replications=traced * run.num_envs, config=cfg,
                                           epsilon=0.0))
-    played += [play_replications(env, actor, skip_finished=True, stop_loops=True) for _ in range(batches - traced)]
+    played += [play_replications(env, actor, skip_finished=True, stop_loops=not run.revisit_fallback,
+                                 revisit_fallback=run.revisit_fallback) for _ in range(batches - traced)]
     return torch.cat(played), env.base_env.cell_ft
 
 
@@ -141,11 +143,11 @@ def _score(played: TensorDict, selections: TensorDict, cell_ft: float, block_siz
                               block_size) for key in selections.keys()}
 
 
-def table1_markdown(task_count: int, reports: dict, *, with_paper: bool = True) -> str:
-    """A Table-1-style comparison: ours, the paper's (``with_paper``, its layout only)
-    and the baselines, mean (std)."""
+def table1_markdown(task_count: int, reports: dict, *, with_paper: bool = True, ours: str = "DQN (ours)") -> str:
+    """A Table-1-style comparison: ours (column ``ours``), the paper's (``with_paper``,
+    its layout only) and the baselines, mean (std)."""
     paper = PAPER_TABLE1.get(str(task_count)) if with_paper else None
-    columns = ["DQN (ours)"] + (["paper"] if paper else []) + [rule for rule in reports if rule != "dqn"]
+    columns = [ours] + (["paper"] if paper else []) + [rule for rule in reports if rule != "dqn"]
     lines = [f"| within ({task_count} tasks) | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for ft in FT_THRESHOLDS:
         cells = [format_stat(reports["dqn"][str(ft)])]
@@ -190,10 +192,14 @@ def main(dict_cfg: DictConfig) -> None:
             task_count, reports = evaluate_checkpoint(run, out)
     except (ConfigError, LayoutError, CheckpointError) as err:
         sys.exit(f"wh_rl.evaluate: error: {err}")
-    table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None)
+    if run.revisit_fallback:  # marked in every file, so the fallback's figure is never read as the greedy one
+        reports["dqn"]["revisit_fallback"] = True
+    table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None,
+                            ours="DQN + revisit fallback" if run.revisit_fallback else "DQN (ours)")
     if run.suite:
         (out / "suite.json").write_text(json.dumps(
-            {"suite": run.suite, "task_count": task_count, "pooled": reports, "maps": per_map}, indent=2) + "\n")
+            {"suite": run.suite, "task_count": task_count, "revisit_fallback": run.revisit_fallback,
+             "pooled": reports, "maps": per_map}, indent=2) + "\n")
         table += "\n" + per_map_markdown(per_map)
         written = "suite.json and table1.md"
     else:

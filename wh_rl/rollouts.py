@@ -12,7 +12,8 @@ SUMMARY_KEYS = ("vehicle_position", "task_positions", "task_distances")
 
 @torch.no_grad()
 def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = None, *,
-                      skip_finished: bool = False, stop_loops: bool = False) -> TensorDict:
+                      skip_finished: bool = False, stop_loops: bool = False,
+                      revisit_fallback: bool = False) -> TensorDict:
     """One replication per sub-env of ``env`` (a ``make_env`` env), played to its end.
 
     ``scenarios`` (optional): ``vehicle_position`` ``[B, 2]`` and ``task_positions``
@@ -28,7 +29,15 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     a frame stack it saw before repeats itself until the step limit. It is ended there
     with the outcome it would reach, no task after ``max_steps`` steps, and ``return``
     NaN (not played out). Stacks are compared by a 64-bit hash (``LoopDetector``).
+
+    ``revisit_fallback`` (an evaluation-time rule, reported apart from the greedy
+    figure): on the c-th return to a frame stack the policy's move is replaced by the
+    (c+1)-th best move by ``action_value`` among those that stay on the pathway
+    (``next_best_move``), so a loop is left instead of repeated; the replication is then
+    played to a task or the step limit (no loop is cut).
     """
+    if revisit_fallback and stop_loops:
+        raise ValueError("stop_loops and revisit_fallback exclude each other: the fallback leaves the loops")
     td = env.reset(scenarios.clone() if scenarios is not None else None)
     summary = td.select(*SUMMARY_KEYS).clone()
     batch = env.batch_size[0]
@@ -36,16 +45,20 @@ def play_replications(env: EnvBase, policy, scenarios: TensorDictBase | None = N
     selected = torch.full((batch,), -1, dtype=torch.long, device=env.device)
     steps = torch.zeros(batch, dtype=torch.long, device=env.device)
     returns = torch.zeros(batch, dtype=torch.float32, device=env.device)
-    loops, limit = (LoopDetector(td["observation"]), step_limit(env)) if stop_loops else (None, None)
+    loops = LoopDetector(td["observation"]) if stop_loops or revisit_fallback else None
+    limit = step_limit(env) if stop_loops else None
+    act = with_revisit_fallback(policy) if revisit_fallback else policy
     while not finished.all():
-        if loops is not None:
-            looping = loops.repeated(td["observation"]) & ~finished
+        if revisit_fallback:
+            td.set("revisits", loops.visits(td["observation"]))
+        elif stop_loops:
+            looping = (loops.visits(td["observation"]) > 0) & ~finished
             steps = torch.where(looping, limit, steps)
             returns = torch.where(looping, torch.nan, returns)
             finished |= looping
             if finished.all():
                 break
-        td = env.step(act_where(policy, td, ~finished) if skip_finished else policy(td))
+        td = env.step(act_where(act, td, ~finished) if skip_finished else act(td))
         nxt = td["next"]
         done = nxt["done"].squeeze(-1) & ~finished
         selected = torch.where(done, nxt["selected_task"], selected)
@@ -76,12 +89,35 @@ class LoopDetector:
         self.weights = weights.to(observation.device)
         self.seen = torch.empty((0, observation.shape[0]), dtype=torch.long, device=observation.device)
 
-    def repeated(self, observation: torch.Tensor) -> torch.Tensor:
-        """Whether each row's ``observation`` was seen before; then remembers it."""
+    def visits(self, observation: torch.Tensor) -> torch.Tensor:
+        """How many times each row's ``observation`` was seen before; then remembers it."""
         current = (observation.reshape(observation.shape[0], -1).long() * self.weights).sum(1)
-        repeated = (self.seen == current).any(0)
+        visits = (self.seen == current).sum(0)
         self.seen = torch.cat([self.seen, current.unsqueeze(0)])
-        return repeated
+        return visits
+
+
+def next_best_move(td: TensorDictBase) -> torch.Tensor:
+    """``action`` where ``revisits`` is 0; on the c-th revisit, the move ranked c % n by
+    ``action_value`` among the n moves of ``action_mask`` (0: the best). For a masked
+    greedy policy the first revisit takes the second-best move, the next the third."""
+    values = td["action_value"].float().masked_fill(~td["action_mask"], -torch.inf)
+    ranked = values.argsort(dim=-1, descending=True, stable=True)
+    allowed = td["action_mask"].sum(-1).clamp(min=1)
+    revisits = td["revisits"]
+    choice = ranked.gather(-1, (revisits % allowed).unsqueeze(-1)).squeeze(-1)
+    return torch.where(revisits > 0, choice, td["action"])
+
+
+def with_revisit_fallback(policy):
+    """``policy`` followed by ``next_best_move`` (reads the ``revisits`` count that
+    ``play_replications`` writes before each step)."""
+
+    def act(td: TensorDictBase) -> TensorDictBase:
+        td = policy(td)
+        return td.set("action", next_best_move(td))
+
+    return act
 
 
 def act_where(policy, td: TensorDictBase, active: torch.Tensor) -> TensorDictBase:
