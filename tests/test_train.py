@@ -138,6 +138,20 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path, start_trainin
     assert final["progress"]["updates"] > saved["progress"]["updates"]
 
 
+def test_resume_refills_the_replay_buffer_before_updating(tmp_path):
+    # smoke: 32 action steps a batch, 2 updates a batch from the 500-step warm-up (the 16th batch) on
+    run_train(*QUICK, "train.replications=100000", "train.max_frames=1600", "eval.at_end=false",
+              f"hydra.run.dir={tmp_path}")
+    assert load_checkpoint(tmp_path)["progress"]["updates"] == 2 * (50 - 15)
+    resumed = run_train(f"resume={tmp_path}", "train.max_frames=1920", "train.progress=false",
+                        f"hydra.run.dir={tmp_path / 'resumed'}")
+    assert "(the replay buffer is not saved: 500 new transitions before the next update)" in resumed.stderr
+    assert load_checkpoint(tmp_path)["progress"]["updates"] == 70  # 10 batches, 320 transitions: still refilling
+    run_train(f"resume={tmp_path}", "train.max_frames=2560", "train.progress=false",
+              f"hydra.run.dir={tmp_path / 'resumed_again'}")
+    assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * (20 - 15)  # refilled at its 16th batch
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_sigterm_and_ctrl_c_save_a_checkpoint_and_finish_the_trace(tmp_path, start_training, signum):
     proc = start_training("trace.every=3")

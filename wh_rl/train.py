@@ -283,6 +283,10 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
         env.base_env._generator.set_state(resume_from["rng"]["env"])
         eval_env.base_env._generator.set_state(resume_from["rng"]["eval_env"])
     checkpoint_path = run_dir / CHECKPOINT_NAME
+    # The replay buffer is not checkpointed (100,000 paper-layout transitions are about 0.5 GB), so a
+    # resumed run refills it with warmup_frames transitions before its next update instead of
+    # fitting its first batches to a few dozen.
+    refill = min(cfg.buffer.warmup_frames, cfg.buffer.size) if resume_from is not None else 1
 
     def checkpoint(finished: bool = False) -> Path:
         return save_checkpoint(
@@ -341,7 +345,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 pending = [done_so_far]
 
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
-                if progress.frames >= cfg.buffer.warmup_frames and len(buffer):
+                if progress.frames >= cfg.buffer.warmup_frames and len(buffer) >= refill:
                     progress.wall_seconds = time.monotonic() - started
                     lr = scheduled_lr(cfg, budget_used(cfg, progress)[3])
                     for group in optimizer.param_groups:
@@ -440,7 +444,8 @@ def main(dict_cfg: DictConfig) -> None:
             overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
             cfg = config_from_saved(resume_from["config"], overrides, source=str(path))
             run_dir = path.parent
-            print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
+            print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications "
+                  f"(the replay buffer is not saved: {cfg.buffer.warmup_frames:,} new transitions before the next update)",
                   file=sys.stderr)
         summary = train(cfg, run_dir, resume_from)
     except USER_ERRORS as err:
