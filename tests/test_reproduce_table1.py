@@ -51,7 +51,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     assert load_checkpoint(runs / "paper_preset" / "2tasks" / "model.pt")["config"]["experiment"] == "paper"
     best = max((0, 1), key=lambda s: (seeds[s]["0"]["mean"], -s))
     fallback = json.loads((runs / "2tasks" / f"seed{best}" / "evaluate_fallback" / "eval.json").read_text())["2"]
-    assert fallback.pop("revisit_fallback") is True and fallback["replications"] == 200
+    assert fallback["revisit_fallback"] is True and fallback["replications"] == 200
     assert table["revisit_fallback"]["2"] == {**fallback, "seed": best, "greedy_0ft": seeds[best]["0"]["mean"]}
     assert fallback["0"]["mean"] >= seeds[best]["0"]["mean"] and fallback["no_selection"] <= seeds[best]["no_selection"]
     shipped = tmp_path / "models" / "paper-2tasks.pt"
@@ -86,6 +86,28 @@ def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_repro
     assert "seeds_missing" not in full["2"]
     assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 0 1 2)." in (
         tmp_path / "partial" / "table1.md").read_text()
+
+
+def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, tmp_path):
+    args = reproduction_args(toy_reproduction)
+    out, models = tmp_path / "out", tmp_path / "models"
+    args[args.index("--out") + 1], args[args.index("--models") + 1] = str(out), str(models)
+    models.mkdir()
+    (models / "paper-2tasks.pt").write_bytes(b"the better model")
+    out.mkdir()
+    committed = json.loads((toy_reproduction / "out" / "table1_check.json").read_text())
+    committed["eval"]["2"]["0"]["mean"] = 99.0  # a different model's check: carried as it is
+    (out / "table1_check.json").write_text(json.dumps(committed))
+    subprocess.run([sys.executable, str(TOOL), *args, *TOY, "--no-train", "--keep-shipped", "2"], check=True,
+                   capture_output=True)
+    assert (models / "paper-2tasks.pt").read_bytes() == b"the better model"
+    assert json.loads((out / "table1_check.json").read_text()) == committed
+    assert "the best seed, except 2 tasks, kept from before" in (out / "table1.md").read_text()
+    del committed["eval"]["2"]
+    (out / "table1_check.json").write_text(json.dumps(committed))
+    failed = subprocess.run([sys.executable, str(TOOL), *args, "--report-only", "--keep-shipped", "2"],
+                            capture_output=True, text=True)
+    assert failed.returncode == 1 and f"--keep-shipped 2: {out / 'table1_check.json'} has no check for 2 tasks" in failed.stderr
 
 
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):

@@ -10,7 +10,8 @@
    every run on the same scenarios, the baselines beside it);
 3. the best seed's model (within 0 ft) copied to ``<models>/paper-<k>tasks.pt`` and
    evaluated again on ``--check-replications`` for the test that the shipped models reproduce
-   (``--no-ship`` leaves the shipped models and ``table1_check.json`` alone);
+   (``--no-ship`` leaves the shipped models and ``table1_check.json`` alone, ``--keep-shipped K``
+   those of task count K: its entry in ``table1_check.json`` is carried over);
 4. the time to accuracy of each run: the first greedy evaluation during training at or above
    the paper's within-0-ft figure (wall minutes and action steps).
 
@@ -69,6 +70,11 @@ class Run:
     @property
     def label(self) -> str:
         return " ".join([self.experiment, f"{self.task_count} tasks", f"seed {self.seed}", *self.overrides])
+
+
+def shipped_tasks(args) -> list[int]:
+    """The task counts whose best seed replaces ``<models>/paper-<k>tasks.pt``."""
+    return [] if args.no_ship else [k for k in args.tasks if k not in args.keep_shipped]
 
 
 def planned_runs(args) -> list[Run]:
@@ -160,7 +166,7 @@ def evaluate_all(args, runs: list[Run]) -> None:
         if not (best.directory / FALLBACK_DIR / "eval.json").is_file():  # the evaluation-time fallback's own row
             run(evaluate_command(best.directory / "model.pt", args.replications, args.eval_seed,
                                  best.directory / FALLBACK_DIR, "revisit_fallback=true"), best.directory / "reproduce.log")
-        if args.no_ship:
+        if k not in shipped_tasks(args):
             continue
         shipped = args.models / f"paper-{k}tasks.pt"
         shutil.copyfile(best.directory / "model.pt", shipped)
@@ -243,7 +249,7 @@ def report(args) -> None:
         if fallback.is_file():
             fallbacks[str(k)] = {
                 **json.loads(fallback.read_text())[str(k)], "seed": best.seed, "greedy_0ft": evaluation(best)["0"]["mean"]}
-        if not args.no_ship:
+        if k in shipped_tasks(args):
             check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
             for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
                 check_baselines.setdefault(rule, {}).update(by_count)
@@ -263,12 +269,37 @@ def report(args) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
     if not args.no_ship:
+        kept = kept_checks(args)
+        check.update(kept["eval"])
+        for rule, by_count in kept["baselines"].items():
+            check_baselines.setdefault(rule, {}).update(by_count)
         (args.out / "table1_check.json").write_text(json.dumps(
-            {"replications": args.check_replications, "seed": args.eval_seed, "eval": check, "baselines": check_baselines},
+            {"replications": args.check_replications, "seed": args.eval_seed, "eval": dict(sorted(check.items())),
+             "baselines": {rule: dict(sorted(by_count.items())) for rule, by_count in check_baselines.items()}},
             indent=2) + "\n")
     (args.out / "table1.md").write_text(markdown(args, table, baselines, timing))
     print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json" + ("" if args.no_ship else ", table1_check.json")
           + " and the curves")
+
+
+def kept_checks(args) -> dict:
+    """The ``table1_check.json`` entries of the ``--keep-shipped`` task counts, from the file
+    already in ``<out>`` (their models stay, so their committed check figures do too)."""
+    kept = {"eval": {}, "baselines": {}}
+    if not args.keep_shipped:
+        return kept
+    path = args.out / "table1_check.json"
+    previous = json.loads(path.read_text()) if path.is_file() else {}
+    if (previous.get("replications"), previous.get("seed")) != (args.check_replications, args.eval_seed):
+        sys.exit(f"reproduce_table1: --keep-shipped {args.keep_shipped}: {path} must hold the check of "
+                 f"{args.check_replications} replications, seed {args.eval_seed}, to carry it over")
+    for k in map(str, args.keep_shipped):
+        if k not in previous["eval"]:
+            sys.exit(f"reproduce_table1: --keep-shipped {k}: {path} has no check for {k} tasks")
+        kept["eval"][k] = previous["eval"][k]
+        for rule, by_count in previous["baselines"].items():
+            kept["baselines"].setdefault(rule, {})[k] = by_count[k]
+    return kept
 
 
 def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
@@ -348,8 +379,11 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} --minutes {args.minutes:g} "
               f"--jobs {args.jobs}" + (f" --paper-preset {' '.join(map(str, preset))}" if preset else "")
               + (" --no-ship" if args.no_ship else "")
+              + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
-              "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed):",
+              "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed"
+              + (f", except {', '.join(map(str, args.keep_shipped))} tasks, kept from before" if args.keep_shipped else "")
+              + "):",
               f"python -m wh_rl.evaluate checkpoint=runs/table1/4tasks/seed{args.seeds[0]}/model.pt "
               f"replications={args.replications} seed={args.eval_seed}",
               "```", "",
@@ -383,6 +417,8 @@ def main() -> None:
                         help="skip training: evaluate the finished runs and report them (missing seeds are named)")
     parser.add_argument("--no-ship", action="store_true",
                         help="leave <models> and table1_check.json as they are (runs that should not replace the shipped models)")
+    parser.add_argument("--keep-shipped", type=int, nargs="+", default=[], metavar="K",
+                        help="task counts whose shipped model stays (a better one than this table's best seed)")
     parser.add_argument("overrides", nargs="*",
                         help="Hydra overrides for every run (the recipe itself lives in conf/experiment/table1.yaml), "
                              "e.g. layout=small train.replications=120 for a toy run")
