@@ -42,6 +42,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     for seed, evaluation in zip(("0", "1"), seeds):
         entry = dict(table["2"]["seeds"][seed])
         assert entry.pop("minutes_to_paper") is None  # a toy run never reaches the paper's figure
+        assert entry.pop("threads") == 1  # --jobs 2: one thread each
         assert entry == evaluation
     # the mean over seeds of the block means; the std over all 4 blocks (2 a seed)
     assert table["2"]["0"]["mean"] == pytest.approx((seeds[0]["0"]["mean"] + seeds[1]["0"]["mean"]) / 2, abs=1e-4)
@@ -62,7 +63,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     assert check["baselines"]["shortest_path"]["2"]["0"] == {"mean": 100.0, "std": 0.0}
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
-    assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 |" in markdown
+    assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 | 1 | " in markdown  # --jobs 2: one thread each
     assert f"| 2 | {best} | {seeds[best]['0']['mean']:.2f} | {fallback['0']['mean']:.2f} (" in markdown
     assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 layout=small train.replications=120 "
             "eval.interval_replications=50") in markdown
@@ -119,23 +120,28 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
     tmp_path = toy_reproduction  # the recipe's own run (seed 0) is the reproduction's: only the ablated run trains
     before = (tmp_path / "runs" / "2tasks" / "seed0" / "checkpoint.pt").read_bytes()
     tool = ROOT / "tools" / "ablate_recipe.py"
-    common = ["--levers", "mask_obstacles", "--tasks", "2", "--minutes", "5", "--replications", "200",
+    common = ["--levers", "mask_obstacles", "--tasks", "2", "--frames", "400", "--replications", "200",
               "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "ablation_out")]
     subprocess.run([sys.executable, str(tool), *common, *TOY], check=True, capture_output=True, text=True)
     assert (tmp_path / "runs" / "2tasks" / "seed0" / "checkpoint.pt").read_bytes() == before
     table = json.loads((tmp_path / "ablation_out" / "ablation.json").read_text())
     assert list(table) == ["none (the recipe)", "mask_obstacles"]
     assert table["mask_obstacles"]["override"] == "policy.mask_obstacles=false"
-    ablated = load_checkpoint(tmp_path / "runs" / "ablation" / "mask_obstacles" / "model.pt")["config"]
+    ablated = load_checkpoint(tmp_path / "runs" / "ablation" / "mask_obstacles" / "model.pt")
     recipe = load_checkpoint(tmp_path / "runs" / "2tasks" / "seed0" / "model.pt")["config"]
-    assert (ablated["policy"]["mask_obstacles"], recipe["policy"]["mask_obstacles"]) == (False, True)
-    assert {k: v for k, v in ablated.items() if k != "policy"} == {k: v for k, v in recipe.items() if k != "policy"}
+    assert (ablated["config"]["policy"]["mask_obstacles"], recipe["policy"]["mask_obstacles"]) == (False, True)
+    # --frames: the budget in action steps (10 batches of 40) instead of the reproduction's minutes
+    assert ablated["config"]["train"] == {**recipe["train"], "max_frames": 400, "max_minutes": None}
+    assert ablated["progress"]["frames"] == 400
+    assert ({k: v for k, v in ablated["config"].items() if k not in ("policy", "train")}
+            == {k: v for k, v in recipe.items() if k not in ("policy", "train")})
     for lever, run_dir in (("mask_obstacles", tmp_path / "runs" / "ablation" / "mask_obstacles"),
                            ("none (the recipe)", tmp_path / "runs" / "2tasks" / "seed0")):
         scored = json.loads((run_dir / "evaluate" / "eval.json").read_text())["2"]
         assert {k: table[lever][k] for k in scored} == scored
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
     assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown
+    assert "seed 0, 400 action steps each" in markdown and "--frames 400 --jobs 1" in markdown
 
 
 def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reproduction):

@@ -145,11 +145,13 @@ def test_resume_refills_the_replay_buffer_before_updating(tmp_path):
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 2 * (50 - 15)
     resumed = run_train(f"resume={tmp_path}", "train.max_frames=1920", "train.progress=false",
                         f"hydra.run.dir={tmp_path / 'resumed'}")
-    assert "(the replay buffer is not saved: 500 new transitions before the next update)" in resumed.stderr
+    assert "the replay buffer is not saved: 500 new transitions before the next update" in resumed.stderr
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 70  # 10 batches, 320 transitions: still refilling
-    run_train(f"resume={tmp_path}", "train.max_frames=2560", "train.progress=false",
-              f"hydra.run.dir={tmp_path / 'resumed_again'}")
-    assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * (20 - 15)  # refilled at its 16th batch
+    # a buffer smaller than the warm-up refills to its size: 400 transitions, full at the 13th batch
+    again = run_train(f"resume={tmp_path}", "train.max_frames=2560", "buffer.size=400", "train.progress=false",
+                      f"hydra.run.dir={tmp_path / 'resumed_again'}")
+    assert "the replay buffer is not saved: 400 new transitions before the next update" in again.stderr
+    assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * (20 - 12)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])

@@ -1,5 +1,6 @@
 """The recipe's ablation: ``experiment=table1`` with one lever off at a time, one task count and
-seed, the same wall-time budget as the recipe's own run.
+seed, the same budget as the recipe's own run: its wall time (``--minutes``) or its action steps
+(``--frames``, which holds the number of updates fixed whatever the host's pace).
 
 Trains ``<runs>/ablation/<lever>`` (``--jobs`` at a time; finished runs are kept, interrupted
 ones resumed), scores each with the Table 1 protocol on the same scenarios as the recipe's run
@@ -8,6 +9,7 @@ writes ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no se
 to the paper's figure and best greedy evaluation during training.
 
     python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, 30 minutes
+    python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at the recipe run's action steps
     python tools/ablate_recipe.py --levers mask_obstacles bf16 --report-only
 """
 
@@ -47,6 +49,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-seed", type=int, default=0)
     parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--frames", type=int, default=None,
+                        help="budget in action steps instead of --minutes (e.g. the recipe run's own)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
@@ -54,6 +58,10 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
+    if args.frames is not None:
+        if args.frames < 1:
+            sys.exit(f"ablate_recipe: --frames {args.frames}: must be at least 1")
+        args.overrides += [f"train.max_frames={args.frames}", "train.max_minutes=null"]  # the later override wins
     recipe = Run(args.tasks, args.seed, "table1", args.runs / f"{args.tasks}tasks" / f"seed{args.seed}")
     runs = {"none (the recipe)": recipe} | {
         lever: Run(args.tasks, args.seed, "table1", args.runs / "ablation" / lever, (LEVERS[lever],))
@@ -69,14 +77,15 @@ def main() -> None:
         e = evaluation(r)
         table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
                         "best_during_training": best, "progress": progress}
-        when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
+        when = f"{reached['wall_minutes']:.1f} min ({reached['frames']:,} steps)" if reached else "not reached"
         rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {progress['frames']:,} | "
                     f"{progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "ablation.json").write_text(json.dumps(table, indent=2) + "\n")
+    budget = f"{args.frames:,} action steps" if args.frames is not None else f"{args.minutes:g} minutes"
     lines = ["# Ablation of the Table 1 recipe", "",
-             f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {args.minutes:g} minutes each, "
+             f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each, "
              f"{args.jobs} run(s) at a time on this machine's 2 cores; greedy within 0 ft over {args.replications:,} "
              f"replications (blocks of 100, the same scenarios for every row). Paper: {target:.2f}%.", "",
              "| lever off | override | greedy within 0 ft | no selection | time to the paper's figure | "
@@ -84,8 +93,9 @@ def main() -> None:
              "|---|---|---:|---:|---|---|---:|---:|", *rows, "",
              "```bash",
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
-             f"--minutes {args.minutes:g} --jobs {args.jobs} --replications {args.replications}"
-             + "".join(f" {o}" for o in args.overrides),
+             + (f"--frames {args.frames}" if args.frames is not None else f"--minutes {args.minutes:g}")
+             + f" --jobs {args.jobs} --replications {args.replications}"
+             + "".join(f" {o}" for o in args.overrides if not o.startswith(("train.max_frames=", "train.max_minutes="))),
              "```", "", f"- {provenance()}.", ""]
     (args.out / "ablation.md").write_text("\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")

@@ -178,6 +178,13 @@ def evaluation(r: Run) -> dict:
     return json.loads((r.directory / "evaluate" / "eval.json").read_text())[str(r.task_count)]
 
 
+def threads(r: Run) -> int | None:
+    """The run's torch threads (``train_summary.json``; None for runs trained before it recorded
+    them): one when it shared the machine's 2 cores with a second run (``--jobs 2``), two alone."""
+    summary = r.directory / "train_summary.json"
+    return json.loads(summary.read_text()).get("threads") if summary.is_file() else None
+
+
 def best_run(runs: list[Run]) -> Run:
     return max(runs, key=lambda r: (evaluation(r)["0"]["mean"], -r.seed))
 
@@ -239,7 +246,7 @@ def report(args) -> None:
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(k)]["0"][0])
             progress = load_checkpoint(r.directory / "model.pt")["progress"]
             timing[r] = (progress, reached, best)
-            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
+            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached), "threads": threads(r)}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
@@ -359,18 +366,18 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
             for rule in BASELINES) + " |")
     lines += ["", "## Training budget and time to accuracy", "",
               "Time to accuracy: the first greedy evaluation during training (`eval.blocks` blocks of 100, every",
-              f"`eval.interval_replications`) at or above the paper's within-0-ft figure. {args.jobs} run(s) at a time",
-              "shared this machine's 2 cores (one thread each when more than one).", "",
-              "| run | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
+              "`eval.interval_replications`) at or above the paper's within-0-ft figure. Threads: a run with one",
+              "shared this machine's 2 cores with a second run (`--jobs 2`), a run with two had them alone (`--jobs 1`).", "",
+              "| run | threads | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
               "best greedy evaluation | final, within 0 ft |",
-              "|---|---:|---:|---:|---:|---|---|---:|"]
+              "|---|---:|---:|---:|---:|---:|---|---|---:|"]
 
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
     for r, (progress, reached, best) in timing.items():
         final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
-        lines.append(f"| {r.label} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
+        lines.append(f"| {r.label} | {threads(r) or '-'} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
                      f"{progress['updates']:,} | {progress['replications']:,} | {when(reached) if reached else 'not reached'} | "
                      f"{when(best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)

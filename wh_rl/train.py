@@ -287,6 +287,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     # resumed run refills it with warmup_frames transitions before its next update instead of
     # fitting its first batches to a few dozen.
     refill = min(cfg.buffer.warmup_frames, cfg.buffer.size) if resume_from is not None else 1
+    if resume_from is not None:
+        print(f"wh_rl.train: the replay buffer is not saved: {refill:,} new transitions before the next update",
+              file=sys.stderr)
 
     def checkpoint(finished: bool = False) -> Path:
         return save_checkpoint(
@@ -444,8 +447,7 @@ def main(dict_cfg: DictConfig) -> None:
             overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
             cfg = config_from_saved(resume_from["config"], overrides, source=str(path))
             run_dir = path.parent
-            print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications "
-                  f"(the replay buffer is not saved: {cfg.buffer.warmup_frames:,} new transitions before the next update)",
+            print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
                   file=sys.stderr)
         summary = train(cfg, run_dir, resume_from)
     except USER_ERRORS as err:
