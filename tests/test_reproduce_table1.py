@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -13,6 +14,8 @@ from wh_rl.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
+sys.path.insert(0, str(ROOT / "tools"))
+import reproduce_table1  # noqa: E402
 
 
 TOY = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
@@ -168,3 +171,16 @@ def test_compare_runs_names_an_unfinished_run(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 1
     assert proc.stderr.strip() == f"compare_runs: {tmp_path}/train_summary.json not found: {tmp_path} is not a finished training run"
+
+
+def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():
+    args = argparse.Namespace(seeds=[0, 1, 2], minutes=30.0, tasks=[2, 3, 4], paper_preset=[4])
+    assert reproduce_table1.mixed_protocols(args, {2: 1, 3: 1, 4: 1}) == []  # one protocol: the command says it
+    assert reproduce_table1.mixed_protocols(args, {2: 2, 3: 2, 4: 1}) == [
+        "- Trained under different protocols (the threads column): 2, 3 tasks with `--jobs 2`; 4 tasks with "
+        "`--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --minutes 30 --jobs 2 --no-ship`, then "
+        "`--tasks 4 --seeds 0 1 2 --minutes 30 --jobs 1 --paper-preset 4 --no-ship`, then the command above with "
+        "`--no-train`."]
+    note = reproduce_table1.mixed_protocols(args, {2: None, 3: 2, 4: 2})[0]
+    assert note.startswith("- Trained under different protocols (the threads column): 2 tasks with mixed or "
+                           "unrecorded threads; 3, 4 tasks with `--jobs 2`. To train them so: `--tasks 3 4 ")

@@ -24,7 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
-from reproduce_table1 import Run, evaluate_runs, evaluation, minutes_to_paper, time_to_accuracy, train_all  # noqa: E402
+from reproduce_table1 import (  # noqa: E402
+    Run, evaluate_runs, evaluation, minutes_to_paper, threads, time_to_accuracy, train_all)
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -76,9 +77,9 @@ def main() -> None:
         progress = load_checkpoint(r.directory / "model.pt")["progress"]
         e = evaluation(r)
         table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
-                        "best_during_training": best, "progress": progress}
+                        "best_during_training": best, "progress": progress, "threads": threads(r)}
         when = f"{reached['wall_minutes']:.1f} min ({reached['frames']:,} steps)" if reached else "not reached"
-        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {threads(r) or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {progress['frames']:,} | "
                     f"{progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -86,11 +87,11 @@ def main() -> None:
     budget = f"{args.frames:,} action steps" if args.frames is not None else f"{args.minutes:g} minutes"
     lines = ["# Ablation of the Table 1 recipe", "",
              f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each, "
-             f"{args.jobs} run(s) at a time on this machine's 2 cores; greedy within 0 ft over {args.replications:,} "
+             f"{args.jobs} run(s) at a time on this machine's 2 cores (threads: one when a run shared them); greedy within 0 ft over {args.replications:,} "
              f"replications (blocks of 100, the same scenarios for every row). Paper: {target:.2f}%.", "",
-             "| lever off | override | greedy within 0 ft | no selection | time to the paper's figure | "
+             "| lever off | override | threads | greedy within 0 ft | no selection | time to the paper's figure | "
              "best greedy evaluation during training | action steps | updates |",
-             "|---|---|---:|---:|---|---|---:|---:|", *rows, "",
+             "|---|---|---:|---:|---:|---|---|---:|---:|", *rows, "",
              "```bash",
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
              + (f"--frames {args.frames}" if args.frames is not None else f"--minutes {args.minutes:g}")

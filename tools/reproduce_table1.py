@@ -185,6 +185,16 @@ def threads(r: Run) -> int | None:
     return json.loads(summary.read_text()).get("threads") if summary.is_file() else None
 
 
+def protocols(runs) -> dict[int, int | None]:
+    """Per task count, the ``--jobs`` its Table 1 seeds trained with, read from their threads
+    (None when they differ or predate the record)."""
+    jobs: dict[int, set] = {}
+    for r in runs:
+        if r.experiment == "table1":
+            jobs.setdefault(r.task_count, set()).add({1: 2, 2: 1}.get(threads(r)))
+    return {k: next(iter(v)) if len(v) == 1 else None for k, v in jobs.items()}
+
+
 def best_run(runs: list[Run]) -> Run:
     return max(runs, key=lambda r: (evaluation(r)["0"]["mean"], -r.seed))
 
@@ -393,14 +403,35 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               + "):",
               f"python -m wh_rl.evaluate checkpoint=runs/table1/4tasks/seed{args.seeds[0]}/model.pt "
               f"replications={args.replications} seed={args.eval_seed}",
-              "```", "",
+              "```", "", *mixed_protocols(args, protocols(timing)),
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
-              "  results say: `docs/recipe.md`. Decision latency of these models: `docs/benchmarks.md`.",
+              "  results say: `docs/recipe.md`. Decision latency: `docs/benchmarks.md` (it names the model it timed).",
               f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
               "/<k>tasks/seed<s>` (training logs, checkpoints, evaluations); curves of the best seeds: "
               "`curves_<k>tasks.png` beside this file.", ""]
     return "\n".join(lines)
+
+
+def mixed_protocols(args, jobs: dict[int, int | None]) -> list[str]:
+    """A note when the task counts trained under different ``--jobs``: the command above would
+    retrain a missing run under one, so say how each was trained and how to train them so."""
+    groups: dict = {}
+    for k, j in sorted(jobs.items()):
+        groups.setdefault(j, []).append(k)
+    if len(groups) < 2:
+        return []
+    seeds, preset = " ".join(str(s) for s in args.seeds), preset_tasks(args)
+    trained = "; ".join(f"{', '.join(map(str, ks))} tasks " + (f"with `--jobs {j}`" if j else "with mixed or unrecorded threads")
+                        for j, ks in groups.items())
+    steps = []
+    for j, ks in groups.items():
+        if j:
+            own = [k for k in ks if k in preset]
+            steps.append(f"`--tasks {' '.join(map(str, ks))} --seeds {seeds} --minutes {args.minutes:g} --jobs {j}"
+                         + (f" --paper-preset {' '.join(map(str, own))}" if own else "") + " --no-ship`")
+    return [f"- Trained under different protocols (the threads column): {trained}. To train them so: "
+            f"{', then '.join(steps)}, then the command above with `--no-train`."]
 
 
 def main() -> None:
