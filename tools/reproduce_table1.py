@@ -55,6 +55,7 @@ from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
 BASELINES = ("shortest_path", "rectilinear", "random")
 FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure
 STAT_FIELDS = ("no_selection", "mean_steps")
+JOBS_BY_THREADS = {1: 2, 2: 1}  # train_all: one thread a run when two share the 2 cores, torch's default two alone
 
 
 @dataclass(frozen=True)
@@ -191,7 +192,7 @@ def protocols(runs) -> dict[int, int | None]:
     jobs: dict[int, set] = {}
     for r in runs:
         if r.experiment == "table1":
-            jobs.setdefault(r.task_count, set()).add({1: 2, 2: 1}.get(threads(r)))
+            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(threads(r)))
     return {k: next(iter(v)) if len(v) == 1 else None for k, v in jobs.items()}
 
 
