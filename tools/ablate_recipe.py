@@ -59,6 +59,7 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
+    typed_overrides = list(args.overrides)  # for the report's command: --frames stands for the budget's own
     if args.frames is not None:
         if args.frames < 1:
             sys.exit(f"ablate_recipe: --frames {args.frames}: must be at least 1")
@@ -76,10 +77,11 @@ def main() -> None:
         reached, best = time_to_accuracy(r.directory, target)
         progress = load_checkpoint(r.directory / "model.pt")["progress"]
         e = evaluation(r)
+        run_threads = threads(r)
         table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
-                        "best_during_training": best, "progress": progress, "threads": threads(r)}
+                        "best_during_training": best, "progress": progress, "threads": run_threads}
         when = f"{reached['wall_minutes']:.1f} min ({reached['frames']:,} steps)" if reached else "not reached"
-        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {threads(r) or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {run_threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {progress['frames']:,} | "
                     f"{progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -96,7 +98,7 @@ def main() -> None:
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
              + (f"--frames {args.frames}" if args.frames is not None else f"--minutes {args.minutes:g}")
              + f" --jobs {args.jobs} --replications {args.replications}"
-             + "".join(f" {o}" for o in args.overrides if not o.startswith(("train.max_frames=", "train.max_minutes="))),
+             + "".join(f" {o}" for o in typed_overrides),
              "```", "", f"- {provenance()}.", ""]
     (args.out / "ablation.md").write_text("\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")

@@ -186,13 +186,13 @@ def threads(r: Run) -> int | None:
     return json.loads(summary.read_text()).get("threads") if summary.is_file() else None
 
 
-def protocols(runs) -> dict[int, int | None]:
-    """Per task count, the ``--jobs`` its Table 1 seeds trained with, read from their threads
-    (None when they differ or predate the record)."""
+def protocols(timing: dict) -> dict[int, int | None]:
+    """Per task count, the ``--jobs`` its Table 1 seeds trained with, read from their threads in
+    ``report``'s timing (None when they differ or predate the record)."""
     jobs: dict[int, set] = {}
-    for r in runs:
+    for r, (*_, run_threads) in timing.items():
         if r.experiment == "table1":
-            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(threads(r)))
+            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(run_threads))
     return {k: next(iter(v)) if len(v) == 1 else None for k, v in jobs.items()}
 
 
@@ -256,8 +256,9 @@ def report(args) -> None:
         for r in seeds:
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(k)]["0"][0])
             progress = load_checkpoint(r.directory / "model.pt")["progress"]
-            timing[r] = (progress, reached, best)
-            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached), "threads": threads(r)}
+            run_threads = threads(r)
+            timing[r] = (progress, reached, best, run_threads)
+            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached), "threads": run_threads}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
@@ -279,7 +280,7 @@ def report(args) -> None:
         table["paper_preset"] = {}
         for r in (r for r in runs if r.experiment == "paper"):
             reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-            timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best)
+            timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best, threads(r))
             table["paper_preset"][str(r.task_count)] = {
                 **evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
     if fallbacks:
@@ -386,9 +387,9 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
-    for r, (progress, reached, best) in timing.items():
+    for r, (progress, reached, best, run_threads) in timing.items():
         final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
-        lines.append(f"| {r.label} | {threads(r) or '-'} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
+        lines.append(f"| {r.label} | {run_threads or '-'} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
                      f"{progress['updates']:,} | {progress['replications']:,} | {when(reached) if reached else 'not reached'} | "
                      f"{when(best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
