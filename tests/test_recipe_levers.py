@@ -14,7 +14,7 @@ from torchrl.modules import QValueActor
 from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, LossConfig, ModelConfig, OptimConfig, PolicyConfig, TrainConfig
 from wh_rl.env import WarehouseEnv, make_env
 from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
-from wh_rl.train import AdvantageLearning, BudgetBar, NStepTransitions, Progress, make_loss, scheduled_lr
+from wh_rl.train import AdvantageLearning, BudgetBar, NStepTransitions, Progress, make_loss, make_optimizer, scheduled_lr
 
 from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
 from test_models import LinearQ
@@ -196,6 +196,60 @@ def test_bf16_q_values_match_fp32_within_0_02():
     assert rounded.dtype == torch.float32
     assert (exact - rounded).abs().max().item() < 0.02
     assert not torch.equal(exact, rounded)  # bf16 did run
+
+
+def paper_cnn_loss_and_batches(updates: int):
+    """The recipe's double-DQN loss on the paper CNN (fp32) and ``updates`` replay-sized
+    batches of paper-layout transitions."""
+    torch.manual_seed(0)
+    cfg = Config()
+    cfg.model.precision = "fp32"
+    env = make_env(cfg, num_envs=16, seed=3)
+    data = env.rollout(8, break_when_any_done=False).reshape(-1)
+    batches = [data[torch.randint(data.shape[0], (32,))] for _ in range(updates)]
+    return cfg, make_loss(cfg, make_actor(cfg, env))[0], batches
+
+
+def adam_steps(cfg, loss_module, batches, fused: bool):
+    """The online network's parameters after one Adam step per batch from the same weights."""
+    start = {k: v.clone() for k, v in loss_module.state_dict().items()}
+    cfg.optim.fused = fused
+    optimizer = make_optimizer(cfg, loss_module)
+    for batch in batches:
+        optimizer.zero_grad()
+        loss_module(batch)["loss"].backward()
+        optimizer.step()
+    after = [p.detach().clone() for p in loss_module.parameters()]
+    loss_module.load_state_dict(start)
+    return after, optimizer
+
+
+def test_fused_adam_makes_the_per_tensor_update_within_1e_5():
+    """Ten updates of the paper CNN from the same weights: the fused and the per-tensor Adam
+    end within 1e-5 of each other in every weight, while each moved every layer by far more."""
+    cfg, loss_module, batches = paper_cnn_loss_and_batches(10)
+    before = [p.detach().clone() for p in loss_module.parameters()]
+    fused, optimizer = adam_steps(cfg, loss_module, batches, fused=True)
+    per_tensor, _ = adam_steps(cfg, loss_module, batches, fused=False)
+    assert optimizer.param_groups[0]["fused"] is True
+    assert max((a - b).abs().max().item() for a, b in zip(fused, per_tensor)) < 1e-5
+    assert min((a - b).abs().max().item() for a, b in zip(fused, before)) > 1e-4
+
+
+@pytest.mark.parametrize("saved, wanted", [(False, True), (True, False)])
+def test_a_resumed_optimizer_keeps_its_moments_and_takes_the_configs_fused_flag(saved, wanted):
+    cfg, loss_module, batches = paper_cnn_loss_and_batches(2)
+    _, optimizer = adam_steps(cfg, loss_module, batches, fused=saved)
+    cfg.optim.fused = wanted
+    resumed = make_optimizer(cfg, loss_module, optimizer.state_dict())
+    assert resumed.param_groups[0]["fused"] is wanted
+    for p_old, p_new in zip(optimizer.param_groups[0]["params"], resumed.param_groups[0]["params"]):
+        old, new = optimizer.state[p_old], resumed.state[p_new]
+        assert new["step"].item() == 2.0
+        assert torch.equal(old["exp_avg"], new["exp_avg"]) and torch.equal(old["exp_avg_sq"], new["exp_avg_sq"])
+    loss_module(batches[0])["loss"].backward()
+    resumed.step()  # the saved state serves the other kernel
+    assert resumed.state[resumed.param_groups[0]["params"][0]]["step"].item() == 3.0
 
 
 def test_unknown_precision_is_a_config_error():

@@ -51,6 +51,7 @@ def test_smoke_run_writes_metrics_and_checkpoint(tmp_path):
         assert rows and all(step >= 100 for step, _ in rows), name
     train_acc = read_csv(scalars / "train/within_0ft.csv")
     assert train_acc[0][0] == 100 and 0.0 <= train_acc[0][1] <= 100.0
+    assert [step for step, _ in train_acc] == list(range(100, 100 * len(train_acc) + 1, 100))  # each block at its end
     assert (tmp_path / ".hydra" / "config.yaml").is_file()
 
 

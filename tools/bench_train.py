@@ -5,11 +5,12 @@ action steps, then, in the same process, times the bare network work that loop d
 the same number of double-DQN updates (loss forward, backward, clip, Adam) on batches
 of the same size, and the same number of policy forwards on ``env.num_envs``
 observations. The share of the loop's time that is network work is the figure of merit.
-Each ``--precisions`` entry (``model.precision``) gets its own row, in the same process,
-so their ratio is measured under the same load.
+Each ``--variants`` entry (Hydra overrides on top of the common ones) gets its own row, in
+the same process, so their ratio is measured under the same load.
 
     python tools/bench_train.py                        # 6,000 action steps, recipe, fp32 and bf16
-    python tools/bench_train.py --frames 20000 --precisions bf16 optim.updates_per_batch=4
+    python tools/bench_train.py --variants optim.fused=false optim.fused=true   # Adam's kernel
+    python tools/bench_train.py --frames 20000 --variants "model.precision=bf16 optim.updates_per_batch=4"
 """
 
 from __future__ import annotations
@@ -26,21 +27,23 @@ from wh_rl.config import register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.models import make_actor
 from wh_rl.paths import config_dir
-from wh_rl.train import make_loss, train
+from wh_rl.train import AdvantageLearning, make_loss, make_optimizer, train
 
 
 def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
-    """Seconds for ``updates`` optimizer steps and ``policy_calls`` greedy forwards."""
+    """Seconds for ``updates`` optimizer steps (advantage-learning target included where the
+    config has it) and ``policy_calls`` greedy forwards."""
     env = make_env(cfg)
     actor = make_actor(cfg, env)
     loss_module, _ = make_loss(cfg, actor)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
+    optimizer = make_optimizer(cfg, loss_module)
     sample = env.rollout(4, break_when_any_done=False).reshape(-1)
     batch = sample[torch.randint(sample.shape[0], (cfg.optim.batch_size,))]
     observations = env.reset()
     start = time.perf_counter()
     for _ in range(updates):
-        loss = loss_module(batch)["loss"]
+        loss = loss_module(batch if advantage is None else advantage(batch.clone()))["loss"]
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
@@ -54,31 +57,32 @@ def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=6000, help="action steps of the timed loop")
-    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. optim.updates_per_batch=2")
+    parser.add_argument("--variants", nargs="+", default=["model.precision=fp32", "model.precision=bf16"],
+                        help="one row each: Hydra overrides separated by spaces, e.g. 'model.precision=bf16 optim.fused=false'")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides for every row, e.g. optim.updates_per_batch=2")
     args = parser.parse_args()
     register_schemas()
     fixed = ["train.progress=false", "logger.backend=none", "eval.interval_replications=0", "eval.at_end=false",
              "train.replications=10000000", f"train.max_frames={args.frames}", "train.max_minutes=null",
              "buffer.warmup_frames=256", "checkpoint.interval_replications=10000000"]
     rows = []
-    for precision in args.precisions:
+    for variant in args.variants:
         with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-            cfg = validate(compose("config", overrides=fixed + args.overrides + [f"model.precision={precision}"]))
+            cfg = validate(compose("config", overrides=fixed + args.overrides + variant.split()))
         with tempfile.TemporaryDirectory() as run_dir:
             summary = train(cfg, Path(run_dir))
         progress = summary["progress"]
         loop = progress["wall_seconds"]  # the loop itself, without set-up and the final checkpoint
         policy_calls = progress["frames"] // cfg.env.num_envs
         bare = bare_network_seconds(cfg, progress["updates"], policy_calls)
-        rows.append((precision, progress, loop, bare, policy_calls))
+        rows.append((variant, progress, loop, bare, policy_calls))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; layout {cfg.layout.name}, "
           f"{cfg.task_count} tasks, {cfg.env.num_envs} envs, batch {cfg.optim.batch_size}, "
           f"{cfg.optim.updates_per_batch} update(s) per {cfg.collector.frames_per_batch} frames")
-    print("| precision | loop s | frames/s | updates/s | bare network s (updates + policy forwards) | network share |")
+    print("| variant | loop s | frames/s | updates/s | bare network s (updates + policy forwards) | network share |")
     print("|---|---:|---:|---:|---:|---:|")
-    for precision, progress, loop, bare, policy_calls in rows:
-        print(f"| {precision} | {loop:.1f} | {progress['frames'] / loop:,.0f} | {progress['updates'] / loop:,.1f} | "
+    for variant, progress, loop, bare, policy_calls in rows:
+        print(f"| {variant} | {loop:.1f} | {progress['frames'] / loop:,.0f} | {progress['updates'] / loop:,.1f} | "
               f"{bare:.1f} ({progress['updates']} + {policy_calls}) | {bare / loop:.0%} |")
     if len(rows) == 2:
         print(f"updates/s {rows[1][0]} / {rows[0][0]}: {rows[0][2] / rows[1][2]:.2f}x")

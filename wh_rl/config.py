@@ -216,7 +216,10 @@ class LossConfig:
 class OptimConfig:
     """Adam at ``lr``; with ``lr_end`` set, the rate falls linearly from ``lr`` to ``lr_end``
     between ``lr_decay_from`` and all of the run's budget (shares of the budget that ends
-    the run first, as the progress bar shows it: minutes, action steps or replications)."""
+    the run first, as the progress bar shows it: minutes, action steps or replications).
+    ``fused`` runs each Adam step as one fused kernel: the same update (within float
+    rounding) in a fraction of the per-tensor step's time, 1.19 times the updates per
+    second of the recipe's loop on this CPU (``docs/benchmarks.md``)."""
 
     lr: float = 2.5e-4
     lr_end: Optional[float] = None
@@ -224,6 +227,7 @@ class OptimConfig:
     batch_size: int = 128
     updates_per_batch: int = 1
     max_grad_norm: float = 10.0
+    fused: bool = True
 
     def __post_init__(self) -> None:
         _require(self.lr > 0, "optim.lr", self.lr, "must be positive")

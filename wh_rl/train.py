@@ -175,6 +175,18 @@ def make_loss(cfg: Config, actor) -> tuple[DQNLoss, HardUpdate]:
     return loss_module, target_updater
 
 
+def make_optimizer(cfg: Config, loss_module: DQNLoss, state: dict | None = None) -> torch.optim.Adam:
+    """Adam over the online network at ``optim.lr``, fused into one kernel with ``optim.fused``;
+    ``state`` (a resumed run's) restores its moments and step counts, while the fused flag
+    that state carries gives way to the config's."""
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr, fused=cfg.optim.fused)
+    if state is not None:
+        optimizer.load_state_dict(state)
+        for group in optimizer.param_groups:
+            group["fused"] = cfg.optim.fused
+    return optimizer
+
+
 class NStepTransitions:
     """n-step transitions from Collector batches ``[B, T]`` with TorchRL's
     ``MultiStepTransform`` (it lags ``n_steps`` behind and returns None until then).
@@ -267,7 +279,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     actor = make_actor(cfg, env)
     policy, egreedy = make_exploration_policy(cfg, env, actor)
     loss_module, target_updater = make_loss(cfg, actor)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    optimizer = make_optimizer(cfg, loss_module, resume_from["optimizer"] if resume_from else None)
     buffer = make_replay_buffer(cfg, env)
     n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
     advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
@@ -275,7 +287,6 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
         loss_module.load_state_dict(resume_from["loss_module"])
-        optimizer.load_state_dict(resume_from["optimizer"])
         egreedy.load_state_dict(resume_from["egreedy"])
         target_updater.counter = resume_from["target_updater_counter"]
         progress = Progress(**resume_from["progress"])
@@ -341,10 +352,11 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 while done_so_far.shape[0] >= TRAIN_BLOCK:
                     block, done_so_far = done_so_far[:TRAIN_BLOCK], done_so_far[TRAIN_BLOCK:]
                     report = block_report(block["selected_task"], block["task_distances"], block["steps"], cell_ft)
-                    log_report(logger, "train", report, progress.replications)
+                    block_end = progress.replications - done_so_far.shape[0]  # this block's last replication
+                    log_report(logger, "train", report, block_end)
                     if logger is not None:
-                        logger.log_scalar("train/eps", float(egreedy.eps), step=progress.replications)
-                        logger.log_scalar("train/frames", progress.frames, step=progress.replications)
+                        logger.log_scalar("train/eps", float(egreedy.eps), step=block_end)
+                        logger.log_scalar("train/frames", progress.frames, step=block_end)
                 pending = [done_so_far]
 
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
