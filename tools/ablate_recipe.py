@@ -25,9 +25,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    Run, evaluate_runs, evaluation, minutes_to_paper, threads, time_to_accuracy, train_all)
+    Run, evaluate_runs, evaluation, minutes_to_paper, run_timing, train_all)
 
-from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
 LEVERS = {
@@ -74,10 +73,8 @@ def main() -> None:
     target = PAPER_TABLE1[str(args.tasks)]["0"][0]
     rows, table = [], {}
     for lever, r in runs.items():
-        reached, best = time_to_accuracy(r.directory, target)
-        progress = load_checkpoint(r.directory / "model.pt")["progress"]
+        progress, reached, best, run_threads = run_timing(r)
         e = evaluation(r)
-        run_threads = threads(r)
         table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
                         "best_during_training": best, "progress": progress, "threads": run_threads}
         when = f"{reached['wall_minutes']:.1f} min ({reached['frames']:,} steps)" if reached else "not reached"

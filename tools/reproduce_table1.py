@@ -179,11 +179,14 @@ def evaluation(r: Run) -> dict:
     return json.loads((r.directory / "evaluate" / "eval.json").read_text())[str(r.task_count)]
 
 
-def threads(r: Run) -> int | None:
-    """The run's torch threads (``train_summary.json``; None for runs trained before it recorded
-    them): one when it shared the machine's 2 cores with a second run (``--jobs 2``), two alone."""
-    summary = r.directory / "train_summary.json"
-    return json.loads(summary.read_text()).get("threads") if summary.is_file() else None
+def run_timing(r: Run) -> tuple[dict, dict | None, dict, int | None]:
+    """The run's progress and torch threads (``train_summary.json``; threads None for runs trained
+    before it recorded them: one when it shared the machine's 2 cores with a second run
+    (``--jobs 2``), two alone), and its first and best greedy evaluations during training
+    against the paper's within-0-ft figure (``time_to_accuracy``)."""
+    summary = json.loads((r.directory / "train_summary.json").read_text())
+    reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
+    return summary["progress"], reached, best, summary.get("threads")
 
 
 def protocols(timing: dict) -> dict[int, int | None]:
@@ -254,10 +257,8 @@ def report(args) -> None:
         seeds = [r for r in runs if r.task_count == k and r.experiment == "table1"]
         per_seed = {}
         for r in seeds:
-            reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(k)]["0"][0])
-            progress = load_checkpoint(r.directory / "model.pt")["progress"]
-            run_threads = threads(r)
-            timing[r] = (progress, reached, best, run_threads)
+            timing[r] = run_timing(r)
+            _, reached, _, run_threads = timing[r]
             per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached), "threads": run_threads}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
@@ -279,8 +280,8 @@ def report(args) -> None:
     if preset_tasks(args):  # the task counts whose literal run has been trained and scored
         table["paper_preset"] = {}
         for r in (r for r in runs if r.experiment == "paper"):
-            reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-            timing[r] = (load_checkpoint(r.directory / "model.pt")["progress"], reached, best, threads(r))
+            timing[r] = run_timing(r)
+            reached = timing[r][1]
             table["paper_preset"][str(r.task_count)] = {
                 **evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
     if fallbacks:
