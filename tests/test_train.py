@@ -279,3 +279,37 @@ def test_learning_beats_random_choice(tmp_path):
     assert 50.0 < random_choice["0"]["mean"] < 65.0
     assert dqn["no_selection"] <= 15.0, dqn
     assert dqn["0"]["mean"] >= random_choice["0"]["mean"] + 10.0, (dqn, random_choice)
+
+
+FLUSH_CHECK = """
+import sys, tempfile, torch
+from pathlib import Path
+from hydra import compose, initialize_config_dir
+from wh_rl.config import register_schemas, validate
+from wh_rl.paths import config_dir
+from wh_rl.train import train
+flush, pool_first = sys.argv[1] == "true", sys.argv[2] == "true"
+if pool_first:
+    torch.full((1 << 20,), 1.0).mul(2.0)  # a parallel op: torch's worker threads start without the flag
+register_schemas()
+overrides = ["experiment=smoke", "train.progress=false", "train.max_frames=64", "eval.at_end=false",
+             "logger.backend=none", f"train.flush_denormal={sys.argv[1]}"]
+with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    cfg = validate(compose("config", overrides=overrides))
+with tempfile.TemporaryDirectory() as run_dir:
+    train(cfg, Path(run_dir))
+print((torch.full((1 << 22,), 1e-40) * 1.0).count_nonzero().item() / (1 << 22))
+"""
+
+
+@pytest.mark.parametrize(
+    "flush, pool_first, survives", [("true", "false", 0.0), ("false", "false", 1.0), ("true", "true", 0.0)]
+)
+def test_training_flushes_denormals_to_zero_in_every_thread_as_configured(flush, pool_first, survives):
+    """``train.flush_denormal``: after ``train()`` a parallel op on two threads reads a float32
+    below 1.2e-38 as 0 in every chunk (on), also when torch's threads started before training,
+    or keeps it (off, torch's default)."""
+    proc = subprocess.run([sys.executable, "-c", FLUSH_CHECK, flush, pool_first], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "OMP_NUM_THREADS": "2"})
+    assert proc.returncode == 0, proc.stderr
+    assert float(proc.stdout.split()[-1]) == survives

@@ -266,12 +266,16 @@ class CollectorConfig:
 class TrainConfig:
     """Budget: stop after ``replications`` training replications, or earlier at
     ``max_frames`` action steps or ``max_minutes`` of wall time (a resumed run counts
-    the time already spent)."""
+    the time already spent). ``flush_denormal`` has the CPU treat float32 values below
+    1.2e-38 as zero while training (``torch.set_flush_denormal``): Adam's first moments of
+    units that stopped receiving gradient decay into that range (28% of the 3136 x 512
+    layer's after 25,000 updates), where every operation on them is many times slower."""
 
     replications: int = 80_000
     max_frames: Optional[int] = None
     max_minutes: Optional[float] = None
     progress: bool = True
+    flush_denormal: bool = True
 
     def __post_init__(self) -> None:
         _require(self.replications >= 1, "train.replications", self.replications, "must be at least 1")

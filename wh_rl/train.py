@@ -273,6 +273,7 @@ def log_report(logger, prefix: str, report: dict, step: int) -> None:
 def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     """Train, evaluate periodically, checkpoint; return the summary written to
     ``train_summary.json``."""
+    torch.set_flush_denormal(cfg.train.flush_denormal)
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
     cell_ft = env.base_env.cell_ft
