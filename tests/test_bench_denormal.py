@@ -16,11 +16,17 @@ sys.path.insert(0, str(ROOT / "tools"))
 from bench_denormal import census  # noqa: E402
 
 
+def floats(*bits: int) -> torch.Tensor:
+    """float32 values from their bit patterns: a process that flushes denormals would zero them
+    if they were written as Python floats."""
+    return torch.tensor(bits, dtype=torch.int64).to(torch.int32).view(torch.float32)
+
+
 def test_census_counts_the_nonzero_values_below_the_smallest_normal_float(tmp_path):
-    tiny = torch.finfo(torch.float32).tiny  # 1.18e-38
+    # 0x116C2 ~ 1e-40 and 0x80001000 (negative) are denormal; 0x00800000 is the smallest normal float, 0x3F800000 is 1.0.
     state = {
-        0: {"exp_avg": torch.tensor([1e-40, -1e-39, 0.0, tiny, 1.0]), "exp_avg_sq": torch.tensor([0.0, 1e-45])},
-        1: {"exp_avg": torch.ones(2, 3), "exp_avg_sq": torch.full((2, 3), tiny / 2)},
+        0: {"exp_avg": floats(0x116C2, 0x80001000 - (1 << 32), 0, 0x00800000, 0x3F800000), "exp_avg_sq": floats(0, 1)},
+        1: {"exp_avg": floats(*[0x3F800000] * 6).reshape(2, 3), "exp_avg_sq": floats(*[0x00400000] * 6).reshape(2, 3)},
     }
     path = save_checkpoint(tmp_path / "checkpoint.pt", {"optimizer": {"state": state}})
     assert census(tmp_path) == [(0, "exp_avg", (5,), 2), (0, "exp_avg_sq", (2,), 1),

@@ -60,13 +60,14 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
 
 
 def census(checkpoint: Path) -> list[tuple[int, str, tuple, int]]:
-    """(parameter index, moment, shape, denormal count) for each of Adam's moment tensors."""
-    tiny = torch.finfo(torch.float32).tiny
+    """(parameter index, moment, shape, denormal count) for each of Adam's moment tensors. Read
+    from the bits (exponent 0, mantissa not), so a process that flushes denormals counts them too."""
     rows = []
     for index, state in load_checkpoint(checkpoint)["optimizer"]["state"].items():
         for moment in ("exp_avg", "exp_avg_sq"):
-            values = state[moment].abs()
-            rows.append((index, moment, tuple(values.shape), int(((values > 0) & (values < tiny)).sum())))
+            bits = state[moment].float().contiguous().view(torch.int32)
+            denormal = ((bits & 0x7F800000) == 0) & ((bits & 0x007FFFFF) != 0)
+            rows.append((index, moment, tuple(bits.shape), int(denormal.sum())))
     return rows
 
 
