@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from bench_train import one_update  # tools/ is on the path when a tool runs
 from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 
 
@@ -30,7 +31,7 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     from wh_rl.config import config_from_saved
     from wh_rl.env import make_env
     from wh_rl.models import make_actor
-    from wh_rl.train import AdvantageLearning, make_loss, make_optimizer
+    from wh_rl.train import make_advantage_learning, make_loss, make_optimizer
 
     saved = load_checkpoint(checkpoint)
     cfg = config_from_saved(saved["config"], source=str(checkpoint))
@@ -38,16 +39,12 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     loss_module, _ = make_loss(cfg, make_actor(cfg, env))
     loss_module.load_state_dict(saved["loss_module"])
     optimizer = make_optimizer(cfg, loss_module, saved["optimizer"])
-    advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
+    advantage = make_advantage_learning(cfg, loss_module)
     data = env.rollout(8, break_when_any_done=False).reshape(-1)
     batch = data[torch.randint(data.shape[0], (cfg.optim.batch_size,))]
 
     def update():
-        loss = loss_module(batch if advantage is None else advantage(batch.clone()))["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
-        optimizer.step()
+        one_update(cfg, loss_module, optimizer, advantage, batch)
 
     def per_call_ms(fn) -> float:
         fn()  # warm-up

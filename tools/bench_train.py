@@ -27,7 +27,17 @@ from wh_rl.config import register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.models import make_actor
 from wh_rl.paths import config_dir
-from wh_rl.train import AdvantageLearning, make_loss, make_optimizer, train
+from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, train
+
+
+def one_update(cfg, loss_module, optimizer, advantage, batch) -> None:
+    """One optimizer step of the training loop's (advantage-learning target where ``advantage``
+    is set, loss, backward, clip, Adam) on ``batch``, which it leaves as it was."""
+    loss = loss_module(batch if advantage is None else advantage(batch.clone()))["loss"]
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
+    optimizer.step()
 
 
 def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
@@ -36,18 +46,14 @@ def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
     env = make_env(cfg)
     actor = make_actor(cfg, env)
     loss_module, _ = make_loss(cfg, actor)
-    advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
+    advantage = make_advantage_learning(cfg, loss_module)
     optimizer = make_optimizer(cfg, loss_module)
     sample = env.rollout(4, break_when_any_done=False).reshape(-1)
     batch = sample[torch.randint(sample.shape[0], (cfg.optim.batch_size,))]
     observations = env.reset()
     start = time.perf_counter()
     for _ in range(updates):
-        loss = loss_module(batch if advantage is None else advantage(batch.clone()))["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
-        optimizer.step()
+        one_update(cfg, loss_module, optimizer, advantage, batch)
     with torch.no_grad():
         for _ in range(policy_calls):
             actor(observations.clone())

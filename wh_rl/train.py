@@ -228,6 +228,11 @@ class AdvantageLearning:
         return batch
 
 
+def make_advantage_learning(cfg: Config, loss_module: DQNLoss) -> AdvantageLearning | None:
+    """The advantage-learning correction of ``loss.advantage_learning`` (None when it is 0: off)."""
+    return AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
+
+
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
     return TensorDictReplayBuffer(
@@ -283,7 +288,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     optimizer = make_optimizer(cfg, loss_module, resume_from["optimizer"] if resume_from else None)
     buffer = make_replay_buffer(cfg, env)
     n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
-    advantage = AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
+    advantage = make_advantage_learning(cfg, loss_module)
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
