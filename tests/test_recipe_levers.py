@@ -14,7 +14,8 @@ from torchrl.modules import QValueActor
 from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, LossConfig, ModelConfig, OptimConfig, PolicyConfig, TrainConfig
 from wh_rl.env import WarehouseEnv, make_env
 from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
-from wh_rl.train import AdvantageLearning, BudgetBar, NStepTransitions, Progress, make_loss, make_optimizer, scheduled_lr
+from wh_rl.train import (AdvantageLearning, BudgetBar, NStepTransitions, Progress, TrainingDiverged, make_loss,
+                         make_optimizer, one_update, scheduled_lr)
 
 from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
 from test_models import LinearQ
@@ -211,14 +212,12 @@ def paper_cnn_loss_and_batches(updates: int):
 
 
 def adam_steps(cfg, loss_module, batches, fused: bool):
-    """The online network's parameters after one Adam step per batch from the same weights."""
+    """The online network's parameters after one training update per batch from the same weights."""
     start = {k: v.clone() for k, v in loss_module.state_dict().items()}
     cfg.optim.fused = fused
     optimizer = make_optimizer(cfg, loss_module)
     for batch in batches:
-        optimizer.zero_grad()
-        loss_module(batch)["loss"].backward()
-        optimizer.step()
+        one_update(cfg, loss_module, optimizer, None, batch.clone())
     after = [p.detach().clone() for p in loss_module.parameters()]
     loss_module.load_state_dict(start)
     return after, optimizer
@@ -234,6 +233,20 @@ def test_fused_adam_makes_the_per_tensor_update_within_1e_5():
     assert optimizer.param_groups[0]["fused"] is True
     assert max((a - b).abs().max().item() for a, b in zip(fused, per_tensor)) < 1e-5
     assert min((a - b).abs().max().item() for a, b in zip(fused, before)) > 1e-4
+
+
+def test_a_loss_that_is_not_finite_stops_the_update_before_it_reaches_the_weights():
+    cfg, loss_module, batches = paper_cnn_loss_and_batches(2)
+    optimizer = make_optimizer(cfg, loss_module)
+    one_update(cfg, loss_module, optimizer, None, batches[0])
+    weights = [p.detach().clone() for p in loss_module.parameters()]
+    moments = [optimizer.state[p]["exp_avg"].clone() for p in loss_module.parameters()]
+    batches[1]["next", "reward"][0] = float("inf")
+    with pytest.raises(TrainingDiverged, match="^the loss became inf$"):
+        one_update(cfg, loss_module, optimizer, None, batches[1])
+    assert all(torch.equal(a, p) for a, p in zip(weights, loss_module.parameters()))
+    assert all(torch.equal(m, optimizer.state[p]["exp_avg"]) for m, p in zip(moments, loss_module.parameters()))
+    assert optimizer.state[next(loss_module.parameters())]["step"].item() == 1.0
 
 
 @pytest.mark.parametrize("saved, wanted", [(False, True), (True, False)])

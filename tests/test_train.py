@@ -207,7 +207,8 @@ def test_wall_time_budget_stops_the_run(tmp_path):
 def test_nan_loss_stops_with_a_message(tmp_path):
     out = run_train(*QUICK, "env.rewards.task=inf", f"hydra.run.dir={tmp_path}", check=False)
     assert out.returncode == 1
-    assert "wh_rl.train: the loss became" in out.stderr and "stopped" in out.stderr
+    assert "wh_rl.train: the loss became" in out.stderr and "at frame" in out.stderr
+    assert "stopped. The last good checkpoint is" in out.stderr
     assert "Traceback" not in out.stderr
 
 

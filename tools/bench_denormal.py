@@ -21,7 +21,6 @@ from pathlib import Path
 
 import torch
 
-from bench_train import one_update  # tools/ is on the path when a tool runs
 from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 
 
@@ -31,7 +30,7 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     from wh_rl.config import config_from_saved
     from wh_rl.env import make_env
     from wh_rl.models import make_actor
-    from wh_rl.train import make_advantage_learning, make_loss, make_optimizer
+    from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, one_update
 
     saved = load_checkpoint(checkpoint)
     cfg = config_from_saved(saved["config"], source=str(checkpoint))
@@ -44,7 +43,7 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     batch = data[torch.randint(data.shape[0], (cfg.optim.batch_size,))]
 
     def update():
-        one_update(cfg, loss_module, optimizer, advantage, batch)
+        one_update(cfg, loss_module, optimizer, advantage, batch.clone())  # the batch is reused
 
     def per_call_ms(fn) -> float:
         fn()  # warm-up

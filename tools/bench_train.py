@@ -27,17 +27,7 @@ from wh_rl.config import register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.models import make_actor
 from wh_rl.paths import config_dir
-from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, train
-
-
-def one_update(cfg, loss_module, optimizer, advantage, batch) -> None:
-    """One optimizer step of the training loop's (advantage-learning target where ``advantage``
-    is set, loss, backward, clip, Adam) on ``batch``, which it leaves as it was."""
-    loss = loss_module(batch if advantage is None else advantage(batch.clone()))["loss"]
-    optimizer.zero_grad()
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
-    optimizer.step()
+from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, one_update, train
 
 
 def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
@@ -53,7 +43,7 @@ def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
     observations = env.reset()
     start = time.perf_counter()
     for _ in range(updates):
-        one_update(cfg, loss_module, optimizer, advantage, batch)
+        one_update(cfg, loss_module, optimizer, advantage, batch.clone())  # the batch is reused
     with torch.no_grad():
         for _ in range(policy_calls):
             actor(observations.clone())

@@ -233,6 +233,21 @@ def make_advantage_learning(cfg: Config, loss_module: DQNLoss) -> AdvantageLearn
     return AdvantageLearning(loss_module, cfg.loss.advantage_learning) if cfg.loss.advantage_learning else None
 
 
+def one_update(cfg: Config, loss_module: DQNLoss, optimizer: torch.optim.Optimizer,
+               advantage: AdvantageLearning | None, batch: TensorDict) -> float:
+    """One optimizer step on a replay ``batch`` (which the advantage-learning correction, where
+    set, changes in place): loss, backward, gradient-norm clip, Adam. Returns the loss; a loss
+    that is not finite raises ``TrainingDiverged`` before it can reach the weights."""
+    loss = loss_module(batch if advantage is None else advantage(batch))["loss"]
+    if not torch.isfinite(loss):
+        raise TrainingDiverged(f"the loss became {loss.item()}")
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
+    optimizer.step()
+    return loss.item()
+
+
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
     return TensorDictReplayBuffer(
@@ -372,20 +387,14 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     for group in optimizer.param_groups:
                         group["lr"] = lr
                     for _ in range(cfg.optim.updates_per_batch):
-                        batch = buffer.sample()
-                        losses = loss_module(batch if advantage is None else advantage(batch))
-                        loss = losses["loss"]
-                        if not torch.isfinite(loss):
+                        try:
+                            loss_value = one_update(cfg, loss_module, optimizer, advantage, buffer.sample())
+                        except TrainingDiverged as err:
                             raise TrainingDiverged(
-                                f"the loss became {loss.item()} at frame {progress.frames} (update {progress.updates}); "
-                                f"stopped. The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
-                            )
-                        optimizer.zero_grad()
-                        loss.backward()
-                        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.optim.max_grad_norm)
-                        optimizer.step()
+                                f"{err} at frame {progress.frames} (update {progress.updates}); stopped. "
+                                f"The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
+                            ) from None
                         progress.updates += 1
-                        loss_value = loss.item()
                 target_updater.step()
                 if cfg.collector.num_collectors:  # in-process collection shares the actor's weights
                     collector.update_policy_weights_()
