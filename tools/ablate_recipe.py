@@ -73,14 +73,14 @@ def main() -> None:
     target = PAPER_TABLE1[str(args.tasks)]["0"][0]
     rows, table = [], {}
     for lever, r in runs.items():
-        progress, reached, best, run_threads = run_timing(r)
+        t = run_timing(r)
         e = evaluation(r)
-        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(reached),
-                        "best_during_training": best, "progress": progress, "threads": run_threads}
-        when = f"{reached['wall_minutes']:.1f} min ({reached['frames']:,} steps)" if reached else "not reached"
-        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {run_threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
-                    f"{when} | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {progress['frames']:,} | "
-                    f"{progress['updates']:,} |")
+        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(t.reached),
+                        "best_during_training": t.best, "progress": t.progress, "threads": t.threads}
+        when = f"{t.reached['wall_minutes']:.1f} min ({t.reached['frames']:,} steps)" if t.reached else "not reached"
+        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {t.threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+                    f"{when} | {t.best['within_0ft']:.0f}% at {t.best['wall_minutes']:.1f} min | {t.progress['frames']:,} | "
+                    f"{t.progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "ablation.json").write_text(json.dumps(table, indent=2) + "\n")
     budget = f"{args.frames:,} action steps" if args.frames is not None else f"{args.minutes:g} minutes"

@@ -179,23 +179,32 @@ def evaluation(r: Run) -> dict:
     return json.loads((r.directory / "evaluate" / "eval.json").read_text())[str(r.task_count)]
 
 
-def run_timing(r: Run) -> tuple[dict, dict | None, dict, int | None]:
-    """The run's progress and torch threads (``train_summary.json``; threads None for runs trained
-    before it recorded them: one when it shared the machine's 2 cores with a second run
-    (``--jobs 2``), two alone), and its first and best greedy evaluations during training
-    against the paper's within-0-ft figure (``time_to_accuracy``)."""
+@dataclass(frozen=True)
+class RunTiming:
+    """A run's progress at its end and torch threads (``train_summary.json``; threads None for
+    runs trained before it recorded them: one when it shared the machine's 2 cores with a second
+    run (``--jobs 2``), two alone), and its first (``reached``, None if never) and best greedy
+    evaluations during training against the paper's within-0-ft figure (``time_to_accuracy``)."""
+
+    progress: dict
+    reached: dict | None
+    best: dict
+    threads: int | None
+
+
+def run_timing(r: Run) -> RunTiming:
     summary = json.loads((r.directory / "train_summary.json").read_text())
     reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-    return summary["progress"], reached, best, summary.get("threads")
+    return RunTiming(summary["progress"], reached, best, summary.get("threads"))
 
 
 def protocols(timing: dict) -> dict[int, int | None]:
     """Per task count, the ``--jobs`` its Table 1 seeds trained with, read from their threads in
     ``report``'s timing (None when they differ or predate the record)."""
     jobs: dict[int, set] = {}
-    for r, (*_, run_threads) in timing.items():
+    for r, t in timing.items():
         if r.experiment == "table1":
-            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(run_threads))
+            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(t.threads))
     return {k: next(iter(v)) if len(v) == 1 else None for k, v in jobs.items()}
 
 
@@ -258,8 +267,8 @@ def report(args) -> None:
         per_seed = {}
         for r in seeds:
             timing[r] = run_timing(r)
-            _, reached, _, run_threads = timing[r]
-            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(reached), "threads": run_threads}
+            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached),
+                                     "threads": timing[r].threads}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
@@ -281,9 +290,8 @@ def report(args) -> None:
         table["paper_preset"] = {}
         for r in (r for r in runs if r.experiment == "paper"):
             timing[r] = run_timing(r)
-            reached = timing[r][1]
             table["paper_preset"][str(r.task_count)] = {
-                **evaluation(r), "minutes_to_paper": minutes_to_paper(reached)}
+                **evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached)}
     if fallbacks:
         table["revisit_fallback"] = fallbacks
     args.out.mkdir(parents=True, exist_ok=True)
@@ -388,11 +396,11 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
-    for r, (progress, reached, best, run_threads) in timing.items():
+    for r, t in timing.items():
         final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
-        lines.append(f"| {r.label} | {run_threads or '-'} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
-                     f"{progress['updates']:,} | {progress['replications']:,} | {when(reached) if reached else 'not reached'} | "
-                     f"{when(best)} | {final['0']['mean']:.2f}% |")
+        lines.append(f"| {r.label} | {t.threads or '-'} | {t.progress['wall_seconds'] / 60:.1f} min | {t.progress['frames']:,} | "
+                     f"{t.progress['updates']:,} | {t.progress['replications']:,} | {when(t.reached) if t.reached else 'not reached'} | "
+                     f"{when(t.best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
     preset = preset_tasks(args)
     lines += ["", "## How this was made", "", "```bash",
