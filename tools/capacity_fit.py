@@ -54,13 +54,14 @@ def main() -> None:
     register_schemas()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = validate(compose("config", overrides=[f"seed={args.seed}", *args.overrides]))
+    torch.set_flush_denormal(cfg.train.flush_denormal)  # the training loop's two speed settings
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     env = make_env(cfg, num_envs=args.envs)
     eval_env = make_env(cfg, num_envs=100, seed=args.seed + 1_000_003)
     actor = make_actor(cfg, env)
     network = actor.module[0].module  # the Q-network inside QValueActor
-    optimizer = torch.optim.Adam(network.parameters(), lr=args.lr)
+    optimizer = torch.optim.Adam(network.parameters(), lr=args.lr, fused=cfg.optim.fused)
     obs_shape = env.observation_spec["observation"].shape[1:]
     states = torch.zeros(args.buffer, *obs_shape, dtype=torch.int8)
     targets = torch.zeros(args.buffer, 4)
@@ -68,7 +69,8 @@ def main() -> None:
     td = env.reset()
     print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
           f"{args.gamma}, {cfg.model.precision}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
-          f"{cfg.policy.mask_obstacles}, {torch.get_num_threads()} thread(s)")
+          f"{cfg.policy.mask_obstacles}, optim.fused={cfg.optim.fused}, train.flush_denormal={cfg.train.flush_denormal}, "
+          f"{torch.get_num_threads()} thread(s)")
     print("| updates | minutes | mse | greedy within 0 ft | within 15 ft | no selection |")
     print("|---:|---:|---:|---:|---:|---:|")
     started, updates, running_mse = time.monotonic(), 0, float("nan")
