@@ -37,6 +37,7 @@ LEVERS = {
     "short_anneal": "exploration.anneal_frames=200000",
     "gamma_095": "loss.gamma=0.99",
     "advantage_learning": "loss.advantage_learning=0",
+    "lr_decay": "optim.lr_end=null",
 }
 """Each lever of ``conf/experiment/table1.yaml`` and the override that turns it off (back to the
 previous recipe's value)."""
