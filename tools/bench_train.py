@@ -38,7 +38,7 @@ def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:
     loss_module, _ = make_loss(cfg, actor)
     advantage = make_advantage_learning(cfg, loss_module)
     optimizer = make_optimizer(cfg, loss_module)
-    sample = env.rollout(4, break_when_any_done=False).reshape(-1)
+    sample = env.rollout(4, actor, break_when_any_done=False).reshape(-1)  # masked moves only, as in training
     batch = sample[torch.randint(sample.shape[0], (cfg.optim.batch_size,))]
     observations = env.reset()
     start = time.perf_counter()
