@@ -12,6 +12,7 @@ from torchrl.collectors import Collector
 from torchrl.modules import QValueActor
 
 from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, LossConfig, ModelConfig, OptimConfig, PolicyConfig, TrainConfig
+from wh_rl import models
 from wh_rl.env import WarehouseEnv, make_env
 from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
 from wh_rl.train import (AdvantageLearning, BudgetBar, NStepTransitions, Progress, TrainingDiverged, make_loss,
@@ -199,6 +200,32 @@ def test_bf16_q_values_match_fp32_within_0_02():
     assert not torch.equal(exact, rounded)  # bf16 did run
 
 
+@pytest.mark.parametrize("flags, resolved", [
+    ({"avx2", "amx_bf16", "amx_tile"}, "bf16"), ({"avx512f", "avx512_bf16"}, "bf16"), ({"avx2", "fma", "avx512f"}, "fp32")])
+def test_auto_precision_is_bf16_only_on_a_cpu_that_computes_it_natively(monkeypatch, flags, resolved):
+    monkeypatch.setattr(models, "cpu_flags", lambda: frozenset(flags))
+    cpu = torch.device("cpu")
+    assert [models.resolve_precision(name, cpu) for name in ("auto", "fp32", "bf16")] == [resolved, "fp32", "bf16"]
+    cfg = Config(model=ModelConfig(precision="auto"))
+    network = make_actor(cfg, make_env(cfg, num_envs=2, seed=0)).module[0].module
+    assert network.precision.bf16 == (resolved == "bf16")
+    assert network.features[0].weight.is_contiguous(memory_format=torch.channels_last) == (resolved == "bf16")
+
+
+@pytest.mark.parametrize("supported, resolved", [(True, "bf16"), (False, "fp32")])
+def test_auto_precision_on_a_gpu_asks_cuda_whether_it_supports_bf16(monkeypatch, supported, resolved):
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: supported)
+    monkeypatch.setattr(models, "cpu_flags", lambda: frozenset({"amx_bf16"}))  # the CPU's flags do not count on a GPU
+    assert models.resolve_precision("auto", torch.device("cuda", 0)) == resolved
+
+
+def test_cpu_flags_are_read_from_cpuinfo_and_empty_without_it(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu avx2 fma\n\nprocessor\t: 1\nflags\t\t: fpu avx2 fma\n")
+    assert models.cpu_flags(cpuinfo) == frozenset({"fpu", "avx2", "fma"})
+    assert models.cpu_flags(tmp_path / "absent") == frozenset()
+
+
 def paper_cnn_loss_and_batches(updates: int):
     """The recipe's double-DQN loss on the paper CNN (fp32) and ``updates`` replay-sized
     batches of paper-layout transitions."""
@@ -266,7 +293,7 @@ def test_a_resumed_optimizer_keeps_its_moments_and_takes_the_configs_fused_flag(
 
 
 def test_unknown_precision_is_a_config_error():
-    with pytest.raises(ConfigError, match="model.precision='fp16': must be fp32 or bf16"):
+    with pytest.raises(ConfigError, match="model.precision='fp16': must be fp32, bf16 or auto"):
         ModelConfig(precision="fp16")
 
 
@@ -340,10 +367,12 @@ def test_the_default_run_is_the_recipe_and_experiment_paper_the_literal_reading(
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         default = validate(compose("config", overrides=["task_count=4"]))
         paper = validate(compose("config", overrides=["experiment=paper"]))
-    assert (default.experiment, default.model.precision, default.policy.mask_obstacles) == ("table1", "bf16", True)
-    assert (default.exploration.random_moves, default.loss.n_steps, default.train.max_minutes) == ("unvisited", 3, 30)
+    assert (default.experiment, default.model.precision, default.policy.mask_obstacles) == ("table1", "auto", True)
+    assert (default.exploration.random_moves, default.loss.n_steps) == ("unvisited", 3)
+    assert (default.train.max_frames, default.train.max_minutes) == (1_300_000, None)  # a budget in action steps
     assert (default.loss.target_update_frames, default.env.max_steps, default.loss.double_dqn) == (10_000, 250, True)
     assert (paper.experiment, paper.model.precision, paper.policy.mask_obstacles) == ("paper", "fp32", False)
-    assert (paper.exploration.random_moves, paper.loss.n_steps, paper.train.max_minutes) == ("uniform", 1, None)
+    assert (paper.exploration.random_moves, paper.loss.n_steps) == ("uniform", 1)
+    assert (paper.train.replications, paper.train.max_frames, paper.train.max_minutes) == (80_000, None, None)
     assert (default.loss.gamma, default.loss.advantage_learning, paper.loss.gamma, paper.loss.advantage_learning) == (
         0.95, 0.9, 0.99, 0.0)

@@ -9,8 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from wh_rl.checkpoint import load_checkpoint
+from wh_rl.models import resolve_precision
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
@@ -46,6 +48,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
         entry = dict(table["2"]["seeds"][seed])
         assert entry.pop("minutes_to_paper") is None  # a toy run never reaches the paper's figure
         assert entry.pop("threads") == 1  # --jobs 2: one thread each
+        assert entry.pop("precision") == resolve_precision("auto", torch.device("cpu"))  # the recipe's auto, as resolved here
         assert entry == evaluation
     # the mean over seeds of the block means; the std over all 4 blocks (2 a seed)
     assert table["2"]["0"]["mean"] == pytest.approx((seeds[0]["0"]["mean"] + seeds[1]["0"]["mean"]) / 2, abs=1e-4)
@@ -174,13 +177,49 @@ def test_compare_runs_names_an_unfinished_run(tmp_path):
 
 
 def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():
-    args = argparse.Namespace(seeds=[0, 1, 2], minutes=30.0, tasks=[2, 3, 4], paper_preset=[4])
+    args = argparse.Namespace(seeds=[0, 1, 2], frames=1_300_000, minutes=None, tasks=[2, 3, 4], paper_preset=[4])
     assert reproduce_table1.mixed_protocols(args, {2: 1, 3: 1, 4: 1}) == []  # one protocol: the command says it
     assert reproduce_table1.mixed_protocols(args, {2: 2, 3: 2, 4: 1}) == [
         "- Trained under different protocols (the threads column): 2, 3 tasks with `--jobs 2`; 4 tasks with "
-        "`--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --minutes 30 --jobs 2 --no-ship`, then "
-        "`--tasks 4 --seeds 0 1 2 --minutes 30 --jobs 1 --paper-preset 4 --no-ship`, then the command above with "
+        "`--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --frames 1300000 --jobs 2 --no-ship`, then "
+        "`--tasks 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --paper-preset 4 --no-ship`, then the command above with "
         "`--no-train`."]
     note = reproduce_table1.mixed_protocols(args, {2: None, 3: 2, 4: 2})[0]
     assert note.startswith("- Trained under different protocols (the threads column): 2 tasks with mixed or "
                            "unrecorded threads; 3, 4 tasks with `--jobs 2`. To train them so: `--tasks 3 4 ")
+
+
+def budget_args(*overrides: str, frames=None, minutes=None) -> argparse.Namespace:
+    return argparse.Namespace(frames=frames, minutes=minutes, overrides=list(overrides))
+
+
+def test_the_budget_defaults_to_the_recipes_action_steps_for_every_run_the_literal_preset_included(tmp_path):
+    args = budget_args()
+    reproduce_table1.resolve_budget(args, "reproduce_table1")
+    assert (args.frames, args.minutes) == (1_300_000, None)  # conf/experiment/table1.yaml's train.max_frames
+    args.seeds, args.tasks, args.jobs = [0], [4], 1
+    for experiment in ("table1", "paper"):
+        command = reproduce_table1.train_command(args, reproduce_table1.Run(4, 0, experiment, tmp_path / experiment))
+        assert command[command.index(f"experiment={experiment}") + 3:][:2] == ["train.max_frames=1300000", "train.max_minutes=null"]
+    assert reproduce_table1.budget_flags(args) == "--frames 1300000"
+    assert reproduce_table1.budget_text(args.frames, args.minutes) == "1,300,000 action steps"
+
+
+def test_the_budget_follows_an_override_or_the_options():
+    overridden = budget_args("train.max_frames=5000", "train.max_minutes=2")
+    reproduce_table1.resolve_budget(overridden, "reproduce_table1")
+    assert (overridden.frames, overridden.minutes) == (5000, 2.0)
+    assert reproduce_table1.budget_text(5000, 2.0) == "5,000 action steps or 2 minutes, whichever ended first"
+    minutes = budget_args(minutes=30.0)
+    reproduce_table1.resolve_budget(minutes, "reproduce_table1")  # an option given: the recipe's frames do not apply
+    assert (minutes.frames, minutes.minutes, reproduce_table1.budget_flags(minutes)) == (None, 30.0, "--minutes 30")
+    assert reproduce_table1.budget_overrides(minutes) == ["train.max_frames=null", "train.max_minutes=30.0"]
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(frames=0), "reproduce_table1: --frames 0: must be at least 1"),
+    (dict(minutes=-1.0), "reproduce_table1: --minutes -1: must be positive"),
+])
+def test_a_bad_budget_is_one_clear_error(options, message):
+    with pytest.raises(SystemExit, match=f"^{message}$"):
+        reproduce_table1.resolve_budget(budget_args(**options), "reproduce_table1")

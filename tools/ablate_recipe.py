@@ -1,6 +1,7 @@
 """The recipe's ablation: ``experiment=table1`` with one lever off at a time, one task count and
-seed, the same budget as the recipe's own run: its wall time (``--minutes``) or its action steps
-(``--frames``, which holds the number of updates fixed whatever the host's pace).
+seed, the same budget as the recipe's own run: by default the recipe's own (``train.max_frames``
+action steps, which hold the number of updates fixed whatever the host's pace), or ``--frames`` /
+``--minutes``.
 
 Trains ``<runs>/ablation/<lever>`` (``--jobs`` at a time; finished runs are kept, interrupted
 ones resumed), scores each with the Table 1 protocol on the same scenarios as the recipe's run
@@ -8,8 +9,8 @@ ones resumed), scores each with the Table 1 protocol on the same scenarios as th
 writes ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time
 to the paper's figure and best greedy evaluation during training.
 
-    python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, 30 minutes
-    python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at the recipe run's action steps
+    python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, the recipe's budget
+    python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at 792,080 action steps
     python tools/ablate_recipe.py --levers mask_obstacles bf16 --report-only
 """
 
@@ -25,7 +26,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    Run, evaluate_runs, evaluation, minutes_to_paper, run_timing, train_all)
+    Run, add_budget_arguments, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
+    resolve_budget, run_timing, train_all)
 
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
@@ -49,9 +51,7 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-seed", type=int, default=0)
-    parser.add_argument("--minutes", type=float, default=30.0)
-    parser.add_argument("--frames", type=int, default=None,
-                        help="budget in action steps instead of --minutes (e.g. the recipe run's own)")
+    add_budget_arguments(parser)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
@@ -59,11 +59,7 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
-    typed_overrides = list(args.overrides)  # for the report's command: --frames stands for the budget's own
-    if args.frames is not None:
-        if args.frames < 1:
-            sys.exit(f"ablate_recipe: --frames {args.frames}: must be at least 1")
-        args.overrides += [f"train.max_frames={args.frames}", "train.max_minutes=null"]  # the later override wins
+    resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
     recipe = Run(args.tasks, args.seed, "table1", args.runs / f"{args.tasks}tasks" / f"seed{args.seed}")
     runs = {"none (the recipe)": recipe} | {
         lever: Run(args.tasks, args.seed, "table1", args.runs / "ablation" / lever, (LEVERS[lever],))
@@ -84,7 +80,7 @@ def main() -> None:
                     f"{t.progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "ablation.json").write_text(json.dumps(table, indent=2) + "\n")
-    budget = f"{args.frames:,} action steps" if args.frames is not None else f"{args.minutes:g} minutes"
+    budget = budget_text(args.frames, args.minutes)
     lines = ["# Ablation of the Table 1 recipe", "",
              f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each, "
              f"{args.jobs} run(s) at a time on this machine's 2 cores (threads: one when a run shared them); greedy within 0 ft over {args.replications:,} "
@@ -94,9 +90,9 @@ def main() -> None:
              "|---|---|---:|---:|---:|---|---|---:|---:|", *rows, "",
              "```bash",
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
-             + (f"--frames {args.frames}" if args.frames is not None else f"--minutes {args.minutes:g}")
+             + budget_flags(args)
              + f" --jobs {args.jobs} --replications {args.replications}"
-             + "".join(f" {o}" for o in typed_overrides),
+             + "".join(f" {o}" for o in args.overrides),
              "```", "", f"- {provenance()}.", ""]
     (args.out / "ablation.md").write_text("\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")

@@ -1,7 +1,8 @@
 """Reproduce the paper's Table 1: train 2, 3 and 4 tasks for several seeds, evaluate, report.
 
-1. ``python -m wh_rl.train experiment=table1 task_count=<k> seed=<s> train.max_minutes=<m>``
-   into ``<runs>/<k>tasks/seed<s>`` for every task count and seed, ``--jobs`` at a time
+1. ``python -m wh_rl.train experiment=table1 task_count=<k> seed=<s> train.max_frames=<f>``
+   into ``<runs>/<k>tasks/seed<s>`` for every task count and seed (the budget: ``--frames``
+   action steps or ``--minutes`` of wall time, by default the recipe's own), ``--jobs`` at a time
    (each its own process, one thread each; a finished run is kept, an interrupted one
    resumed); with ``--paper-preset`` also ``experiment=paper`` (the literal reading of the
    paper) at the same budget into ``<runs>/paper_preset/<k>tasks`` (first seed);
@@ -21,7 +22,8 @@ baselines, time to accuracy, commands, machine, commit, date) and the learning c
 ``<out>/curves_<k>tasks.png`` of the best seeds.
 
     python tools/reproduce_table1.py --seeds 0 1 2 --paper-preset      # the whole table
-    python tools/reproduce_table1.py --tasks 4 --seeds 0 --minutes 60 optim.lr=5e-4
+    python tools/reproduce_table1.py --tasks 4 --seeds 0 --frames 2000000 optim.lr=5e-4
+    python tools/reproduce_table1.py --tasks 4 --seeds 0 --minutes 30  # a wall-time budget instead
     python tools/reproduce_table1.py --seeds 0 1 2 --report-only       # rebuild the report from the runs
     python tools/reproduce_table1.py --seeds 0 1 2 --no-train          # evaluate and report the finished runs
 
@@ -44,13 +46,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
+from hydra import compose, initialize_config_dir  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
+from wh_rl.config import register_schemas, validate  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
+from wh_rl.paths import config_dir  # noqa: E402
 
 BASELINES = ("shortest_path", "rectilinear", "random")
 FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure
@@ -71,6 +76,48 @@ class Run:
     @property
     def label(self) -> str:
         return " ".join([self.experiment, f"{self.task_count} tasks", f"seed {self.seed}", *self.overrides])
+
+
+def add_budget_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--frames`` and ``--minutes``: the training budget of every run."""
+    parser.add_argument("--frames", type=int, default=None,
+                        help="training budget per run in action steps (neither this nor --minutes: the recipe's own, "
+                             "train.max_frames of conf/experiment/table1.yaml)")
+    parser.add_argument("--minutes", type=float, default=None,
+                        help="training budget per run in wall minutes (with --frames: whichever ends the run first)")
+
+
+def resolve_budget(args, tool: str) -> None:
+    """Check ``--frames`` / ``--minutes``; with neither, take the recipe's budget (``experiment=table1``
+    with the command's overrides), so that every run, the literal preset included, trains to the same
+    one and the report's command names it."""
+    if args.frames is not None and args.frames < 1:
+        sys.exit(f"{tool}: --frames {args.frames}: must be at least 1")
+    if args.minutes is not None and args.minutes <= 0:
+        sys.exit(f"{tool}: --minutes {args.minutes:g}: must be positive")
+    if args.frames is None and args.minutes is None:
+        register_schemas()
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            train = validate(compose("config", overrides=["experiment=table1", *args.overrides])).train
+        args.frames, args.minutes = train.max_frames, train.max_minutes
+
+
+def budget_overrides(args) -> list[str]:
+    """The budget as Hydra overrides: both keys set, so a preset's own budget never applies."""
+    return [f"train.max_frames={'null' if args.frames is None else args.frames}",
+            f"train.max_minutes={'null' if args.minutes is None else args.minutes}"]
+
+
+def budget_flags(args) -> str:
+    """The budget as this tool's options, for the commands a report prints."""
+    return " ".join(([f"--frames {args.frames}"] if args.frames is not None else [])
+                    + ([f"--minutes {args.minutes:g}"] if args.minutes is not None else []))
+
+
+def budget_text(frames: int | None, minutes: float | None) -> str:
+    """A budget in words: ``1,300,000 action steps``, ``30 minutes``, or both."""
+    parts = ([f"{frames:,} action steps"] if frames is not None else []) + ([f"{minutes:g} minutes"] if minutes is not None else [])
+    return " or ".join(parts) + (", whichever ended first" if len(parts) == 2 else "") if parts else "replications only"
 
 
 def shipped_tasks(args) -> list[int]:
@@ -95,7 +142,7 @@ def train_command(args, run: Run) -> list[str]:
     if (run.directory / "checkpoint.pt").is_file():  # an interrupted run goes on from its checkpoint
         return [sys.executable, "-m", "wh_rl.train", f"resume={run.directory}", "train.progress=false"]
     return [sys.executable, "-m", "wh_rl.train", f"experiment={run.experiment}", f"task_count={run.task_count}",
-            f"seed={run.seed}", f"train.max_minutes={args.minutes}", "train.progress=false",
+            f"seed={run.seed}", *budget_overrides(args), "train.progress=false",
             f"hydra.run.dir={run.directory}", *args.overrides, *run.overrides]
 
 
@@ -181,21 +228,26 @@ def evaluation(r: Run) -> dict:
 
 @dataclass(frozen=True)
 class RunTiming:
-    """A run's progress at its end and torch threads (``train_summary.json``; threads None for
-    runs trained before it recorded them: one when it shared the machine's 2 cores with a second
-    run (``--jobs 2``), two alone), and its first (``reached``, None if never) and best greedy
-    evaluations during training against the paper's within-0-ft figure (``time_to_accuracy``)."""
+    """A run's progress at its end, torch threads and the precision ``model.precision`` resolved
+    to (``train_summary.json``; None for runs trained before it recorded them: one thread when it
+    shared the machine's 2 cores with a second run (``--jobs 2``), two alone), the budget it
+    trained to, and its first (``reached``, None if never) and best greedy evaluations during
+    training against the paper's within-0-ft figure (``time_to_accuracy``)."""
 
     progress: dict
     reached: dict | None
     best: dict
     threads: int | None
+    precision: str | None
+    budget: str
 
 
 def run_timing(r: Run) -> RunTiming:
     summary = json.loads((r.directory / "train_summary.json").read_text())
     reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-    return RunTiming(summary["progress"], reached, best, summary.get("threads"))
+    train = load_checkpoint(r.directory / "model.pt")["config"]["train"]  # the budget it trained to, after any resume
+    return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
+                     budget_text(train["max_frames"], train["max_minutes"]))
 
 
 def protocols(timing: dict) -> dict[int, int | None]:
@@ -268,7 +320,7 @@ def report(args) -> None:
         for r in seeds:
             timing[r] = run_timing(r)
             per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached),
-                                     "threads": timing[r].threads}
+                                     "threads": timing[r].threads, "precision": timing[r].precision}
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
@@ -360,7 +412,7 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
         lines += [f"**Not trained or not evaluated, so not in the figures above:** {'; '.join(absent)} (of seeds {seeds}).", ""]
     if "paper_preset" in table:
         lines += ["## The literal reading of the paper (`experiment=paper`), same budget", "",
-                  f"Seed {args.seeds[0]}, {args.minutes:g} minutes a task count, evaluated as above.", "",
+                  f"Seed {args.seeds[0]}, {budget_text(args.frames, args.minutes)} a task count, evaluated as above.", "",
                   "| tasks | " + " | ".join(f"within {ft} ft" for ft in FT_THRESHOLDS) + " | no selection |",
                   "|---:" + "|---:" * (len(FT_THRESHOLDS) + 1) + "|"]
         for k, e in table["paper_preset"].items():
@@ -388,23 +440,24 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
     lines += ["", "## Training budget and time to accuracy", "",
               "Time to accuracy: the first greedy evaluation during training (`eval.blocks` blocks of 100, every",
               "`eval.interval_replications`) at or above the paper's within-0-ft figure. Threads: a run with one",
-              "shared this machine's 2 cores with a second run (`--jobs 2`), a run with two had them alone (`--jobs 1`).", "",
-              "| run | threads | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
+              "shared this machine's 2 cores with a second run (`--jobs 2`), a run with two had them alone (`--jobs 1`).",
+              "Precision: what `model.precision=auto` became on the machine (bf16 where its CPU computes bfloat16 natively).", "",
+              "| run | threads | precision | budget | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
               "best greedy evaluation | final, within 0 ft |",
-              "|---|---:|---:|---:|---:|---:|---|---|---:|"]
+              "|---|---:|---|---|---:|---:|---:|---:|---|---|---:|"]
 
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
     for r, t in timing.items():
         final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
-        lines.append(f"| {r.label} | {t.threads or '-'} | {t.progress['wall_seconds'] / 60:.1f} min | {t.progress['frames']:,} | "
+        lines.append(f"| {r.label} | {t.threads or '-'} | {t.precision or '-'} | {t.budget} | {t.progress['wall_seconds'] / 60:.1f} min | {t.progress['frames']:,} | "
                      f"{t.progress['updates']:,} | {t.progress['replications']:,} | {when(t.reached) if t.reached else 'not reached'} | "
                      f"{when(t.best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
     preset = preset_tasks(args)
     lines += ["", "## How this was made", "", "```bash",
-              f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} --minutes {args.minutes:g} "
+              f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} {budget_flags(args)} "
               f"--jobs {args.jobs}" + (f" --paper-preset {' '.join(map(str, preset))}" if preset else "")
               + (" --no-ship" if args.no_ship else "")
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
@@ -439,7 +492,7 @@ def mixed_protocols(args, jobs: dict[int, int | None]) -> list[str]:
     for j, ks in groups.items():
         if j:
             own = [k for k in ks if k in preset]
-            steps.append(f"`--tasks {' '.join(map(str, ks))} --seeds {seeds} --minutes {args.minutes:g} --jobs {j}"
+            steps.append(f"`--tasks {' '.join(map(str, ks))} --seeds {seeds} {budget_flags(args)} --jobs {j}"
                          + (f" --paper-preset {' '.join(map(str, own))}" if own else "") + " --no-ship`")
     return [f"- Trained under different protocols (the threads column): {trained}. To train them so: "
             f"{', then '.join(steps)}, then the command above with `--no-train`."]
@@ -450,7 +503,7 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, nargs="+", default=[2, 3, 4])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (Table 1 goal: 0 1 2)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation scenarios (the same for every run)")
-    parser.add_argument("--minutes", type=float, default=30.0, help="training wall-time budget per run")
+    add_budget_arguments(parser)
     parser.add_argument("--jobs", type=int, default=1, help="training runs at a time (2 cores here: at most 2)")
     parser.add_argument("--paper-preset", type=int, nargs="*", metavar="K",
                         help="also train experiment=paper (the literal reading) at the same budget, first seed, "
@@ -477,6 +530,7 @@ def main() -> None:
         sys.exit(f"reproduce_table1: --tasks {bad}: the paper's Table 1 has 2, 3 and 4 tasks only")
     if args.jobs < 1:
         sys.exit(f"reproduce_table1: --jobs {args.jobs}: must be at least 1")
+    resolve_budget(args, "reproduce_table1")
     if not args.report_only:
         args.models.mkdir(parents=True, exist_ok=True)
         runs = planned_runs(args)

@@ -136,7 +136,8 @@ class ModelConfig:
     ``dilations``; strides 1), a 1x1 conv of ``hidden`` channels and one Q-value map per
     action, read at the vehicle's cell: any map size. ``precision`` ``bf16``: every layer
     but the last runs under bfloat16 autocast with channels-last memory (weights stay
-    float32); the Q-values come out of a float32 last layer."""
+    float32); the Q-values come out of a float32 last layer. ``auto``: ``bf16`` where the
+    device computes bfloat16 natively, ``fp32`` elsewhere (``wh_rl.models.resolve_precision``)."""
 
     name: str = "paper_cnn"
     channels: list[int] = field(default_factory=lambda: [32, 64, 64])
@@ -149,7 +150,8 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         _require(self.name in ("paper_cnn", "fcn"), "model.name", self.name, "must be paper_cnn or fcn")
-        _require(self.precision in ("fp32", "bf16"), "model.precision", self.precision, "must be fp32 or bf16")
+        _require(self.precision in ("fp32", "bf16", "auto"), "model.precision", self.precision,
+                 "must be fp32, bf16 or auto")
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
                  self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
         _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",

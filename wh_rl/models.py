@@ -2,12 +2,40 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
+
 import torch
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.modules import EGreedyModule, QValueActor
 
 from wh_rl.config import RANDOM_MOVE_MASKS, Config, ModelConfig
+
+
+CPU_BF16_FLAGS = frozenset({"amx_bf16", "avx512_bf16"})
+"""CPU features (``/proc/cpuinfo`` flags) that compute bfloat16 natively. Without them torch
+emulates bf16 autocast: on this project's AVX2 host (AMD EPYC) a recipe update took 9 times as
+long in bf16 as in fp32 (``tools/bench_train.py``, docs/benchmarks.md)."""
+
+
+def cpu_flags(cpuinfo: Path = Path("/proc/cpuinfo")) -> frozenset[str]:
+    """The CPU's feature flags from Linux's ``/proc/cpuinfo`` (none elsewhere)."""
+    try:
+        text = cpuinfo.read_text()
+    except OSError:
+        return frozenset()
+    line = next((line for line in text.splitlines() if line.startswith("flags")), "flags:")
+    return frozenset(line.split(":", 1)[1].split())
+
+
+def resolve_precision(name: str, device: torch.device) -> str:
+    """``model.precision`` on ``device``: ``auto`` is ``bf16`` where bfloat16 is native (a CUDA
+    GPU that supports it; a CPU with AMX-BF16 or AVX512-BF16), ``fp32`` elsewhere."""
+    if name != "auto":
+        return name
+    native = torch.cuda.is_bf16_supported() if device.type == "cuda" else bool(CPU_BF16_FLAGS & cpu_flags())
+    return "bf16" if native else "fp32"
 
 
 class Precision:
@@ -110,19 +138,21 @@ class FullyConvolutionalQ(nn.Module):
 
 
 def make_q_network(cfg: Config, env) -> nn.Module:
-    """The configured Q-network for ``env``'s stacked observation."""
+    """The configured Q-network for ``env``'s stacked observation, in the precision
+    ``model.precision`` resolves to on ``env.device``."""
     frames, height, width = env.observation_spec["observation"].shape[-3:]
     actions, codes = env.action_spec.space.n, cfg.env.codes
-    if cfg.model.name == "fcn":
-        return FullyConvolutionalQ(cfg.model, frames, actions, codes.obstacle, codes.vehicle)
-    return PaperCNN(cfg.model, frames, height, width, actions, codes.obstacle)
+    model = replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(env.device)))
+    if model.name == "fcn":
+        return FullyConvolutionalQ(model, frames, actions, codes.obstacle, codes.vehicle)
+    return PaperCNN(model, frames, height, width, actions, codes.obstacle)
 
 
 def make_actor(cfg: Config, env) -> QValueActor:
     """Greedy policy: ``observation`` -> ``action_value`` -> argmax ``action`` (over the
     moves of ``action_mask`` with ``policy.mask_obstacles``)."""
     network = make_q_network(cfg, env).to(env.device)
-    if cfg.model.precision == "bf16":
+    if network.precision.bf16:
         network = network.to(memory_format=torch.channels_last)
     return QValueActor(network, in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
                        action_mask_key="action_mask" if cfg.policy.mask_obstacles else None)

@@ -440,7 +440,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     progress.wall_seconds = time.monotonic() - started
     checkpoint(finished=True)
     summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path),
-               "threads": torch.get_num_threads()}
+               "threads": torch.get_num_threads(), "precision": "bf16" if actor.module[0].module.precision.bf16 else "fp32"}
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 

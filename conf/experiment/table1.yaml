@@ -1,8 +1,11 @@
 # @package _global_
 # Our recipe for the paper's Table 1 (tools/reproduce_table1.py), the default experiment: the paper's
 # layout, network, double DQN, rewards, target copy every 10,000 action steps and 250-step limit,
-# trained within a 30-minute wall-time budget on a 2-core CPU. Each change from the paper's
-# description, why, and the ablation of each lever: docs/recipe.md.
+# trained for 1.3 million action steps (65,000 updates: about 42 minutes in bf16 on a 2-core AMX CPU,
+# about 98 in fp32 on a 2-core AVX2 one; README).
+# The budget is counted in action steps, not minutes, so that a run's figures do not depend on the
+# host's pace; the time to the paper's figure is measured in minutes beside it. Each change from the
+# paper's description, why, and the ablation of each lever: docs/recipe.md.
 experiment: table1
 env:
   num_envs: 40
@@ -10,7 +13,7 @@ env:
 collector:
   frames_per_batch: 40
 model:
-  precision: bf16
+  precision: auto  # bf16 where the CPU (AMX-BF16, AVX512-BF16) or GPU computes it natively: twice the updates; fp32 elsewhere
 policy:
   mask_obstacles: true
 optim:
@@ -32,7 +35,7 @@ loss:
   advantage_learning: 0.9  # widens every action gap tenfold at the fixed point, optimal policy kept: 75 -> 81% (4 tasks)
 train:
   replications: 80000
-  max_minutes: 30
+  max_frames: 1300000  # a wall-time budget gave the same seed 41,518 to 65,322 updates on this shared host
 eval:
   interval_replications: 1000
   blocks: 1
