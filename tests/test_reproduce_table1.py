@@ -223,3 +223,13 @@ def test_the_budget_follows_an_override_or_the_options():
 def test_a_bad_budget_is_one_clear_error(options, message):
     with pytest.raises(SystemExit, match=f"^{message}$"):
         reproduce_table1.resolve_budget(budget_args(**options), "reproduce_table1")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("trian.max_frames=5", "reproduce_table1: Could not override 'trian.max_frames'."),
+    ("train.max_frames=0", "reproduce_table1: train.max_frames=0: must be at least 1 (or null)"),
+])
+def test_a_bad_override_is_one_clear_error_before_anything_trains(override, message):
+    with pytest.raises(SystemExit) as stop:
+        reproduce_table1.resolve_budget(budget_args(override), "reproduce_table1")
+    assert str(stop.value).startswith(message)

@@ -47,11 +47,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from hydra import compose, initialize_config_dir  # noqa: E402
+from hydra.errors import HydraException  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.config import register_schemas, validate  # noqa: E402
+from wh_rl.config import ConfigError, register_schemas, validate  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
@@ -97,8 +98,11 @@ def resolve_budget(args, tool: str) -> None:
         sys.exit(f"{tool}: --minutes {args.minutes:g}: must be positive")
     if args.frames is None and args.minutes is None:
         register_schemas()
-        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-            train = validate(compose("config", overrides=["experiment=table1", *args.overrides])).train
+        try:
+            with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+                train = validate(compose("config", overrides=["experiment=table1", *args.overrides])).train
+        except (HydraException, ConfigError) as err:  # a bad override: one message, before anything trains
+            sys.exit(f"{tool}: {err}" + (f" ({err.__cause__})" if err.__cause__ else ""))
         args.frames, args.minutes = train.max_frames, train.max_minutes
 
 
