@@ -32,7 +32,7 @@ from reproduce_table1 import (  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
 LEVERS = {
-    "bf16": "model.precision=fp32",
+    "bf16": "model.precision=fp32",  # the recipe's auto is fp32 already on a CPU without native bf16
     "mask_obstacles": "policy.mask_obstacles=false",
     "unvisited_exploration": "exploration.random_moves=free",
     "n_steps": "loss.n_steps=1",
