@@ -314,3 +314,27 @@ def test_training_flushes_denormals_to_zero_in_every_thread_as_configured(flush,
                           timeout=300, env={**os.environ, "OMP_NUM_THREADS": "2"})
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.split()[-1]) == survives
+
+
+@pytest.mark.parametrize("flags, precision", [(frozenset({"avx2"}), "fp32"), (frozenset({"avx2", "amx_bf16"}), "bf16")])
+def test_a_run_keeps_the_precision_auto_became_in_its_checkpoint_and_summary(monkeypatch, tmp_path, flags, precision):
+    """``model.precision=auto`` is resolved once, on the machine that trains: the checkpoint (and
+    so the exported model) and ``train_summary.json`` name the precision that ran."""
+    from hydra import compose, initialize_config_dir
+
+    from wh_rl import models
+    from wh_rl.checkpoint import load_checkpoint
+    from wh_rl.config import register_schemas, validate
+    from wh_rl.paths import config_dir
+    from wh_rl.train import train
+
+    monkeypatch.setattr(models, "cpu_flags", lambda: flags)
+    register_schemas()
+    overrides = ["experiment=smoke", "model.precision=auto", "train.progress=false", "train.max_frames=64",
+                 "eval.at_end=false", "logger.backend=none"]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = validate(compose("config", overrides=overrides))
+    summary = train(cfg, tmp_path)
+    assert summary["precision"] == precision
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["config"]["model"]["precision"] == precision
+    assert cfg.model.precision == "auto"  # the caller's config is left as it was

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager, nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -39,7 +39,7 @@ from wh_rl.config import Config, ConfigError, config_from_saved, register_schema
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
-from wh_rl.models import make_actor, make_exploration_policy
+from wh_rl.models import make_actor, make_exploration_policy, resolve_precision
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_blocks
 from wh_rl.trace import TraceWriter
@@ -296,6 +296,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     torch.set_flush_denormal(cfg.train.flush_denormal)
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
+    # What model.precision=auto means here, kept in the checkpoint and the exported model, so that
+    # they evaluate and resume in the precision they trained in on any machine.
+    cfg = replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(env.device))))
     cell_ft = env.base_env.cell_ft
     actor = make_actor(cfg, env)
     policy, egreedy = make_exploration_policy(cfg, env, actor)
@@ -440,7 +443,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     progress.wall_seconds = time.monotonic() - started
     checkpoint(finished=True)
     summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path),
-               "threads": torch.get_num_threads(), "precision": "bf16" if actor.module[0].module.precision.bf16 else "fp32"}
+               "threads": torch.get_num_threads(), "precision": cfg.model.precision}
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
