@@ -358,15 +358,10 @@ def test_optimal_action_values_on_a_scripted_position(tiny_layout):
 
 
 def test_the_default_run_is_the_recipe_and_experiment_paper_the_literal_reading():
-    from hydra import compose, initialize_config_dir
+    from wh_rl.config import compose_config
 
-    from wh_rl.config import register_schemas, validate
-    from wh_rl.paths import config_dir
-
-    register_schemas()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        default = validate(compose("config", overrides=["task_count=4"]))
-        paper = validate(compose("config", overrides=["experiment=paper"]))
+    default = compose_config(["task_count=4"])
+    paper = compose_config(["experiment=paper"])
     assert (default.experiment, default.model.precision, default.policy.mask_obstacles) == ("table1", "auto", True)
     assert (default.exploration.random_moves, default.loss.n_steps) == ("unvisited", 3)
     assert (default.train.max_frames, default.train.max_minutes) == (1_300_000, None)  # a budget in action steps

@@ -258,20 +258,15 @@ def test_learning_beats_random_choice(tmp_path):
     Small layout, 2 tasks, the smoke recipe for 60,000 action steps (about 90 s here).
     Numbers seen here are in docs/recipe.md ("Learning test").
     """
-    from hydra import compose, initialize_config_dir
-
-    from wh_rl.config import register_schemas, validate
+    from wh_rl.config import compose_config
     from wh_rl.env import make_env
     from wh_rl.metrics import block_report
     from wh_rl.oracle import baseline_selection
-    from wh_rl.paths import config_dir
     from wh_rl.train import train
 
-    register_schemas()
     overrides = ["experiment=smoke", "train.progress=false", "train.replications=100000", "train.max_frames=60000",
                  "eval.interval_replications=0", "eval.blocks=3", "seed=0"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = validate(compose("config", overrides=overrides))
+    cfg = compose_config(overrides)
     dqn = train(cfg, tmp_path)["last_eval"]
     scenarios = make_env(cfg, num_envs=2000, seed=99).reset()
     chosen = baseline_selection("random", scenarios["vehicle_position"], scenarios["task_positions"],
@@ -285,18 +280,14 @@ def test_learning_beats_random_choice(tmp_path):
 FLUSH_CHECK = """
 import sys, tempfile, torch
 from pathlib import Path
-from hydra import compose, initialize_config_dir
-from wh_rl.config import register_schemas, validate
-from wh_rl.paths import config_dir
+from wh_rl.config import compose_config
 from wh_rl.train import train
 flush, pool_first = sys.argv[1] == "true", sys.argv[2] == "true"
 if pool_first:
     torch.full((1 << 20,), 1.0).mul(2.0)  # a parallel op: torch's worker threads start without the flag
-register_schemas()
 overrides = ["experiment=smoke", "train.progress=false", "train.max_frames=64", "eval.at_end=false",
              "logger.backend=none", f"train.flush_denormal={sys.argv[1]}"]
-with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-    cfg = validate(compose("config", overrides=overrides))
+cfg = compose_config(overrides)
 with tempfile.TemporaryDirectory() as run_dir:
     train(cfg, Path(run_dir))
 print((torch.full((1 << 22,), 1e-40) * 1.0).count_nonzero().item() / (1 << 22))
@@ -320,20 +311,14 @@ def test_training_flushes_denormals_to_zero_in_every_thread_as_configured(flush,
 def test_a_run_keeps_the_precision_auto_became_in_its_checkpoint_and_summary(monkeypatch, tmp_path, flags, precision):
     """``model.precision=auto`` is resolved once, on the machine that trains: the checkpoint (and
     so the exported model) and ``train_summary.json`` name the precision that ran."""
-    from hydra import compose, initialize_config_dir
-
     from wh_rl import models
     from wh_rl.checkpoint import load_checkpoint
-    from wh_rl.config import register_schemas, validate
-    from wh_rl.paths import config_dir
+    from wh_rl.config import compose_config
     from wh_rl.train import train
 
     monkeypatch.setattr(models, "cpu_flags", lambda: flags)
-    register_schemas()
-    overrides = ["experiment=smoke", "model.precision=auto", "train.progress=false", "train.max_frames=64",
-                 "eval.at_end=false", "logger.backend=none"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = validate(compose("config", overrides=overrides))
+    cfg = compose_config(["experiment=smoke", "model.precision=auto", "train.progress=false", "train.max_frames=64",
+                          "eval.at_end=false", "logger.backend=none"])
     summary = train(cfg, tmp_path)
     assert summary["precision"] == precision
     assert load_checkpoint(tmp_path / "checkpoint.pt")["config"]["model"]["precision"] == precision

@@ -21,12 +21,10 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
-from wh_rl.config import register_schemas, validate
+from wh_rl.config import compose_config
 from wh_rl.env import make_env
 from wh_rl.models import make_actor
-from wh_rl.paths import config_dir
 from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, one_update, train
 
 
@@ -57,14 +55,12 @@ def main() -> None:
                         help="one row each: Hydra overrides separated by spaces, e.g. 'model.precision=bf16 optim.fused=false'")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every row, e.g. optim.updates_per_batch=2")
     args = parser.parse_args()
-    register_schemas()
     fixed = ["train.progress=false", "logger.backend=none", "eval.interval_replications=0", "eval.at_end=false",
              "train.replications=10000000", f"train.max_frames={args.frames}", "train.max_minutes=null",
              "buffer.warmup_frames=256", "checkpoint.interval_replications=10000000"]
     rows = []
     for variant in args.variants:
-        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-            cfg = validate(compose("config", overrides=fixed + args.overrides + variant.split()))
+        cfg = compose_config(fixed + args.overrides + variant.split())
         with tempfile.TemporaryDirectory() as run_dir:
             summary = train(cfg, Path(run_dir))
         progress = summary["progress"]

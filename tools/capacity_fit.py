@@ -18,13 +18,11 @@ import argparse
 import time
 
 import torch
-from hydra import compose, initialize_config_dir
 
-from wh_rl.config import register_schemas, validate
+from wh_rl.config import compose_config
 from wh_rl.env import make_env
 from wh_rl.metrics import block_report
 from wh_rl.models import make_actor
-from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_blocks
 
 
@@ -51,9 +49,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. task_count=2 model.precision=bf16")
     args = parser.parse_args()
-    register_schemas()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = validate(compose("config", overrides=[f"seed={args.seed}", *args.overrides]))
+    cfg = compose_config([f"seed={args.seed}", *args.overrides])
     torch.set_flush_denormal(cfg.train.flush_denormal)  # the training loop's two speed settings
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)

@@ -46,17 +46,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from hydra import compose, initialize_config_dir  # noqa: E402
 from hydra.errors import HydraException  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.config import ConfigError, register_schemas, validate  # noqa: E402
+from wh_rl.config import ConfigError, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
-from wh_rl.paths import config_dir  # noqa: E402
 
 BASELINES = ("shortest_path", "rectilinear", "random")
 FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure
@@ -97,10 +95,8 @@ def resolve_budget(args, tool: str) -> None:
     if args.minutes is not None and args.minutes <= 0:
         sys.exit(f"{tool}: --minutes {args.minutes:g}: must be positive")
     if args.frames is None and args.minutes is None:
-        register_schemas()
         try:
-            with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-                train = validate(compose("config", overrides=["experiment=table1", *args.overrides])).train
+            train = compose_config(["experiment=table1", *args.overrides]).train
         except (HydraException, ConfigError) as err:  # a bad override: one message, before anything trains
             sys.exit(f"{tool}: {err}" + (f" ({err.__cause__})" if err.__cause__ else ""))
         args.frames, args.minutes = train.max_frames, train.max_minutes

@@ -10,9 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+
+from wh_rl.paths import config_dir
 
 SCHEMA_NAME = "wh_rl_schema"
 EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
@@ -443,6 +446,14 @@ def register_schemas() -> None:
     sweeps over a group never pick it up)."""
     ConfigStore.instance().store(name=SCHEMA_NAME, node=Config)
     ConfigStore.instance().store(name=EVALUATE_SCHEMA_NAME, node=EvaluateConfig)
+
+
+def compose_config(overrides: list[str] = ()) -> Config:
+    """The validated config that ``python -m wh_rl.train <overrides>`` would run (for tools and
+    tests that compose it outside a Hydra app; raises Hydra's errors or ``ConfigError``)."""
+    register_schemas()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return validate(compose("config", overrides=list(overrides)))
 
 
 def config_from_saved(saved: dict, overrides: list[str] = (), source: str = "checkpoint") -> Config:
