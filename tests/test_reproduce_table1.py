@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from wh_rl.checkpoint import load_checkpoint
 from wh_rl.models import resolve_precision
@@ -115,6 +117,44 @@ def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, t
     failed = subprocess.run([sys.executable, str(TOOL), *args, "--report-only", "--keep-shipped", "2"],
                             capture_output=True, text=True)
     assert failed.returncode == 1 and f"--keep-shipped 2: {out / 'table1_check.json'} has no check for 2 tasks" in failed.stderr
+
+
+def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
+    """A new checkout has the committed records and no run directories: the report is remade from
+    the records alone, nothing retrains, and only shipping (which needs a model) is refused."""
+    record = toy_reproduction / "out" / "runs" / "2tasks" / "seed0"
+    run_dir = toy_reproduction / "runs" / "2tasks" / "seed0"
+    kept = sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file())
+    curves = sorted(f"logs/scalars/{kind}/{p.name}" for kind in ("eval", "train")
+                    for p in (run_dir / "logs" / "scalars" / kind).glob("*.csv") if p.name not in ("loss.csv", "lr.csv"))
+    evaluations = sorted(str(p.relative_to(run_dir)) for p in run_dir.glob("evaluate*/*.json"))
+    assert kept == sorted(["config.yaml", "train_summary.json", *curves, *evaluations])
+    assert "evaluate/eval.json" in evaluations and "logs/scalars/train/within_0ft.csv" in curves
+    assert (record / "evaluate" / "eval.json").read_bytes() == (run_dir / "evaluate" / "eval.json").read_bytes()
+    assert OmegaConf.to_container(OmegaConf.load(record / "config.yaml")) == load_checkpoint(run_dir / "model.pt")["config"]
+    assert not list((toy_reproduction / "out" / "runs").glob("*/*.partial"))
+
+    out = tmp_path / "out"
+    shutil.copytree(toy_reproduction / "out" / "runs", out / "runs")
+    args = reproduction_args(tmp_path)  # --runs names a directory that does not exist
+    subprocess.run([sys.executable, str(TOOL), *args, "--report-only"], check=True, capture_output=True)
+    assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
+    elsewhere = tmp_path / "elsewhere"  # --records: the records apart from the report
+    subprocess.run([sys.executable, str(TOOL), *args, "--out", str(elsewhere), "--records", str(out / "runs"),
+                    "--report-only"], check=True, capture_output=True)
+    assert (elsewhere / "table1.json").read_text() == (out / "table1.json").read_text()
+    assert f"--paper-preset 2 --records {out / 'runs'}\n" in (elsewhere / "table1.md").read_text()
+    (out / "table1.json").unlink()
+    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
+    assert not (tmp_path / "runs").exists()  # recorded runs count as finished and scored: nothing trains
+    assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
+    failed = subprocess.run([sys.executable, str(TOOL), *args, "--no-train", *TOY], capture_output=True, text=True)
+    best = json.loads((out / "table1.json").read_text())["revisit_fallback"]["2"]["seed"]
+    assert failed.returncode == 1 and failed.stderr.strip() == (
+        f"reproduce_table1: shipping paper-2tasks.pt needs {tmp_path / 'runs' / '2tasks' / f'seed{best}' / 'model.pt'}, "
+        f"but only the record {out / 'runs' / '2tasks' / f'seed{best}'} of table1 2 tasks seed {best} is left (the run "
+        "directory is gone): retrain it, or leave its task count out (--no-ship, --keep-shipped K)")
+    assert not (tmp_path / "models" / "paper-2tasks.pt").exists()
 
 
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):

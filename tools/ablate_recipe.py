@@ -5,9 +5,11 @@ action steps, which hold the number of updates fixed whatever the host's pace), 
 
 Trains ``<runs>/ablation/<lever>`` (``--jobs`` at a time; finished runs are kept, interrupted
 ones resumed), scores each with the Table 1 protocol on the same scenarios as the recipe's run
-``<runs>/<k>tasks/seed<s>`` (trained here too if ``tools/reproduce_table1.py`` has not), and
-writes ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time
-to the paper's figure and best greedy evaluation during training.
+``<runs>/<k>tasks/seed<s>`` (trained here too if ``tools/reproduce_table1.py`` has not), records
+each as ``tools/reproduce_table1.py`` does (``<records>/ablation/<lever>``, ``--records`` by
+default ``<out>/runs``: a recorded lever is not retrained), and writes
+``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time to the
+paper's figure and best greedy evaluation during training.
 
     python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, the recipe's budget
     python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at 792,080 action steps
@@ -26,8 +28,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    Run, add_budget_arguments, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
-    resolve_budget, run_timing, train_all)
+    add_budget_arguments, add_records_argument, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
+    planned_run, resolve_budget, resolve_records, run_timing, train_all)
 
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
@@ -56,13 +58,15 @@ def main() -> None:
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    add_records_argument(parser)
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
     resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
-    recipe = Run(args.tasks, args.seed, "table1", args.runs / f"{args.tasks}tasks" / f"seed{args.seed}")
+    resolve_records(args)
+    recipe = planned_run(args, args.tasks, args.seed, "table1", f"{args.tasks}tasks/seed{args.seed}")
     runs = {"none (the recipe)": recipe} | {
-        lever: Run(args.tasks, args.seed, "table1", args.runs / "ablation" / lever, (LEVERS[lever],))
+        lever: planned_run(args, args.tasks, args.seed, "table1", f"ablation/{lever}", (LEVERS[lever],))
         for lever in args.levers}
     if not args.report_only:
         train_all(args, list(runs.values()))

@@ -43,11 +43,12 @@ def read_scalar(path: Path) -> tuple[list[int], list[float]]:
 
 
 def run_config(run: Path) -> dict:
-    """The run's composed config (Hydra's ``.hydra/config.yaml``)."""
-    path = run / ".hydra" / "config.yaml"
-    if not path.is_file():
-        raise CurveError(f"{run}: not a wh_rl.train run directory (no .hydra/config.yaml)")
-    return OmegaConf.to_container(OmegaConf.load(path))
+    """The run's composed config: Hydra's ``.hydra/config.yaml`` of a run directory, or the
+    ``config.yaml`` of a run's record (``tools/reproduce_table1.py``)."""
+    for path in (run / ".hydra" / "config.yaml", run / "config.yaml"):
+        if path.is_file():
+            return OmegaConf.to_container(OmegaConf.load(path))
+    raise CurveError(f"{run}: not a wh_rl.train run directory or run record (no .hydra/config.yaml or config.yaml)")
 
 
 def plot_run(run: Path, out: Path, title_extra: str = "") -> Path:

@@ -16,6 +16,13 @@
 4. the time to accuracy of each run: the first greedy evaluation during training at or above
    the paper's within-0-ft figure (wall minutes and action steps).
 
+Each evaluated run is recorded in ``<records>/<k>tasks/seed<s>`` (``<records>/paper_preset/<k>tasks``;
+``--records`` defaults to ``<out>/runs``):
+its training summary and curves, the config it trained with and its evaluations, a few hundred
+kB to commit beside the report, which is made from the records alone. A recorded run counts as
+finished and scored even when its run directory is gone (a new checkout), so a table can be
+trained over several sessions; only shipping a best seed needs its run directory's ``model.pt``.
+
 Then ``<out>/table1.json`` (per task count: the mean over seeds, ``seeds``, and
 ``paper_preset``), ``<out>/table1.md`` (seed mean, worst seed, paper, literal preset,
 baselines, time to accuracy, commands, machine, commit, date) and the learning curves
@@ -24,7 +31,7 @@ baselines, time to accuracy, commands, machine, commit, date) and the learning c
     python tools/reproduce_table1.py --seeds 0 1 2 --paper-preset      # the whole table
     python tools/reproduce_table1.py --tasks 4 --seeds 0 --frames 2000000 optim.lr=5e-4
     python tools/reproduce_table1.py --tasks 4 --seeds 0 --minutes 30  # a wall-time budget instead
-    python tools/reproduce_table1.py --seeds 0 1 2 --report-only       # rebuild the report from the runs
+    python tools/reproduce_table1.py --seeds 0 1 2 --report-only       # rebuild the report from the records
     python tools/reproduce_table1.py --seeds 0 1 2 --no-train          # evaluate and report the finished runs
 
 A report covers the runs that have been evaluated: a planned seed without one is left out of
@@ -47,6 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from hydra.errors import HydraException  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
@@ -62,19 +70,34 @@ STAT_FIELDS = ("no_selection", "mean_steps")
 JOBS_BY_THREADS = {1: 2, 2: 1}  # train_all: one thread a run when two share the 2 cores, torch's default two alone
 
 
+RECORD_FILES = ("train_summary.json", "logs/scalars/eval/*.csv", "logs/scalars/train/*.csv",
+                "evaluate*/eval.json", "evaluate*/baselines.json")
+"""What a run's record keeps of its directory (``write_record``), beside its model's config."""
+RECORD_LEFT_OUT = ("logs/scalars/train/loss.csv", "logs/scalars/train/lr.csv")
+"""Curves with a row per update (about 1.2 MB a run): left in the run directory."""
+
+
 @dataclass(frozen=True)
 class Run:
-    """One training run of the reproduction: a task count, a seed and an experiment preset."""
+    """One training run of the reproduction: a task count, a seed and an experiment preset, trained
+    in ``directory`` (checkpoints, full logs: not committed) and, once evaluated, kept in
+    ``record`` (``write_record``: the small part a report needs, committed with it)."""
 
     task_count: int
     seed: int
     experiment: str
     directory: Path
+    record: Path | None = None
     overrides: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
         return " ".join([self.experiment, f"{self.task_count} tasks", f"seed {self.seed}", *self.overrides])
+
+    @property
+    def results(self) -> Path:
+        """Where its figures are read: its record if it has one, else the run directory."""
+        return self.record or self.directory
 
 
 def add_budget_arguments(parser: argparse.ArgumentParser) -> None:
@@ -125,9 +148,25 @@ def shipped_tasks(args) -> list[int]:
     return [] if args.no_ship else [k for k in args.tasks if k not in args.keep_shipped]
 
 
+def planned_run(args, task_count: int, seed: int, experiment: str, name: str, overrides: tuple[str, ...] = ()) -> Run:
+    """The run ``<runs>/<name>`` with its record ``<records>/<name>``."""
+    return Run(task_count, seed, experiment, args.runs / name, args.records / name, overrides)
+
+
+def add_records_argument(parser: argparse.ArgumentParser) -> None:
+    """``--records``: where the runs' records are kept (``resolve_records``)."""
+    parser.add_argument("--records", type=Path, default=None,
+                        help="the runs' records, committed beside the report (default: <out>/runs)")
+
+
+def resolve_records(args) -> None:
+    if args.records is None:
+        args.records = args.out / "runs"
+
+
 def planned_runs(args) -> list[Run]:
-    runs = [Run(k, seed, "table1", args.runs / f"{k}tasks" / f"seed{seed}") for k in args.tasks for seed in args.seeds]
-    runs += [Run(k, args.seeds[0], "paper", args.runs / "paper_preset" / f"{k}tasks") for k in preset_tasks(args)]
+    runs = [planned_run(args, k, seed, "table1", f"{k}tasks/seed{seed}") for k in args.tasks for seed in args.seeds]
+    runs += [planned_run(args, k, args.seeds[0], "paper", f"paper_preset/{k}tasks") for k in preset_tasks(args)]
     return runs
 
 
@@ -156,13 +195,49 @@ def run(command: list[str], log: Path) -> None:
 
 
 def finished(r: Run) -> bool:
-    """Whether the run's training has ended (its checkpoint says so)."""
-    return (r.directory / "checkpoint.pt").is_file() and bool(load_checkpoint(r.directory / "checkpoint.pt").get("finished"))
+    """Whether the run's training has ended: its checkpoint says so, or it is scored (its record
+    outlives the run directory)."""
+    checkpoint = r.directory / "checkpoint.pt"
+    return scored(r) or (checkpoint.is_file() and bool(load_checkpoint(checkpoint).get("finished")))
 
 
 def scored(r: Run) -> bool:
-    """Whether the run has its Table 1 evaluation."""
-    return (r.directory / "evaluate" / "eval.json").is_file()
+    """Whether the run has its Table 1 evaluation (in its record, if it has one)."""
+    return (r.results / "evaluate" / "eval.json").is_file()
+
+
+def write_record(r: Run) -> None:
+    """Copy what a report reads of the run directory into ``r.record`` (``RECORD_FILES``, and the
+    config its model trained with, after any resume, as ``config.yaml``), replacing an older record
+    whole: a killed copy leaves the old record (for a moment as ``<record>.old``) or the new one,
+    never a mix."""
+    if r.record is None:
+        return
+    partial = r.record.with_name(r.record.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    left_out = {r.directory / name for name in RECORD_LEFT_OUT}
+    for pattern in RECORD_FILES:
+        for source in sorted(r.directory.glob(pattern)):
+            if source not in left_out:
+                target = partial / source.relative_to(r.directory)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(source, target)
+    OmegaConf.save(OmegaConf.create(load_checkpoint(r.directory / "model.pt")["config"]), partial / "config.yaml")
+    old = r.record.with_name(r.record.name + ".old")
+    if r.record.exists():
+        r.record.replace(old)
+    partial.replace(r.record)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def require_model(r: Run, purpose: str) -> Path:
+    """The run's exported model; a clear exit when only its record is left."""
+    model = r.directory / "model.pt"
+    if not model.is_file():
+        sys.exit(f"reproduce_table1: {purpose} needs {model}, but only the record {r.record} of {r.label} is left "
+                 "(the run directory is gone): retrain it, or leave its task count out (--no-ship, --keep-shipped K)")
+    return model
 
 
 def train_all(args, runs: list[Run]) -> None:
@@ -194,12 +269,14 @@ def evaluate_command(model: Path, replications: int, seed: int, out: Path, *extr
 
 def evaluate_runs(runs: list[Run], replications: int, eval_seed: int) -> None:
     """Each run's greedy policy exported to ``model.pt`` and scored with the Table 1 protocol
-    (the same scenarios for all) into ``<run>/evaluate``; a run already scored is kept."""
+    (the same scenarios for all) into ``<run>/evaluate``, then recorded; a run already scored is kept."""
     for r in runs:
         if scored(r):
             continue
-        model = export_model(r.directory, r.directory / "model.pt")
-        run(evaluate_command(model, replications, eval_seed, r.directory / "evaluate"), r.directory / "reproduce.log")
+        if not (r.directory / "evaluate" / "eval.json").is_file():
+            model = export_model(r.directory, r.directory / "model.pt")
+            run(evaluate_command(model, replications, eval_seed, r.directory / "evaluate"), r.directory / "reproduce.log")
+        write_record(r)
 
 
 def evaluate_all(args, runs: list[Run]) -> None:
@@ -211,19 +288,21 @@ def evaluate_all(args, runs: list[Run]) -> None:
         if not candidates:
             continue  # nothing trained for k yet: the report names it
         best = best_run(candidates)
-        if not (best.directory / FALLBACK_DIR / "eval.json").is_file():  # the evaluation-time fallback's own row
-            run(evaluate_command(best.directory / "model.pt", args.replications, args.eval_seed,
+        if not (best.results / FALLBACK_DIR / "eval.json").is_file():  # the evaluation-time fallback's own row
+            run(evaluate_command(require_model(best, "the fallback's evaluation"), args.replications, args.eval_seed,
                                  best.directory / FALLBACK_DIR, "revisit_fallback=true"), best.directory / "reproduce.log")
+            write_record(best)
         if k not in shipped_tasks(args):
             continue
         shipped = args.models / f"paper-{k}tasks.pt"
-        shutil.copyfile(best.directory / "model.pt", shipped)
+        shutil.copyfile(require_model(best, f"shipping {shipped.name}"), shipped)
         run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
             best.directory / "reproduce.log")
+        write_record(best)
 
 
 def evaluation(r: Run) -> dict:
-    return json.loads((r.directory / "evaluate" / "eval.json").read_text())[str(r.task_count)]
+    return json.loads((r.results / "evaluate" / "eval.json").read_text())[str(r.task_count)]
 
 
 @dataclass(frozen=True)
@@ -243,9 +322,10 @@ class RunTiming:
 
 
 def run_timing(r: Run) -> RunTiming:
-    summary = json.loads((r.directory / "train_summary.json").read_text())
-    reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-    train = load_checkpoint(r.directory / "model.pt")["config"]["train"]  # the budget it trained to, after any resume
+    """From the run's record."""
+    summary = json.loads((r.record / "train_summary.json").read_text())
+    reached, best = time_to_accuracy(r.record, PAPER_TABLE1[str(r.task_count)]["0"][0])
+    train = OmegaConf.load(r.record / "config.yaml").train  # the budget it trained to, after any resume
     return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
                      budget_text(train["max_frames"], train["max_minutes"]))
 
@@ -324,18 +404,18 @@ def report(args) -> None:
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
-        baselines[str(k)] = json.loads((seeds[0].directory / "evaluate" / "baselines.json").read_text())
+        baselines[str(k)] = json.loads((seeds[0].record / "evaluate" / "baselines.json").read_text())
         best = best_run(seeds)
-        fallback = best.directory / FALLBACK_DIR / "eval.json"
+        fallback = best.record / FALLBACK_DIR / "eval.json"
         if fallback.is_file():
             fallbacks[str(k)] = {
                 **json.loads(fallback.read_text())[str(k)], "seed": best.seed, "greedy_0ft": evaluation(best)["0"]["mean"]}
         if k in shipped_tasks(args):
-            check.update(json.loads((best.directory / "evaluate_check" / "eval.json").read_text()))
-            for rule, by_count in json.loads((best.directory / "evaluate_check" / "baselines.json").read_text()).items():
+            check.update(json.loads((best.record / "evaluate_check" / "eval.json").read_text()))
+            for rule, by_count in json.loads((best.record / "evaluate_check" / "baselines.json").read_text()).items():
                 check_baselines.setdefault(rule, {}).update(by_count)
         try:
-            plot_run(best.directory, args.out / f"curves_{k}tasks.png")
+            plot_run(best.record, args.out / f"curves_{k}tasks.png")
         except CurveError as err:  # a run shorter than one block of 100 replications
             print(f"reproduce_table1: no curves for {k} tasks: {err}", file=sys.stderr)
     if preset_tasks(args):  # the task counts whose literal run has been trained and scored
@@ -460,21 +540,28 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} {budget_flags(args)} "
               f"--jobs {args.jobs}" + (f" --paper-preset {' '.join(map(str, preset))}" if preset else "")
               + (" --no-ship" if args.no_ship else "")
+              + (f" --records {shown(args.records)}" if args.records != args.out / "runs" else "")
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
               "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed"
               + (f", except {', '.join(map(str, args.keep_shipped))} tasks, kept from before" if args.keep_shipped else "")
               + "):",
-              f"python -m wh_rl.evaluate checkpoint=runs/table1/4tasks/seed{args.seeds[0]}/model.pt "
+              f"python -m wh_rl.evaluate checkpoint=models/paper-{tasks[-1]}tasks.pt "
               f"replications={args.replications} seed={args.eval_seed}",
               "```", "", *mixed_protocols(args, protocols(timing)),
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
               "  results say: `docs/recipe.md`. Decision latency: `docs/benchmarks.md` (it names the model it timed).",
-              f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
-              "/<k>tasks/seed<s>` (training logs, checkpoints, evaluations); curves of the best seeds: "
-              "`curves_<k>tasks.png` beside this file.", ""]
+              f"- This report is made from the runs' records, `{shown(args.records)}/<k>tasks/seed<s>`: each run's training",
+              "  summary and curves, the config it trained with and its evaluations (`--report-only` remakes it from them).",
+              f"  The runs themselves (checkpoints, per-update logs, models), `{shown(args.runs)}/<k>tasks/seed<s>`, are not",
+              "  in the repository. Curves of the best seeds: `curves_<k>tasks.png` beside this file.", ""]
     return "\n".join(lines)
+
+
+def shown(path: Path) -> Path:
+    """A path as a report names it: relative to the repository when inside it."""
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
 def mixed_protocols(args, jobs: dict[int, int | None]) -> list[str]:
@@ -514,7 +601,8 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
     parser.add_argument("--models", type=Path, default=ROOT / "models")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
-    parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
+    add_records_argument(parser)
+    parser.add_argument("--report-only", action="store_true", help="skip training and evaluation (the report from the records)")
     parser.add_argument("--no-train", action="store_true",
                         help="skip training: evaluate the finished runs and report them (missing seeds are named)")
     parser.add_argument("--no-ship", action="store_true",
@@ -531,6 +619,7 @@ def main() -> None:
     if args.jobs < 1:
         sys.exit(f"reproduce_table1: --jobs {args.jobs}: must be at least 1")
     resolve_budget(args, "reproduce_table1")
+    resolve_records(args)
     if not args.report_only:
         args.models.mkdir(parents=True, exist_ok=True)
         runs = planned_runs(args)
