@@ -89,6 +89,23 @@ def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp
     assert "trace.replications=100: traces record the greedy policy; drop revisit_fallback=true" in traced.stderr
 
 
+def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, tmp_path):
+    from wh_rl.checkpoint import load_checkpoint
+
+    assert load_checkpoint(smoke_run / "checkpoint.pt")["config"]["model"]["precision"] == "fp32"
+    runs = {name: evaluate(f"checkpoint={smoke_run}", "replications=100", "seed=5", *extra, f"hydra.run.dir={tmp_path / name}")
+            for name, extra in (("own", ()), ("fp32", ("precision=fp32",)), ("bf16", ("precision=bf16",)))}
+    assert all(out.returncode == 0 for out in runs.values()), runs["bf16"].stderr
+    own, fp32, bf16 = (json.loads((tmp_path / name / "eval.json").read_text())["2"] for name in runs)
+    assert "precision" not in own  # the model's own precision: the figures a report pins, unmarked
+    assert fp32.pop("precision") == "fp32" and fp32 == own  # the one it trained in: the same play
+    assert bf16.pop("precision") == "bf16" and set(bf16) == set(own)
+    assert "| within (2 tasks) | DQN (ours) in bf16 | paper |" in (tmp_path / "bf16" / "table1.md").read_text()
+    bad = evaluate(f"checkpoint={smoke_run}", "precision=fp16", f"hydra.run.dir={tmp_path / 'bad'}")
+    assert bad.returncode == 1 and "Traceback" not in bad.stderr
+    assert "precision='fp16': must be fp32, bf16 or auto (or left out: the model's own)" in bad.stderr
+
+
 @pytest.mark.parametrize("task_count", [2, 3, 4])
 def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path):
     """models/paper-<k>tasks.pt, evaluated as tools/reproduce_table1.py did for its check, gives

@@ -412,7 +412,9 @@ class EvaluateConfig:
     (``wh_rl.suite``), ``replications`` split evenly over its maps. ``revisit_fallback``
     scores greedy-with-a-fallback instead of the greedy policy: on a return to a frame
     stack the next-best move (``wh_rl.rollouts.next_best_move``); its own row, never the
-    greedy figure."""
+    greedy figure. ``precision`` (``fp32``, ``bf16``, ``auto``) runs the network in another
+    precision than it trained in (None: its own, the figures a report pins): fp32 scores a
+    bf16-trained model many times faster on a CPU that emulates bf16; marked in ``eval.json``."""
 
     checkpoint: str = MISSING
     task_count: Optional[int] = None
@@ -426,9 +428,12 @@ class EvaluateConfig:
     suite: Optional[str] = None
     trace: EvaluateTraceConfig = field(default_factory=EvaluateTraceConfig)
     revisit_fallback: bool = False
+    precision: Optional[str] = None
 
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
+        _require(self.precision in (None, "fp32", "bf16", "auto"), "precision", self.precision,
+                 "must be fp32, bf16 or auto (or left out: the model's own)")
         _require(self.replications >= 1, "replications", self.replications, "must be at least 1")
         _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")
         _require(self.replications % self.block_size == 0, "replications", self.replications,

@@ -5,6 +5,7 @@
                              [layout=crossdock]       # another map than the checkpoint's
                              [suite=heldout]          # each held-out map (wh_rl.suite), pooled
                              [revisit_fallback=true]  # leave loops by the next-best move (own row)
+                             [precision=fp32]         # another precision than the model trained in (marked)
 
 Greedy replications (epsilon = 0) in blocks of 100 on seeded scenarios; the
 dispatching baselines (exact shortest path, rectilinear distance, random choice) are
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -28,9 +30,10 @@ from tensordict import TensorDict
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
 from wh_rl.decision import load_actor, on_other_maps
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
-from wh_rl.env import make_env
+from wh_rl.env import make_env, resolve_device
 from wh_rl.layout import Layout, LayoutError, layout_from_config
 from wh_rl.metrics import FT_THRESHOLDS, block_report
+from wh_rl.models import resolve_precision
 from wh_rl.oracle import baseline_selection
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_replications
@@ -88,13 +91,21 @@ def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
     return cfg.task_count, pooled, per_map
 
 
+def evaluation_precision(run: EvaluateConfig) -> str | None:
+    """The precision ``run.precision`` asks for on the evaluation's device (``auto`` resolved),
+    or None for the model's own."""
+    return None if run.precision is None else resolve_precision(run.precision, resolve_device(run.device))
+
+
 def _policy_config(run: EvaluateConfig):
-    """The checkpoint and its config, with the evaluation's task count and device."""
+    """The checkpoint and its config, with the evaluation's task count, device and precision."""
     checkpoint = load_checkpoint(run.checkpoint)
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
     if run.task_count is not None:
         cfg.task_count = run.task_count
     cfg.device = run.device
+    if run.precision is not None:
+        cfg.model = replace(cfg.model, precision=evaluation_precision(run))
     if run.num_envs % run.block_size and run.block_size % run.num_envs:
         raise ConfigError(f"num_envs={run.num_envs}: must be a multiple or divisor of block_size={run.block_size}")
     return checkpoint, cfg
@@ -194,8 +205,11 @@ def main(dict_cfg: DictConfig) -> None:
         sys.exit(f"wh_rl.evaluate: error: {err}")
     if run.revisit_fallback:  # marked in every file, so the fallback's figure is never read as the greedy one
         reports["dqn"]["revisit_fallback"] = True
-    table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None,
-                            ours="DQN + revisit fallback" if run.revisit_fallback else "DQN (ours)")
+    ours = "DQN + revisit fallback" if run.revisit_fallback else "DQN (ours)"
+    if run.precision is not None:  # marked too: the figures of a model in another precision than it trained in
+        reports["dqn"]["precision"] = evaluation_precision(run)
+        ours += f" in {reports['dqn']['precision']}"
+    table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None, ours=ours)
     if run.suite:
         (out / "suite.json").write_text(json.dumps(
             {"suite": run.suite, "task_count": task_count, "revisit_fallback": run.revisit_fallback,
