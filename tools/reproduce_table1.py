@@ -288,17 +288,18 @@ def evaluate_all(args, runs: list[Run]) -> None:
         if not candidates:
             continue  # nothing trained for k yet: the report names it
         best = best_run(candidates)
-        if not (best.results / FALLBACK_DIR / "eval.json").is_file():  # the evaluation-time fallback's own row
+        fallback = not (best.results / FALLBACK_DIR / "eval.json").is_file()  # the evaluation-time fallback's own row
+        if fallback:
             run(evaluate_command(require_model(best, "the fallback's evaluation"), args.replications, args.eval_seed,
                                  best.directory / FALLBACK_DIR, "revisit_fallback=true"), best.directory / "reproduce.log")
+        ship = k in shipped_tasks(args)
+        if ship:
+            shipped = args.models / f"paper-{k}tasks.pt"
+            shutil.copyfile(require_model(best, f"shipping {shipped.name}"), shipped)
+            run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
+                best.directory / "reproduce.log")
+        if fallback or ship:  # one record of both evaluations
             write_record(best)
-        if k not in shipped_tasks(args):
-            continue
-        shipped = args.models / f"paper-{k}tasks.pt"
-        shutil.copyfile(require_model(best, f"shipping {shipped.name}"), shipped)
-        run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
-            best.directory / "reproduce.log")
-        write_record(best)
 
 
 def evaluation(r: Run) -> dict:

@@ -18,6 +18,8 @@ from omegaconf.errors import OmegaConfBaseException
 from wh_rl.paths import config_dir
 
 SCHEMA_NAME = "wh_rl_schema"
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``model.precision`` (and ``wh_rl.evaluate``'s ``precision``): ``wh_rl.models.resolve_precision``."""
 EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
 
 HELDOUT_SEEDS = range(1_000_000, 1_000_008)
@@ -153,8 +155,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         _require(self.name in ("paper_cnn", "fcn"), "model.name", self.name, "must be paper_cnn or fcn")
-        _require(self.precision in ("fp32", "bf16", "auto"), "model.precision", self.precision,
-                 "must be fp32, bf16 or auto")
+        _require(self.precision in PRECISIONS, "model.precision", self.precision, "must be fp32, bf16 or auto")
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
                  self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
         _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
@@ -432,7 +433,7 @@ class EvaluateConfig:
 
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
-        _require(self.precision in (None, "fp32", "bf16", "auto"), "precision", self.precision,
+        _require(self.precision in (None, *PRECISIONS), "precision", self.precision,
                  "must be fp32, bf16 or auto (or left out: the model's own)")
         _require(self.replications >= 1, "replications", self.replications, "must be at least 1")
         _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")

@@ -91,12 +91,6 @@ def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
     return cfg.task_count, pooled, per_map
 
 
-def evaluation_precision(run: EvaluateConfig) -> str | None:
-    """The precision ``run.precision`` asks for on the evaluation's device (``auto`` resolved),
-    or None for the model's own."""
-    return None if run.precision is None else resolve_precision(run.precision, resolve_device(run.device))
-
-
 def _policy_config(run: EvaluateConfig):
     """The checkpoint and its config, with the evaluation's task count, device and precision."""
     checkpoint = load_checkpoint(run.checkpoint)
@@ -104,8 +98,8 @@ def _policy_config(run: EvaluateConfig):
     if run.task_count is not None:
         cfg.task_count = run.task_count
     cfg.device = run.device
-    if run.precision is not None:
-        cfg.model = replace(cfg.model, precision=evaluation_precision(run))
+    if run.precision is not None:  # auto is resolved where the network is built (wh_rl.models.make_q_network)
+        cfg.model = replace(cfg.model, precision=run.precision)
     if run.num_envs % run.block_size and run.block_size % run.num_envs:
         raise ConfigError(f"num_envs={run.num_envs}: must be a multiple or divisor of block_size={run.block_size}")
     return checkpoint, cfg
@@ -207,7 +201,7 @@ def main(dict_cfg: DictConfig) -> None:
         reports["dqn"]["revisit_fallback"] = True
     ours = "DQN + revisit fallback" if run.revisit_fallback else "DQN (ours)"
     if run.precision is not None:  # marked too: the figures of a model in another precision than it trained in
-        reports["dqn"]["precision"] = evaluation_precision(run)
+        reports["dqn"]["precision"] = resolve_precision(run.precision, resolve_device(run.device))
         ours += f" in {reports['dqn']['precision']}"
     table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None, ours=ours)
     if run.suite:
