@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +56,10 @@ def test_other_task_count_and_errors(smoke_run, tmp_path):
     assert partial.returncode == 1 and "replications=150: must be a multiple of block_size=100" in partial.stderr
     unset = evaluate(f"hydra.run.dir={tmp_path / 'z'}")
     assert unset.returncode == 1 and "checkpoint" in unset.stderr and "Traceback" not in unset.stderr
+    if not torch.cuda.is_available():
+        no_gpu = evaluate(f"checkpoint={smoke_run}", "device=cuda", f"hydra.run.dir={tmp_path / 'g'}")
+        assert no_gpu.returncode == 1 and "Traceback" not in no_gpu.stderr
+        assert "device='cuda': no CUDA device is available (use device=cpu or device=auto)" in no_gpu.stderr
 
 
 def test_trace_replications_records_the_first_batches_without_changing_results(smoke_run, tmp_path):

@@ -224,6 +224,8 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("resume=/no/such/run", "/no/such/run: checkpoint not found"),
         ("env.num_envs=16 collector.frames_per_batch=20", "collector.frames_per_batch=20: must be a multiple"),
         ("device=tpu", "device='tpu': must be cpu, cuda, cuda:N or auto"),
+        pytest.param("device=cuda", "device='cuda': no CUDA device is available",
+                     marks=pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")),
         ("trace.every=-1", "trace.every=-1: must be >= 0"),
         ("train.max_minutes=0", "train.max_minutes=0.0: must be positive"),
         ("loss.n_steps=0", "loss.n_steps=0: must be at least 1"),

@@ -25,7 +25,7 @@ from torchrl.envs import (
     UnsqueezeTransform,
 )
 
-from wh_rl.config import CodesConfig, Config, RewardsConfig
+from wh_rl.config import CodesConfig, Config, ConfigError, RewardsConfig
 from wh_rl.layout import WALL, Layout, LayoutError, layout_from_config, parse_layout
 from wh_rl.generate import generate_layouts
 from wh_rl.oracle import distance_table
@@ -429,11 +429,12 @@ def _raise_for_first(bad: torch.Tensor, env_ids: torch.Tensor, what: str, positi
 
 
 def resolve_device(name: str) -> torch.device:
-    """``auto`` picks CUDA when present; ``cuda`` without a GPU is an error."""
+    """``auto`` picks CUDA when present; ``cuda`` without a GPU is a ``ConfigError``, so the
+    entry points report it in one line."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device={name!r} but no CUDA device is available (use device=cpu or device=auto)")
+        raise ConfigError(f"device={name!r}: no CUDA device is available (use device=cpu or device=auto)")
     return torch.device(name)
 
 
