@@ -93,8 +93,11 @@ def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_repro
     assert sorted(table["2"]["seeds"]) == ["0", "1"] and table["2"]["seeds_missing"] == [2]
     assert {k: v for k, v in table["2"].items() if k != "seeds_missing"} == full["2"]
     assert "seeds_missing" not in full["2"]
-    assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 0 1 2)." in (
-        tmp_path / "partial" / "table1.md").read_text()
+    markdown = (tmp_path / "partial" / "table1.md").read_text()
+    assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 0 1 2)." in markdown
+    assert ("# or, per run, from its exported model (--no-ship: nothing was shipped):\n"
+            f"python -m wh_rl.evaluate checkpoint={tmp_path / 'runs'}/2tasks/seed0/model.pt replications=") in markdown
+    assert "the shipped" not in markdown
 
 
 def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, tmp_path):

@@ -544,11 +544,7 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               + (f" --records {shown(args.records)}" if args.records != args.out / "runs" else "")
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
-              "# or, per task count, from a run's exported model (the shipped models/paper-<k>tasks.pt: the best seed"
-              + (f", except {', '.join(map(str, args.keep_shipped))} tasks, kept from before" if args.keep_shipped else "")
-              + "):",
-              f"python -m wh_rl.evaluate checkpoint=models/paper-{tasks[-1]}tasks.pt "
-              f"replications={args.replications} seed={args.eval_seed}",
+              *one_model_command(args, tasks[-1]),
               "```", "", *mixed_protocols(args, protocols(timing)),
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
@@ -558,6 +554,19 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               f"  The runs themselves (checkpoints, per-update logs, models), `{shown(args.runs)}/<k>tasks/seed<s>`, are not",
               "  in the repository. Curves of the best seeds: `curves_<k>tasks.png` beside this file.", ""]
     return "\n".join(lines)
+
+
+def one_model_command(args, k: str) -> list[str]:
+    """The one-model command that gives a row's figures: the shipped model, or under ``--no-ship``
+    (nothing shipped) a run's exported model."""
+    if args.no_ship:
+        comment, checkpoint = "# or, per run, from its exported model (--no-ship: nothing was shipped):", \
+            f"{shown(args.runs)}/{k}tasks/seed{args.seeds[0]}/model.pt"
+    else:
+        kept = f", except {', '.join(map(str, args.keep_shipped))} tasks, kept from before" if args.keep_shipped else ""
+        comment, checkpoint = ("# or, per task count, from a run's exported model (the shipped "
+                               f"models/paper-<k>tasks.pt: the best seed{kept}):"), f"models/paper-{k}tasks.pt"
+    return [comment, f"python -m wh_rl.evaluate checkpoint={checkpoint} replications={args.replications} seed={args.eval_seed}"]
 
 
 def shown(path: Path) -> Path:
