@@ -85,7 +85,7 @@ def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_repro
     tmp_path = toy_reproduction
     args = [a if a != str(tmp_path / "out") else str(tmp_path / "partial") for a in reproduction_args(tmp_path)]
     seeds = args.index("--seeds") + 1
-    args[seeds:seeds + 2] = ["0", "1", "2"]  # seed 2 was never trained
+    args[seeds:seeds + 2] = ["2", "0", "1"]  # seed 2, named first, was never trained
     subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
     assert not (tmp_path / "runs" / "2tasks" / "seed2").exists()
     table = json.loads((tmp_path / "partial" / "table1.json").read_text())
@@ -94,9 +94,11 @@ def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_repro
     assert {k: v for k, v in table["2"].items() if k != "seeds_missing"} == full["2"]
     assert "seeds_missing" not in full["2"]
     markdown = (tmp_path / "partial" / "table1.md").read_text()
-    assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 0 1 2)." in markdown
+    assert "**Not trained or not evaluated, so not in the figures above:** 2 tasks: seed 2 (of seeds 2 0 1)." in markdown
+    best = max((0, 1), key=lambda s: (table["2"]["seeds"][str(s)]["0"]["mean"], -s))
+    assert table["2"]["best_seed"] == full["2"]["best_seed"] == best
     assert ("# or, per run, from its exported model (--no-ship: nothing was shipped):\n"
-            f"python -m wh_rl.evaluate checkpoint={tmp_path / 'runs'}/2tasks/seed0/model.pt replications=") in markdown
+            f"python -m wh_rl.evaluate checkpoint={tmp_path / 'runs'}/2tasks/seed{best}/model.pt replications=") in markdown
     assert "the shipped" not in markdown
 
 

@@ -23,7 +23,7 @@ kB to commit beside the report, which is made from the records alone. A recorded
 finished and scored even when its run directory is gone (a new checkout), so a table can be
 trained over several sessions; only shipping a best seed needs its run directory's ``model.pt``.
 
-Then ``<out>/table1.json`` (per task count: the mean over seeds, ``seeds``, and
+Then ``<out>/table1.json`` (per task count: the mean over seeds, ``seeds``, ``best_seed``, and
 ``paper_preset``), ``<out>/table1.md`` (seed mean, worst seed, paper, literal preset,
 baselines, time to accuracy, commands, machine, commit, date) and the learning curves
 ``<out>/curves_<k>tasks.png`` of the best seeds.
@@ -402,11 +402,11 @@ def report(args) -> None:
             timing[r] = run_timing(r)
             per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached),
                                      "threads": timing[r].threads, "precision": timing[r].precision}
-        table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed}
+        best = best_run(seeds)
+        table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed, "best_seed": best.seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
         baselines[str(k)] = json.loads((seeds[0].record / "evaluate" / "baselines.json").read_text())
-        best = best_run(seeds)
         fallback = best.record / FALLBACK_DIR / "eval.json"
         if fallback.is_file():
             fallbacks[str(k)] = {
@@ -544,7 +544,7 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               + (f" --records {shown(args.records)}" if args.records != args.out / "runs" else "")
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
-              *one_model_command(args, tasks[-1]),
+              *one_model_command(args, tasks[-1], table[tasks[-1]]["best_seed"]),
               "```", "", *mixed_protocols(args, protocols(timing)),
               f"- {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
@@ -556,12 +556,12 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
     return "\n".join(lines)
 
 
-def one_model_command(args, k: str) -> list[str]:
+def one_model_command(args, k: str, best_seed: int) -> list[str]:
     """The one-model command that gives a row's figures: the shipped model, or under ``--no-ship``
-    (nothing shipped) a run's exported model."""
+    (nothing shipped) the best seed's exported model (a planned seed may never have trained)."""
     if args.no_ship:
         comment, checkpoint = "# or, per run, from its exported model (--no-ship: nothing was shipped):", \
-            f"{shown(args.runs)}/{k}tasks/seed{args.seeds[0]}/model.pt"
+            f"{shown(args.runs)}/{k}tasks/seed{best_seed}/model.pt"
     else:
         kept = f", except {', '.join(map(str, args.keep_shipped))} tasks, kept from before" if args.keep_shipped else ""
         comment, checkpoint = ("# or, per task count, from a run's exported model (the shipped "
