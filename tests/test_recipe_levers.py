@@ -67,7 +67,7 @@ def test_random_moves_are_drawn_from_the_configured_mask(tiny_layout, random_mov
 
 
 def test_unknown_random_moves_is_a_config_error():
-    with pytest.raises(ConfigError, match="exploration.random_moves='walls': must be uniform, free, unvisited"):
+    with pytest.raises(ConfigError, match="exploration.random_moves='walls': must be uniform, free or unvisited"):
         ExplorationConfig(random_moves="walls")
 
 

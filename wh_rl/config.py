@@ -39,6 +39,15 @@ def _require(ok: bool, key: str, value: Any, why: str) -> None:
         raise ConfigError(f"{key}={value!r}: {why}")
 
 
+def _one_of(choices: tuple[str, ...]) -> str:
+    """``("a", "b", "c")`` -> ``"a, b or c"``: the choices as an error message lists them."""
+    return f"{', '.join(choices[:-1])} or {choices[-1]}"
+
+
+def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
+    _require(value in choices, key, value, f"must be {_one_of(choices)}")
+
+
 def _range(key: str, bounds: list[int], low: int, high: int) -> None:
     _require(len(bounds) == 2 and low <= bounds[0] <= bounds[1] <= high, key, bounds,
              f"must be [min, max] with {low} <= min <= max <= {high}")
@@ -66,8 +75,7 @@ class GeneratorConfig:
     def __post_init__(self) -> None:
         _range("layout.generator.height", self.height, 7, 64)
         _range("layout.generator.width", self.width, 7, 64)
-        _require(self.orientation in ("horizontal", "vertical", "random"), "layout.generator.orientation",
-                 self.orientation, "must be horizontal, vertical or random")
+        _choice("layout.generator.orientation", self.orientation, ("horizontal", "vertical", "random"))
         for key in ("rack_depth", "rack_length", "aisle_width", "cross_aisle_width"):
             _range(f"layout.generator.{key}", getattr(self, key), 1, 16)
         _range("layout.generator.internal_walls", self.internal_walls, 0, 8)
@@ -128,8 +136,7 @@ class EnvConfig:
         _require(self.num_envs >= 1, "env.num_envs", self.num_envs, "must be at least 1")
         _require(self.max_steps >= 1, "env.max_steps", self.max_steps, "must be at least 1")
         _require(self.frame_stack >= 1, "env.frame_stack", self.frame_stack, "must be at least 1")
-        _require(self.layout_sampling in ("fixed", "random"), "env.layout_sampling", self.layout_sampling,
-                 "must be fixed or random")
+        _choice("env.layout_sampling", self.layout_sampling, ("fixed", "random"))
         _require(self.frame is None or len(self.frame) == 2 and min(self.frame) >= 1, "env.frame", self.frame,
                  "must be [height, width] with both at least 1")
 
@@ -154,8 +161,8 @@ class ModelConfig:
     precision: str = "fp32"
 
     def __post_init__(self) -> None:
-        _require(self.name in ("paper_cnn", "fcn"), "model.name", self.name, "must be paper_cnn or fcn")
-        _require(self.precision in PRECISIONS, "model.precision", self.precision, "must be fp32, bf16 or auto")
+        _choice("model.name", self.name, ("paper_cnn", "fcn"))
+        _choice("model.precision", self.precision, PRECISIONS)
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
                  self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
         _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
@@ -176,8 +183,7 @@ class ExplorationConfig:
     random_moves: str = "uniform"
 
     def __post_init__(self) -> None:
-        _require(self.random_moves in RANDOM_MOVE_MASKS, "exploration.random_moves", self.random_moves,
-                 "must be " + ", ".join(RANDOM_MOVE_MASKS))
+        _choice("exploration.random_moves", self.random_moves, tuple(RANDOM_MOVE_MASKS))
         for key in ("eps_start", "eps_end"):
             value = getattr(self, key)
             _require(0.0 <= value <= 1.0, f"exploration.{key}", value, "must lie in [0, 1]")
@@ -212,8 +218,7 @@ class LossConfig:
         _require(0.0 <= self.advantage_learning < 1.0, "loss.advantage_learning", self.advantage_learning,
                  "must lie in [0, 1) (0: off)")
         _require(0.0 <= self.gamma <= 1.0, "loss.gamma", self.gamma, "must lie in [0, 1]")
-        _require(self.loss_function in ("l2", "l1", "smooth_l1"), "loss.loss_function", self.loss_function,
-                 "must be l2, l1 or smooth_l1")
+        _choice("loss.loss_function", self.loss_function, ("l2", "l1", "smooth_l1"))
         _require(self.target_update_frames >= 1, "loss.target_update_frames", self.target_update_frames,
                  "must be at least 1")
 
@@ -328,8 +333,7 @@ class LoggerConfig:
     project: str = "wh_rl"
 
     def __post_init__(self) -> None:
-        _require(self.backend in ("csv", "tensorboard", "wandb", "none"), "logger.backend", self.backend,
-                 "must be csv, tensorboard, wandb or none")
+        _choice("logger.backend", self.backend, ("csv", "tensorboard", "wandb", "none"))
 
 
 @dataclass
@@ -434,7 +438,7 @@ class EvaluateConfig:
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
         _require(self.precision in (None, *PRECISIONS), "precision", self.precision,
-                 "must be fp32, bf16 or auto (or left out: the model's own)")
+                 f"must be {_one_of(PRECISIONS)} (or left out: the model's own)")
         _require(self.replications >= 1, "replications", self.replications, "must be at least 1")
         _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")
         _require(self.replications % self.block_size == 0, "replications", self.replications,
