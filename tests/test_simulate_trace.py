@@ -14,6 +14,7 @@ from test_simulate import cli_args, script, simulate  # noqa: F401 (script: the 
 from test_trace import node, run_node  # noqa: F401 (node: the fixture)
 from wh_rl.atomic import atomic_output, write_text
 from wh_rl.shift_trace import STATUS_SCHEMA, TOPIC_SCHEMAS
+from wh_rl.trace import DISPLAY_FRAME_ID
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIFT_LAYOUT = ROOT / "conf" / "foxglove" / "wh_rl_shift_layout.json"
@@ -67,6 +68,9 @@ def test_the_trace_follows_the_scripted_shift(trace):
     assert status[13] == {"time_s": 13.0, "open_tasks": 1, "busy_vehicles": 1, "delivered": 2}
     assert status[24]["delivered"] == 3 and status[24]["busy_vehicles"] == 0
     assert len(topics["/layout"]) == 1
+    assert topics["/tf"] == [(0, {"timestamp": {"sec": 0, "nsec": 0}, "parent_frame_id": "map_center",
+                                  "child_frame_id": "map", "translation": {"x": -3.5, "y": -2.5, "z": 0.0},
+                                  "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})]  # the 7x5 map's centre
 
 
 def test_typescript_reader_and_official_schemas_accept_every_message(node, trace):  # noqa: F811
@@ -75,7 +79,7 @@ def test_typescript_reader_and_official_schemas_accept_every_message(node, trace
     assert report["compression"] == ["zstd"] and report["profile"] == "wh_rl"
     assert {topic: s["name"] for topic, s in report["schemas"].items()} == TOPIC_SCHEMAS
     assert report["schemas"]["/wh_rl/shift"]["stored"] == STATUS_SCHEMA
-    assert report["counts"] == {"/layout": 1, "/log": 3, "/scene": 25, "/wh_rl/shift": 25}
+    assert report["counts"] == {"/layout": 1, "/tf": 1, "/log": 3, "/scene": 25, "/wh_rl/shift": 25}
     assert report["metadata"]["wh_rl.shift"]["decisions"] == "3"
 
 
@@ -85,6 +89,7 @@ def test_the_foxglove_layout_shows_recorded_topics_and_fields():
     three_d = next(config for pid, config in panels.items() if pid.startswith("3D!"))
     assert {topic: TOPIC_SCHEMAS[topic] for topic in three_d["topics"]} == {
         "/layout": "foxglove.Grid", "/scene": "foxglove.SceneUpdate"}
+    assert (three_d["followTf"], three_d["cameraState"]["targetOffset"]) == (DISPLAY_FRAME_ID, [0, 0, 0])
     log = next(config for pid, config in panels.items() if pid.startswith("RosOut!"))
     assert TOPIC_SCHEMAS[log["topicToRender"]] == "foxglove.Log"
     plotted = [p["value"] for pid, config in panels.items() if pid.startswith("Plot!") for p in config["paths"]]

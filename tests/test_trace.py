@@ -39,6 +39,7 @@ from wh_rl.models import make_actor
 from wh_rl.replay import TraceError, check_trace, load_replay_buffer, main, read_trace, show
 from wh_rl.rollouts import play_replications
 from wh_rl.trace import (
+    DISPLAY_FRAME_ID,
     SCHEMAS,
     STEP_NS,
     TOPIC_SCHEMAS,
@@ -238,8 +239,8 @@ def test_mcap_is_chunked_indexed_zstd_and_crc_checked(small_trace, tmp_path):
         summary = reader.get_summary()
         counts = {channel.topic: summary.statistics.channel_message_counts[channel.id]
                   for channel in summary.channels.values()}
-        assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count == 87
-    assert counts == {"/layout": 3, "/visited": 25, "/scene": 25, "/log": 6, "/wh_rl/replication": 3,
+        assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count == 90
+    assert counts == {"/layout": 3, "/tf": 3, "/visited": 25, "/scene": 25, "/log": 6, "/wh_rl/replication": 3,
                       "/wh_rl/step": 22, "/wh_rl/outcome": 3}
     assert {summary.schemas[c.schema_id].name for c in summary.channels.values()} == set(TOPIC_SCHEMAS.values())
     assert all(c.message_encoding == "json" for c in summary.channels.values())
@@ -365,6 +366,13 @@ def test_grids_and_markers_share_one_geometry(small_trace):
         return tuple(data[at:at + 4])
 
     layout_grid = by_time[0]["/layout"]
+    transforms = [(t, m) for t, ms in by_time.items() for topic, m in ms.items() if topic == "/tf"]
+    starts = [t for t, ms in by_time.items() if "/layout" in ms]
+    assert [t for t, _ in transforms] == starts == [0, 6 * STEP_NS, 12 * STEP_NS]  # one beside each /layout
+    for t, transform in transforms:  # map_center's origin is the map's centre: (W/2, H/2) in map
+        assert transform == {"timestamp": by_time[t]["/layout"]["timestamp"], "parent_frame_id": DISPLAY_FRAME_ID,
+                             "child_frame_id": "map", "translation": {"x": -width / 2, "y": -height / 2, "z": 0.0},
+                             "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
     colours = {"#": (64, 64, 64, 255), "S": (150, 100, 50, 255), ".": (235, 235, 235, 255),
                "T": (195, 220, 245, 255)}
     for r, row in enumerate(layout.rows):  # data row y is map row H-1-y
@@ -431,6 +439,7 @@ def test_foxglove_layout_file_uses_recorded_topics_and_fields():
     three_d = next(config for pid, config in panels.items() if pid.startswith("3D!"))
     assert {topic: TOPIC_SCHEMAS[topic] for topic in three_d["topics"]} == {
         "/layout": "foxglove.Grid", "/visited": "foxglove.Grid", "/scene": "foxglove.SceneUpdate"}
+    assert (three_d["followTf"], three_d["cameraState"]["targetOffset"]) == (DISPLAY_FRAME_ID, [0, 0, 0])
     assert all(settings["visible"] for settings in three_d["topics"].values())
     log = next(config for pid, config in panels.items() if pid.startswith("RosOut!"))
     assert TOPIC_SCHEMAS[log["topicToRender"]] == "foxglove.Log"
@@ -497,7 +506,9 @@ def strip_annotations(node):
 
 
 def test_registered_foxglove_schemas_are_the_official_ones(node):
-    official = run_node(node, "foxglove_schemas.mjs", "Grid", "SceneUpdate", "Log")  # ajv compiles each
+    ours = [name.removeprefix("foxglove.") for name in SCHEMAS if name.startswith("foxglove.")]
+    assert sorted(ours) == ["FrameTransform", "Grid", "Log", "SceneUpdate"]
+    official = run_node(node, "foxglove_schemas.mjs", *ours)  # ajv compiles each
     for name, schema in official.items():
         assert SCHEMAS[f"foxglove.{name}"] == strip_annotations(schema), name
 
@@ -510,7 +521,7 @@ def test_typescript_reader_and_official_schemas_accept_every_message(node, small
     for topic, t, raw in raw_messages(small_trace):
         digests.setdefault(topic, hashlib.sha256()).update(f"{t}\n".encode() + raw + b"\n")
     assert report["digests"] == {topic: digest.hexdigest() for topic, digest in digests.items()}
-    assert report["messages"] == 87 and report["statisticsMessageCount"] == "87"
+    assert report["messages"] == 90 and report["statisticsMessageCount"] == "90"
     assert {topic: (s["name"], s["official"]) for topic, s in report["schemas"].items()} == {
         topic: (name, name.startswith("foxglove.")) for topic, name in TOPIC_SCHEMAS.items()}
     assert {topic: s["stored"] for topic, s in report["schemas"].items()} == {

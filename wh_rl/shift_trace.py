@@ -1,11 +1,12 @@
 """A simulated shift in MCAP, for Foxglove (``shift.trace=true``).
 
 The conventions of ``wh_rl.trace``: Foxglove's own schema names, JSON messages,
-one frame ``map``, one cell = 1 m with map cell (row ``r``, column ``c``) centred at
-x = c + 0.5, y = H - 1 - r + 0.5, integer nanoseconds of simulated time from the
-shift's start. Topics:
+one frame ``map`` (placed in the display frame ``map_center``), one cell = 1 m with
+map cell (row ``r``, column ``c``) centred at x = c + 0.5, y = H - 1 - r + 0.5,
+integer nanoseconds of simulated time from the shift's start. Topics:
 
 * ``/layout`` ``foxglove.Grid``: the map, once at time 0;
+* ``/tf`` ``foxglove.FrameTransform``: ``map`` in ``map_center`` (the map's centre), once at time 0;
 * ``/scene`` ``foxglove.SceneUpdate`` every ``shift.trace_step_s``: each vehicle as
   its own entity ``vehicle-<i>`` (blue when empty, red when loaded, labelled with its
   task), the tasks waiting for pickup as entity ``tasks`` (coloured by priority class,
@@ -41,6 +42,7 @@ from wh_rl.trace import (
     LAYOUT_RECORD,
     PROFILE,
     SCHEMAS,
+    TRANSFORM_TOPIC,
     _TEXT_COLOR,
     _cube,
     _dumps,
@@ -50,6 +52,7 @@ from wh_rl.trace import (
     _object,
     _pose,
     _stamp,
+    _centring_transform,
     config_json,
 )
 
@@ -57,8 +60,8 @@ SHIFT_RECORD = "wh_rl.shift"
 LAYOUT_TOPIC, SCENE_TOPIC, LOG_TOPIC, STATUS_TOPIC = "/layout", "/scene", "/log", "/wh_rl/shift"
 STATUS_SCHEMA = _object("wh_rl.ShiftStatus", {
     "time_s": _NUMBER, "open_tasks": _INTEGER, "busy_vehicles": _INTEGER, "delivered": _INTEGER})
-TOPIC_SCHEMAS = {LAYOUT_TOPIC: "foxglove.Grid", SCENE_TOPIC: "foxglove.SceneUpdate", LOG_TOPIC: "foxglove.Log",
-                 STATUS_TOPIC: "wh_rl.ShiftStatus"}
+TOPIC_SCHEMAS = {LAYOUT_TOPIC: "foxglove.Grid", TRANSFORM_TOPIC: "foxglove.FrameTransform",
+                 SCENE_TOPIC: "foxglove.SceneUpdate", LOG_TOPIC: "foxglove.Log", STATUS_TOPIC: "wh_rl.ShiftStatus"}
 
 _EMPTY_COLOR = {"r": 0.1, "g": 0.35, "b": 0.9, "a": 1.0}
 _LOADED_COLOR = {"r": 0.85, "g": 0.1, "b": 0.1, "a": 1.0}
@@ -190,7 +193,8 @@ def write_shift_trace(path, site: Site, cfg: SimulateConfig, record: ShiftRecord
     end = max(d.done_s for d in record.deliveries)
     step = cfg.shift.trace_step_s
     times = [k * step for k in range(int(end // step) + 1)] + ([end] if end % step else [])
-    messages = [(LAYOUT_TOPIC, 0, _layout_message(site)), *_decision_logs(site, cfg, record)]
+    messages = [(LAYOUT_TOPIC, 0, _layout_message(site)),
+                (TRANSFORM_TOPIC, 0, _centring_transform(site.layout, _stamp(0))), *_decision_logs(site, cfg, record)]
     for t in times:
         messages += scenes.messages(t)
     messages.sort(key=lambda message: message[1])

@@ -1,15 +1,19 @@
 """Episode traces: every step of every replication, recorded into an MCAP file.
 
 A trace opens in Foxglove with no set-up (Foxglove's own schema names, JSON
-messages, one frame ``map``) and carries, on its own ``/wh_rl/*`` topics, what
-``wh_rl.replay`` needs to list, check and replay the replications exactly and to
-load them back into a replay buffer. The layout, the env's parameters and the
+messages, one frame ``map``, placed in a display frame ``map_center``) and
+carries, on its own ``/wh_rl/*`` topics, what ``wh_rl.replay`` needs to list,
+check and replay the replications exactly and to load them back into a replay
+buffer. The layout, the env's parameters and the
 run's config are metadata records, so a trace is self-describing.
 
 Topics (``docs/traces.md`` has the field lists):
 
 * ``/layout`` ``foxglove.Grid``: walls, racks, pathways and task candidates in fixed
   RGBA colours, at each replication's start;
+* ``/tf`` ``foxglove.FrameTransform``: ``map`` in ``map_center``, whose origin is the
+  map's centre (the Foxglove layout's display frame: its camera is centred on any map
+  size), beside each ``/layout``;
 * ``/visited`` ``foxglove.Grid``: the visited cells, at the start and after every step;
 * ``/scene`` ``foxglove.SceneUpdate``: the vehicle, the open tasks labelled with their
   shortest-path distance, the selected task and the path so far, every step, with
@@ -65,10 +69,13 @@ TRACE_FORMAT_VERSION = 1
 STEP_NS = 100_000_000
 """Simulated duration of one action step: 100 ms."""
 FRAME_ID = "map"
+DISPLAY_FRAME_ID = "map_center"
+"""The parent of ``map`` with its origin at the map's centre: the 3D panel's display frame."""
 PARTIAL_SUFFIX = ".partial"
 PROFILE = "wh_rl"
 
 LAYOUT_TOPIC, VISITED_TOPIC, SCENE_TOPIC, LOG_TOPIC = "/layout", "/visited", "/scene", "/log"
+TRANSFORM_TOPIC = "/tf"
 REPLICATION_TOPIC, STEP_TOPIC, OUTCOME_TOPIC = "/wh_rl/replication", "/wh_rl/step", "/wh_rl/outcome"
 
 # Metadata record names.
@@ -111,7 +118,8 @@ _DURATION = {"type": "object", "title": "duration", "properties": {"sec": _INTEG
 _VECTOR3 = _components("foxglove.Vector3", "xyz")
 _POINT3 = _components("foxglove.Point3", "xyz")
 _COLOR = _components("foxglove.Color", "rgba")
-_POSE = _object("foxglove.Pose", {"position": _VECTOR3, "orientation": _components("foxglove.Quaternion", "xyzw")})
+_QUATERNION = _components("foxglove.Quaternion", "xyzw")
+_POSE = _object("foxglove.Pose", {"position": _VECTOR3, "orientation": _QUATERNION})
 
 
 def _primitive(name: str, properties: dict) -> dict:
@@ -158,6 +166,9 @@ SCHEMAS: dict[str, dict] = {
             "timestamp": _TIME, "type": _enum("foxglove.SceneEntityDeletionType", "MATCHING_ID", "ALL"),
             "id": _STRING})),
         "entities": _array(_SCENE_ENTITY)}),
+    "foxglove.FrameTransform": _object("foxglove.FrameTransform", {
+        "timestamp": _TIME, "parent_frame_id": _STRING, "child_frame_id": _STRING, "translation": _VECTOR3,
+        "rotation": _QUATERNION}),
     "foxglove.Log": _object("foxglove.Log", {
         "timestamp": _TIME, "level": _enum("foxglove.LogLevel", "UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"),
         "message": _STRING, "name": _STRING, "file": _STRING, "line": _UINT}),
@@ -182,7 +193,8 @@ SCHEMAS: dict[str, dict] = {
 }
 
 TOPIC_SCHEMAS = {
-    LAYOUT_TOPIC: "foxglove.Grid", VISITED_TOPIC: "foxglove.Grid", SCENE_TOPIC: "foxglove.SceneUpdate",
+    LAYOUT_TOPIC: "foxglove.Grid", TRANSFORM_TOPIC: "foxglove.FrameTransform", VISITED_TOPIC: "foxglove.Grid",
+    SCENE_TOPIC: "foxglove.SceneUpdate",
     LOG_TOPIC: "foxglove.Log", REPLICATION_TOPIC: "wh_rl.Replication", STEP_TOPIC: "wh_rl.Step",
     OUTCOME_TOPIC: "wh_rl.Outcome",
 }
@@ -288,6 +300,14 @@ def _pose(x: float, y: float, z: float) -> dict:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": _IDENTITY}
 
 
+def _centring_transform(layout: Layout, stamp: str) -> str:
+    """``map`` placed in ``DISPLAY_FRAME_ID`` so that the map's centre (W/2, H/2) is that
+    frame's origin: a camera on the display frame's origin sees any map centred."""
+    return ('{"timestamp":%s,"parent_frame_id":"%s","child_frame_id":"%s","translation":%s,"rotation":%s}'
+            % (stamp, DISPLAY_FRAME_ID, FRAME_ID, _dumps({"x": -layout.width / 2, "y": -layout.height / 2, "z": 0.0}),
+               _dumps({"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0})))
+
+
 def _entity(entity_id: str, stamp: str, **primitives: str) -> str:
     """A ``foxglove.SceneEntity`` whose primitive lists are given as JSON list bodies."""
     lists = ",".join(f'"{kind}":[{primitives.get(kind, "")}]' for kind in _PRIMITIVE_KINDS)
@@ -336,6 +356,7 @@ class _Encoder:
         tasks_entity, outcome_entity = self._task_entities(rep, stamp0)
         no_selection = _entity("selection", stamp0)
         yield LAYOUT_TOPIC, t0, '{"timestamp":%s,%s' % (stamp0, self.layout_tail)
+        yield TRANSFORM_TOPIC, t0, _centring_transform(self.layout, stamp0)
         yield REPLICATION_TOPIC, t0, _dumps({
             "replication": index, "start": {"row": rep.positions[0][0], "col": rep.positions[0][1]},
             "tasks": [{"row": r, "col": c, "distance": d} for (r, c), d in zip(rep.tasks, rep.distances)]})
