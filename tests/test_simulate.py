@@ -232,10 +232,12 @@ def test_cells_and_keys_are_checked(script):
         prepare(SimulateConfig(shift=ShiftConfig(stations=[[0, 0]])))
     with pytest.raises(ShiftError, match="^shift.stations: layout 'paper' has no stations"):
         prepare(SimulateConfig(shift=ShiftConfig()))
-    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be one of dqn, nearest"):
+    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest$"):
         ShiftConfig(rule="fifo")
     with pytest.raises(ConfigError, match="^shift.rule='dqn': needs shift.model="):
         ShiftConfig(rule="dqn")
+    with pytest.raises(ConfigError, match="^shift.device='tpu': must be cpu, cuda, cuda:N or auto$"):
+        ShiftConfig(device="tpu")
     with pytest.raises(ConfigError, match=r"^shift.due_after_s=\[60.0\]: must be null or 2 positive values"):
         ShiftConfig(priority_shares=[0.5, 0.5], due_after_s=[60.0])
     with pytest.raises(ShiftError, match="^shift.arrivals_per_hour=0.01: replication 0 drew no task in shift.hours=1"):
@@ -259,7 +261,7 @@ BAD_INPUTS = {  # the bad inputs the issue names: overrides, and the one line th
                                                                    "task candidate of layout 'line'"),
     "drop-off on a wall": (["shift.tasks={dir}/wall.csv"], "{dir}/wall.csv: line 2: drop-off (0, 3) is a wall"),
     "arrivals out of order": (["shift.tasks={dir}/order.csv"], "{dir}/order.csv: line 3: arrival_s=5 is before"),
-    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be one of dqn, nearest, rectilinear, fcfs"),
+    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"),
     "dqn without a model": (["shift.rule=dqn"], "shift.rule='dqn': needs shift.model=<model file or run directory>"),
     "dqn with a missing model": (["shift.rule=dqn", "shift.model={dir}/none.pt"],
                                  "shift.model={dir}/none.pt: {dir}/none.pt: checkpoint not found"),

@@ -48,6 +48,11 @@ def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
     _require(value in choices, key, value, f"must be {_one_of(choices)}")
 
 
+def _device(key: str, value: str) -> None:
+    """A torch device name as the configs take it: ``cpu``, ``cuda``, ``cuda:N`` or ``auto``."""
+    _require(value in ("auto", "cpu") or value.startswith("cuda"), key, value, "must be cpu, cuda, cuda:N or auto")
+
+
 def _range(key: str, bounds: list[int], low: int, high: int) -> None:
     _require(len(bounds) == 2 and low <= bounds[0] <= bounds[1] <= high, key, bounds,
              f"must be [min, max] with {low} <= min <= max <= {high}")
@@ -371,8 +376,7 @@ class Config:
 
     def __post_init__(self) -> None:
         _require(self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
-        _require(self.device in ("auto", "cpu") or self.device.startswith("cuda"), "device", self.device,
-                 "must be cpu, cuda, cuda:N or auto")
+        _device("device", self.device)
         _require(self.collector.frames_per_batch % self.env.num_envs == 0, "collector.frames_per_batch",
                  self.collector.frames_per_batch, f"must be a multiple of env.num_envs={self.env.num_envs}")
         _require(self.loss.target_update_frames % self.collector.frames_per_batch == 0, "loss.target_update_frames",

@@ -13,7 +13,7 @@ from typing import Optional
 
 from hydra.core.config_store import ConfigStore
 
-from wh_rl.config import LayoutConfig, _require
+from wh_rl.config import LayoutConfig, _choice, _device, _require
 
 SIMULATE_SCHEMA_NAME = "wh_rl_simulate_schema"
 
@@ -69,7 +69,7 @@ class ShiftConfig:
     trace_step_s: float = 5.0
 
     def __post_init__(self) -> None:
-        _require(self.rule in RULES, "shift.rule", self.rule, f"must be one of {', '.join(RULES)}")
+        _choice("shift.rule", self.rule, RULES)
         _require(self.rule != "dqn" or bool(self.model), "shift.rule", self.rule,
                  "needs shift.model=<model file or run directory> (e.g. models/paper-4tasks.pt)")
         _require(self.vehicles >= 1, "shift.vehicles", self.vehicles, "must be at least 1")
@@ -84,8 +84,7 @@ class ShiftConfig:
                                               and min(self.due_after_s) > 0), "shift.due_after_s", self.due_after_s,
                  f"must be null or {len(self.priority_shares)} positive values (one per priority class)")
         _require(self.replications >= 1, "shift.replications", self.replications, "must be at least 1")
-        _require(self.device in ("auto", "cpu") or self.device.startswith("cuda"), "shift.device", self.device,
-                 "must be cpu, cuda, cuda:N or auto")
+        _device("shift.device", self.device)
         _require(self.trace_step_s > 0, "shift.trace_step_s", self.trace_step_s, "must be positive")
         _cells("shift.stations", self.stations)
         _cells("shift.start_cells", self.start_cells)
