@@ -126,21 +126,27 @@ def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, t
 
 def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
     """A new checkout has the committed records and no run directories: the report is remade from
-    the records alone, nothing retrains, and only shipping (which needs a model) is refused."""
-    record = toy_reproduction / "out" / "runs" / "2tasks" / "seed0"
-    run_dir = toy_reproduction / "runs" / "2tasks" / "seed0"
-    kept = sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file())
-    curves = sorted(f"logs/scalars/{kind}/{p.name}" for kind in ("eval", "train")
-                    for p in (run_dir / "logs" / "scalars" / kind).glob("*.csv") if p.name not in ("loss.csv", "lr.csv"))
-    evaluations = sorted(str(p.relative_to(run_dir)) for p in run_dir.glob("evaluate*/*.json"))
-    assert kept == sorted(["config.yaml", "train_summary.json", *curves, *evaluations])
-    assert "evaluate/eval.json" in evaluations and "logs/scalars/train/within_0ft.csv" in curves
-    assert (record / "evaluate" / "eval.json").read_bytes() == (run_dir / "evaluate" / "eval.json").read_bytes()
-    assert OmegaConf.to_container(OmegaConf.load(record / "config.yaml")) == load_checkpoint(run_dir / "model.pt")["config"]
-    assert not list((toy_reproduction / "out" / "runs").glob("*/*.partial"))
+    the records alone, nothing retrains, and the best seed ships from the model its record keeps."""
+    records = toy_reproduction / "out" / "runs"
+    best = json.loads((toy_reproduction / "out" / "table1.json").read_text())["2"]["best_seed"]
+    for seed in (0, 1):
+        record = records / "2tasks" / f"seed{seed}"
+        run_dir = toy_reproduction / "runs" / "2tasks" / f"seed{seed}"
+        kept = sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file())
+        curves = sorted(f"logs/scalars/{kind}/{p.name}" for kind in ("eval", "train")
+                        for p in (run_dir / "logs" / "scalars" / kind).glob("*.csv") if p.name not in ("loss.csv", "lr.csv"))
+        evaluations = sorted(str(p.relative_to(run_dir)) for p in run_dir.glob("evaluate*/*.json"))
+        model = ["model.pt"] if seed == best else []  # the best seed's record keeps its model, no other does
+        assert kept == sorted(["config.yaml", "train_summary.json", *curves, *evaluations, *model])
+        assert "evaluate/eval.json" in evaluations and "logs/scalars/train/within_0ft.csv" in curves
+        assert (record / "evaluate" / "eval.json").read_bytes() == (run_dir / "evaluate" / "eval.json").read_bytes()
+        assert OmegaConf.to_container(OmegaConf.load(record / "config.yaml")) == load_checkpoint(run_dir / "model.pt")["config"]
+    best_model = (toy_reproduction / "runs" / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
+    assert (records / "2tasks" / f"seed{best}" / "model.pt").read_bytes() == best_model
+    assert not list(records.glob("*/*.partial")) and not list(records.glob("*/*.old"))
 
     out = tmp_path / "out"
-    shutil.copytree(toy_reproduction / "out" / "runs", out / "runs")
+    shutil.copytree(records, out / "runs")
     args = reproduction_args(tmp_path)  # --runs names a directory that does not exist
     subprocess.run([sys.executable, str(TOOL), *args, "--report-only"], check=True, capture_output=True)
     assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
@@ -153,13 +159,40 @@ def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
     subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
     assert not (tmp_path / "runs").exists()  # recorded runs count as finished and scored: nothing trains
     assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
+    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", *TOY], check=True, capture_output=True)
+    assert (tmp_path / "models" / "paper-2tasks.pt").read_bytes() == best_model  # shipped from the record
+    shipped_record = out / "runs" / "2tasks" / f"seed{best}"  # remade with the new check: nothing else lost
+    assert sorted(str(p.relative_to(shipped_record)) for p in shipped_record.rglob("*")) == sorted(
+        str(p.relative_to(records / "2tasks" / f"seed{best}")) for p in (records / "2tasks" / f"seed{best}").rglob("*"))
+
+    (out / "runs" / "2tasks" / f"seed{best}" / "model.pt").unlink()
+    (tmp_path / "models" / "paper-2tasks.pt").unlink()
     failed = subprocess.run([sys.executable, str(TOOL), *args, "--no-train", *TOY], capture_output=True, text=True)
-    best = json.loads((out / "table1.json").read_text())["revisit_fallback"]["2"]["seed"]
-    assert failed.returncode == 1 and failed.stderr.strip() == (
+    assert failed.returncode == 1 and failed.stderr.strip().splitlines() == [
+        f"reproduce_table1: the best 2-task seed, {best}, has no model.pt in {tmp_path / 'runs' / '2tasks' / f'seed{best}'} "
+        f"or its record {out / 'runs' / '2tasks' / f'seed{best}'}: shipping it needs it retrained",
         f"reproduce_table1: shipping paper-2tasks.pt needs {tmp_path / 'runs' / '2tasks' / f'seed{best}' / 'model.pt'}, "
         f"but only the record {out / 'runs' / '2tasks' / f'seed{best}'} of table1 2 tasks seed {best} is left (the run "
-        "directory is gone): retrain it, or leave its task count out (--no-ship, --keep-shipped K)")
+        "directory is gone, and the record keeps no model): retrain it, or leave its task count out (--no-ship, "
+        "--keep-shipped K)"]
     assert not (tmp_path / "models" / "paper-2tasks.pt").exists()
+
+
+def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproduction, tmp_path):
+    """Seeds recorded by earlier invocations count: when the seed recorded first holds the model and a
+    later invocation records another, only the better of the two keeps it."""
+    best = json.loads((toy_reproduction / "out" / "table1.json").read_text())["2"]["best_seed"]
+    other = 1 - best
+    records, runs = tmp_path / "records", tmp_path / "runs"
+    shutil.copytree(toy_reproduction / "out" / "runs", records)
+    shutil.copytree(toy_reproduction / "runs", runs)
+    (records / "2tasks" / f"seed{best}" / "model.pt").replace(records / "2tasks" / f"seed{other}" / "model.pt")
+    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", str(other), "--replications", "200",
+                    "--no-train", "--no-ship", "--runs", str(runs), "--records", str(records), "--out", str(tmp_path / "out"),
+                    *TOY], check=True, capture_output=True)
+    assert not (records / "2tasks" / f"seed{other}" / "model.pt").exists()
+    assert (records / "2tasks" / f"seed{best}" / "model.pt").read_bytes() == (
+        runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
 
 
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):

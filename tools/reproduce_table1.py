@@ -21,7 +21,9 @@ Each evaluated run is recorded in ``<records>/<k>tasks/seed<s>`` (``<records>/pa
 its training summary and curves, the config it trained with and its evaluations, a few hundred
 kB to commit beside the report, which is made from the records alone. A recorded run counts as
 finished and scored even when its run directory is gone (a new checkout), so a table can be
-trained over several sessions; only shipping a best seed needs its run directory's ``model.pt``.
+trained over several sessions. The best recorded seed of each task count, seeds recorded by
+earlier invocations included, also keeps its exported ``model.pt`` (about 7 MB) in its record, and
+no other seed does, so that a later checkout can still ship it (``keep_best_model``).
 
 Then ``<out>/table1.json`` (per task count: the mean over seeds, ``seeds``, ``best_seed``, and
 ``paper_preset``), ``<out>/table1.md`` (seed mean, worst seed, paper, literal preset,
@@ -43,6 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -58,6 +61,7 @@ from omegaconf import OmegaConf  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
+from wh_rl.atomic import atomic_output  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
 from wh_rl.config import ConfigError, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
@@ -188,6 +192,7 @@ def train_command(args, run: Run) -> list[str]:
 def run(command: list[str], log: Path) -> None:
     """Run a wh_rl entry point, its output appended to ``log``; stop on failure."""
     print("+", shlex.join(command), flush=True)
+    log.parent.mkdir(parents=True, exist_ok=True)  # a run directory gone with a checkout: its record still ships
     with open(log, "a") as stream:
         code = subprocess.call(command, stdout=stream, stderr=subprocess.STDOUT, cwd=ROOT)
     if code:
@@ -208,14 +213,21 @@ def scored(r: Run) -> bool:
 
 def write_record(r: Run) -> None:
     """Copy what a report reads of the run directory into ``r.record`` (``RECORD_FILES``, and the
-    config its model trained with, after any resume, as ``config.yaml``), replacing an older record
-    whole: a killed copy leaves the old record (for a moment as ``<record>.old``) or the new one,
-    never a mix."""
+    config its model trained with, after any resume, as ``config.yaml``) on top of the older record,
+    whose other files stay (the best seed's ``model.pt``; everything, once the run directory is
+    gone). A killed copy leaves the old record (for a moment as ``<record>.old``, restored by the
+    next copy) or the new one, never a mix."""
     if r.record is None:
         return
     partial = r.record.with_name(r.record.name + ".partial")
+    old = r.record.with_name(r.record.name + ".old")
+    if old.exists() and not r.record.exists():
+        old.replace(r.record)
     shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
+    if r.record.exists():
+        shutil.copytree(r.record, partial)
+    else:
+        partial.mkdir(parents=True)
     left_out = {r.directory / name for name in RECORD_LEFT_OUT}
     for pattern in RECORD_FILES:
         for source in sorted(r.directory.glob(pattern)):
@@ -223,8 +235,8 @@ def write_record(r: Run) -> None:
                 target = partial / source.relative_to(r.directory)
                 target.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(source, target)
-    OmegaConf.save(OmegaConf.create(load_checkpoint(r.directory / "model.pt")["config"]), partial / "config.yaml")
-    old = r.record.with_name(r.record.name + ".old")
+    if (r.directory / "model.pt").is_file():
+        OmegaConf.save(OmegaConf.create(load_checkpoint(r.directory / "model.pt")["config"]), partial / "config.yaml")
     if r.record.exists():
         r.record.replace(old)
     partial.replace(r.record)
@@ -232,12 +244,45 @@ def write_record(r: Run) -> None:
 
 
 def require_model(r: Run, purpose: str) -> Path:
-    """The run's exported model; a clear exit when only its record is left."""
+    """The run's exported model, from its directory or else its record; a clear exit when neither has it."""
     model = r.directory / "model.pt"
-    if not model.is_file():
-        sys.exit(f"reproduce_table1: {purpose} needs {model}, but only the record {r.record} of {r.label} is left "
-                 "(the run directory is gone): retrain it, or leave its task count out (--no-ship, --keep-shipped K)")
-    return model
+    if model.is_file():
+        return model
+    if r.record is not None and (r.record / "model.pt").is_file():
+        return r.record / "model.pt"
+    sys.exit(f"reproduce_table1: {purpose} needs {model}, but only the record {r.record} of {r.label} is left "
+             "(the run directory is gone, and the record keeps no model): retrain it, or leave its task count out "
+             "(--no-ship, --keep-shipped K)")
+
+
+def recorded_runs(args, k: int) -> list[Run]:
+    """Every scored record of ``k`` tasks under ``<records>``, planned by this invocation or not."""
+    seeds = [int(m.group(1)) for p in (args.records / f"{k}tasks").glob("seed*")
+             if (m := re.fullmatch(r"seed(\d+)", p.name))]
+    runs = [planned_run(args, k, seed, "table1", f"{k}tasks/seed{seed}") for seed in sorted(seeds)]
+    return [r for r in runs if scored(r)]
+
+
+def keep_best_model(args, k: int) -> None:
+    """The best recorded seed of ``k`` tasks keeps its ``model.pt`` in its record, and no other
+    record does: run directories do not outlive a checkout, and shipping the best seed needs its
+    model. A best seed whose model is gone with its run directory is named, and nothing is removed."""
+    recorded = recorded_runs(args, k)
+    if not recorded:
+        return
+    best = best_run(recorded)
+    kept = best.record / "model.pt"
+    if not kept.is_file():
+        source = best.directory / "model.pt"
+        if not source.is_file():
+            print(f"reproduce_table1: the best {k}-task seed, {best.seed}, has no model.pt in {best.directory} or its "
+                  f"record {best.record}: shipping it needs it retrained", file=sys.stderr)
+            return
+        with open(source, "rb") as model, atomic_output(kept, "wb") as stream:
+            shutil.copyfileobj(model, stream)
+    for other in recorded:
+        if other != best:
+            (other.record / "model.pt").unlink(missing_ok=True)
 
 
 def train_all(args, runs: list[Run]) -> None:
@@ -284,6 +329,7 @@ def evaluate_all(args, runs: list[Run]) -> None:
     ``<models>`` with its check evaluation."""
     evaluate_runs(runs, args.replications, args.eval_seed)
     for k in args.tasks:
+        keep_best_model(args, k)
         candidates = [r for r in runs if r.task_count == k and r.experiment == "table1"]
         if not candidates:
             continue  # nothing trained for k yet: the report names it
