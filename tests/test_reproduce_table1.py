@@ -195,6 +195,27 @@ def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproductio
         runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
 
 
+@pytest.mark.parametrize("killed_after", ["the old record moved aside", "the new record moved in"])
+def test_a_record_killed_mid_copy_is_whole_at_the_next_copy(tmp_path, killed_after):
+    """A copy killed between its two renames leaves ``<record>.old`` beside the record or instead of
+    it; the next copy keeps the right one's files (the model) and leaves no ``.old`` behind."""
+    run_dir, record = tmp_path / "runs" / "seed0", tmp_path / "records" / "seed0"
+    (run_dir / "evaluate").mkdir(parents=True)
+    (run_dir / "evaluate" / "eval.json").write_text('{"new": true}')
+    old = record.with_name("seed0.old")
+    old.mkdir(parents=True)
+    (old / "model.pt").write_bytes(b"model")
+    if killed_after == "the new record moved in":
+        shutil.copytree(old, record)
+        (record / "train_summary.json").write_text("{}")
+        (old / "stale.json").write_text("{}")
+    reproduce_table1.write_record(reproduce_table1.Run(2, 0, "table1", run_dir, record))
+    kept = sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file())
+    expected = ["evaluate/eval.json", "model.pt"] + (["train_summary.json"] if killed_after == "the new record moved in" else [])
+    assert kept == expected and (record / "evaluate" / "eval.json").read_text() == '{"new": true}'
+    assert sorted(p.name for p in record.parent.iterdir()) == ["seed0"]
+
+
 def test_rejects_task_counts_the_paper_does_not_have(tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), "--tasks", "5", "--out", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 1 and "--tasks [5]: the paper's Table 1 has 2, 3 and 4 tasks only" in out.stderr

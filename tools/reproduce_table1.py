@@ -215,14 +215,17 @@ def write_record(r: Run) -> None:
     """Copy what a report reads of the run directory into ``r.record`` (``RECORD_FILES``, and the
     config its model trained with, after any resume, as ``config.yaml``) on top of the older record,
     whose other files stay (the best seed's ``model.pt``; everything, once the run directory is
-    gone). A killed copy leaves the old record (for a moment as ``<record>.old``, restored by the
-    next copy) or the new one, never a mix."""
+    gone). A killed copy leaves the old record (for a moment as ``<record>.old``, which the next
+    copy restores, or drops once the new record is in place) or the new one, never a mix."""
     if r.record is None:
         return
     partial = r.record.with_name(r.record.name + ".partial")
     old = r.record.with_name(r.record.name + ".old")
-    if old.exists() and not r.record.exists():
-        old.replace(r.record)
+    if old.exists():
+        if r.record.exists():
+            shutil.rmtree(old)  # killed after the new record was in place: the old one is stale
+        else:
+            old.replace(r.record)
     shutil.rmtree(partial, ignore_errors=True)
     if r.record.exists():
         shutil.copytree(r.record, partial)
