@@ -249,6 +249,17 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
     assert "seed 0, 400 action steps each" in markdown and "--frames 400 --jobs 1" in markdown
 
 
+@pytest.mark.parametrize("flags, same", [(frozenset({"avx2"}), ["bf16"]), (frozenset({"avx2", "amx_bf16"}), [])])
+def test_a_lever_that_changes_nothing_on_this_host_is_the_recipes_own_run(monkeypatch, flags, same):
+    """``model.precision=fp32`` turns bf16 off only where ``auto`` means bf16 (a CPU with native
+    bfloat16): elsewhere the run would repeat the recipe's, step for step, so it is not trained."""
+    import ablate_recipe
+    monkeypatch.setattr("wh_rl.models.cpu_flags", lambda: flags)
+    levers = list(ablate_recipe.LEVERS)
+    assert ablate_recipe.levers_off_already(levers, ["device=cpu"]) == same
+    assert ablate_recipe.trained_config(["device=cpu"]).model.precision == ("bf16" if not same else "fp32")
+
+
 def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reproduction):
     runs = toy_reproduction / "runs"
     seed0, preset = runs / "2tasks" / "seed0", runs / "paper_preset" / "2tasks"

@@ -9,7 +9,9 @@ ones resumed), scores each with the Table 1 protocol on the same scenarios as th
 each as ``tools/reproduce_table1.py`` does (``<records>/ablation/<lever>``, ``--records`` by
 default ``<out>/runs``: a recorded lever is not retrained), and writes
 ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time to the
-paper's figure and best greedy evaluation during training.
+paper's figure and best greedy evaluation during training. A lever whose override changes nothing
+on this host (``bf16`` where ``model.precision=auto`` is fp32 already, a CPU without native bfloat16)
+is not trained: its row is the recipe's own run, marked as such.
 
     python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, the recipe's budget
     python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at 792,080 action steps
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +34,10 @@ from reproduce_table1 import (  # noqa: E402
     add_budget_arguments, add_records_argument, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
     planned_run, resolve_budget, resolve_records, run_timing, train_all)
 
+from wh_rl.config import Config, compose_config  # noqa: E402
+from wh_rl.env import resolve_device  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
+from wh_rl.models import resolve_precision  # noqa: E402
 
 LEVERS = {
     "bf16": "model.precision=fp32",  # the recipe's auto is fp32 already on a CPU without native bf16
@@ -45,6 +51,24 @@ LEVERS = {
 }
 """Each lever of ``conf/experiment/table1.yaml`` and the override that turns it off (back to the
 previous recipe's value)."""
+
+RECIPE = "none (the recipe)"
+
+
+def trained_config(overrides: list[str]) -> Config:
+    """The config a run with ``overrides`` trains on this host: ``model.precision=auto`` resolved as
+    ``wh_rl.train`` resolves it, since that is what makes the ``bf16`` lever a no-op on a CPU without
+    native bfloat16."""
+    cfg = compose_config(["experiment=table1", *overrides])
+    precision = resolve_precision(cfg.model.precision, resolve_device(cfg.device))
+    return replace(cfg, model=replace(cfg.model, precision=precision))
+
+
+def levers_off_already(levers: list[str], overrides: list[str]) -> list[str]:
+    """The levers whose override changes nothing on this host: their run would be the recipe's own,
+    so it is not trained again and the recipe's row stands for it."""
+    recipe = trained_config(overrides)
+    return [lever for lever in levers if trained_config([*overrides, LEVERS[lever]]) == recipe]
 
 
 def main() -> None:
@@ -65,21 +89,30 @@ def main() -> None:
     resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
     resolve_records(args)
     recipe = planned_run(args, args.tasks, args.seed, "table1", f"{args.tasks}tasks/seed{args.seed}")
-    runs = {"none (the recipe)": recipe} | {
-        lever: planned_run(args, args.tasks, args.seed, "table1", f"ablation/{lever}", (LEVERS[lever],))
+    same = levers_off_already(args.levers, args.overrides)
+    for lever in same:
+        print(f"ablate_recipe: {lever} ({LEVERS[lever]}) is the recipe itself on this host; its row is the recipe's run",
+              file=sys.stderr)
+    runs = {RECIPE: recipe} | {
+        lever: recipe if lever in same else
+        planned_run(args, args.tasks, args.seed, "table1", f"ablation/{lever}", (LEVERS[lever],))
         for lever in args.levers}
+    distinct = list(dict.fromkeys(runs.values()))  # a lever that is the recipe here shares its run
     if not args.report_only:
-        train_all(args, list(runs.values()))
-        evaluate_runs(list(runs.values()), args.replications, args.eval_seed)
+        train_all(args, distinct)
+        evaluate_runs(distinct, args.replications, args.eval_seed)
     target = PAPER_TABLE1[str(args.tasks)]["0"][0]
     rows, table = [], {}
     for lever, r in runs.items():
         t = run_timing(r)
         e = evaluation(r)
-        table[lever] = {"override": " ".join(r.overrides), **e, "minutes_to_paper": minutes_to_paper(t.reached),
-                        "best_during_training": t.best, "progress": t.progress, "threads": t.threads}
+        override = LEVERS.get(lever, "")
+        table[lever] = {"override": override, **e, "minutes_to_paper": minutes_to_paper(t.reached),
+                        "best_during_training": t.best, "progress": t.progress, "threads": t.threads,
+                        **({"same_run_as_the_recipe": True} if lever in same else {})}
         when = f"{t.reached['wall_minutes']:.1f} min ({t.reached['frames']:,} steps)" if t.reached else "not reached"
-        rows.append(f"| {lever} | `{' '.join(r.overrides) or '-'}` | {t.threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+        name = f"{lever} (the recipe's own run: no change on this host)" if lever in same else lever
+        rows.append(f"| {name} | `{override or '-'}` | {t.threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {t.best['within_0ft']:.0f}% at {t.best['wall_minutes']:.1f} min | {t.progress['frames']:,} | "
                     f"{t.progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
