@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +36,7 @@ from reproduce_table1 import (  # noqa: E402
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
-from wh_rl.models import resolve_precision  # noqa: E402
+from wh_rl.models import with_resolved_precision  # noqa: E402
 
 LEVERS = {
     "bf16": "model.precision=fp32",  # the recipe's auto is fp32 already on a CPU without native bf16
@@ -60,8 +59,7 @@ def trained_config(overrides: list[str]) -> Config:
     ``wh_rl.train`` resolves it, since that is what makes the ``bf16`` lever a no-op on a CPU without
     native bfloat16."""
     cfg = compose_config(["experiment=table1", *overrides])
-    precision = resolve_precision(cfg.model.precision, resolve_device(cfg.device))
-    return replace(cfg, model=replace(cfg.model, precision=precision))
+    return with_resolved_precision(cfg, resolve_device(cfg.device))
 
 
 def levers_off_already(levers: list[str], overrides: list[str]) -> list[str]:

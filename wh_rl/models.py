@@ -38,6 +38,12 @@ def resolve_precision(name: str, device: torch.device) -> str:
     return "bf16" if native else "fp32"
 
 
+def with_resolved_precision(cfg: Config, device: torch.device | str) -> Config:
+    """``cfg`` as it trains on ``device``: ``model.precision=auto`` replaced by what it means there
+    (``resolve_precision``), as kept in checkpoints and compared between runs."""
+    return replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(device))))
+
+
 class Precision:
     """``model.precision`` for a network of ``features`` then ``head``: ``bf16`` runs every
     layer but the head's last under bfloat16 autocast on channels-last input (about twice the
@@ -142,7 +148,7 @@ def make_q_network(cfg: Config, env) -> nn.Module:
     ``model.precision`` resolves to on ``env.device``."""
     frames, height, width = env.observation_spec["observation"].shape[-3:]
     actions, codes = env.action_spec.space.n, cfg.env.codes
-    model = replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(env.device)))
+    model = with_resolved_precision(cfg, env.device).model
     if model.name == "fcn":
         return FullyConvolutionalQ(model, frames, actions, codes.obstacle, codes.vehicle)
     return PaperCNN(model, frames, height, width, actions, codes.obstacle)

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager, nullcontext
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
 
@@ -39,7 +39,7 @@ from wh_rl.config import Config, ConfigError, config_from_saved, register_schema
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
-from wh_rl.models import make_actor, make_exploration_policy, resolve_precision
+from wh_rl.models import make_actor, make_exploration_policy, with_resolved_precision
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_blocks
 from wh_rl.trace import TraceWriter
@@ -298,7 +298,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     env = make_env(cfg)
     # What model.precision=auto means here, kept in the checkpoint and the exported model, so that
     # they evaluate and resume in the precision they trained in on any machine.
-    cfg = replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(env.device))))
+    cfg = with_resolved_precision(cfg, env.device)
     cell_ft = env.base_env.cell_ft
     actor = make_actor(cfg, env)
     policy, egreedy = make_exploration_policy(cfg, env, actor)
