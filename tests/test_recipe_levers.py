@@ -100,9 +100,8 @@ def masked_loss_batch(next_mask: list[bool]) -> TensorDict:
 def scripted_masked_loss():
     """A masked double-DQN loss (gamma 0.5) whose online and target networks give the first
     observation the Q-values [1, 2, 3, 9] and [5, 6, 70, 8]."""
-    cfg = Config()
-    cfg.loss.gamma = 0.5
-    cfg.policy.mask_obstacles = True
+    cfg = Config(loss=LossConfig(gamma=0.5), policy=PolicyConfig(mask_obstacles=True),
+                 exploration=ExplorationConfig(random_moves="free"))
     env = make_env(Config(task_count=2, layout=LayoutConfig(name="small")), num_envs=1)
     actor = QValueActor(LinearQ(), in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
                         action_mask_key="action_mask")
@@ -151,8 +150,8 @@ def test_advantage_learning_outside_0_1_is_a_config_error():
 
 
 def test_masked_actor_never_picks_a_blocked_move():
-    cfg = Config(task_count=2, layout=LayoutConfig(name="small"))
-    cfg.policy.mask_obstacles = True
+    cfg = Config(task_count=2, layout=LayoutConfig(name="small"), policy=PolicyConfig(mask_obstacles=True),
+                 exploration=ExplorationConfig(random_moves="free"))
     env = make_env(cfg, num_envs=64, seed=3)
     actor = make_actor(cfg, env)
     torch.manual_seed(0)
