@@ -148,11 +148,15 @@ def test_resume_refills_the_replay_buffer_before_updating(tmp_path):
                         f"hydra.run.dir={tmp_path / 'resumed'}")
     assert "the replay buffer is not saved: 500 new transitions before the next update" in resumed.stderr
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 70  # 10 batches, 320 transitions: still refilling
+    scalars = tmp_path / "logs" / "scalars" / "train"
+    assert len(read_csv(scalars / "loss.csv")) == len(read_csv(scalars / "lr.csv")) == 35  # one row a batch that updated
     # a buffer smaller than the warm-up refills to its size: 400 transitions, full at the 13th batch
     again = run_train(f"resume={tmp_path}", "train.max_frames=2560", "buffer.size=400", "train.progress=false",
                       f"hydra.run.dir={tmp_path / 'resumed_again'}")
     assert "the replay buffer is not saved: 400 new transitions before the next update" in again.stderr
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * (20 - 12)
+    losses = [loss for _, loss in read_csv(scalars / "loss.csv")]
+    assert len(losses) == 35 + 8 and all(loss == loss for loss in losses)  # no NaN row from a refill
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])

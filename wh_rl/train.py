@@ -384,6 +384,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 pending = [done_so_far]
 
                 # 2. Learn: double-DQN updates on replay samples once the buffer is warm.
+                updated = False
                 if progress.frames >= cfg.buffer.warmup_frames and len(buffer) >= refill:
                     progress.wall_seconds = time.monotonic() - started
                     lr = scheduled_lr(cfg, budget_used(cfg, progress)[3])
@@ -398,6 +399,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                                 f"The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
                             ) from None
                         progress.updates += 1
+                        updated = True
                 target_updater.step()
                 if cfg.collector.num_collectors:  # in-process collection shares the actor's weights
                     collector.update_policy_weights_()
@@ -413,7 +415,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                         logger.log_scalar("eval/frames", progress.frames, step=progress.replications)
                         logger.log_scalar("eval/wall_seconds", time.monotonic() - started, step=progress.replications)
                     progress.next_eval = progress.replications + cfg.eval.interval_replications
-                if logger is not None and progress.updates:
+                if logger is not None and updated:  # not while a resumed run refills its buffer
                     logger.log_scalar("train/loss", loss_value, step=progress.replications)
                     logger.log_scalar("train/lr", optimizer.param_groups[0]["lr"], step=progress.replications)
                 bar.set_postfix(
