@@ -343,3 +343,39 @@ def test_a_bad_override_is_one_clear_error_before_anything_trains(override, mess
     with pytest.raises(SystemExit) as stop:
         reproduce_table1.resolve_budget(budget_args(override), "reproduce_table1")
     assert str(stop.value).startswith(message)
+
+
+def test_a_report_without_any_evaluated_run_names_the_records_it_read(tmp_path):
+    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "3", "--seeds", "2", "--report-only", "--no-ship",
+                          "--records", str(tmp_path / "records"), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == (f"reproduce_table1: no evaluated run for --tasks [3] in the records, {tmp_path / 'records'}: "
+                                  "train them first (or name their records with --records)")
+
+
+def test_an_ablation_report_needs_the_recipes_own_run(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / "ablate_recipe.py"), "--levers", "n_steps", "--report-only",
+                          "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip().endswith(
+        f"ablate_recipe: the recipe's own run has no evaluation in {tmp_path / 'out' / 'runs' / '4tasks' / 'seed0'}: "
+        "train it first (tools/reproduce_table1.py, or this tool without --report-only)")
+    assert not (tmp_path / "out" / "ablation.md").exists()
+
+
+def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tmp_path):
+    runs = toy_reproduction / "runs"  # the recipe's run (2 tasks, seed 0) is scored; no lever has trained
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / "ablate_recipe.py"), "--levers", "n_steps", "gamma_095",
+                          "--tasks", "2", "--report-only", "--runs", str(runs), "--records", str(toy_reproduction / "out" / "runs"),
+                          "--out", str(tmp_path)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert (f"ablate_recipe: no evaluation yet for n_steps, gamma_095 (in {toy_reproduction / 'out' / 'runs' / 'ablation'}); "
+            "their rows are left out") in out.stderr
+    table = json.loads((tmp_path / "ablation.json").read_text())
+    assert list(table) == ["none (the recipe)", "levers_missing"] and table["levers_missing"] == ["n_steps", "gamma_095"]
+    recipe = json.loads((runs / "2tasks" / "seed0" / "evaluate" / "eval.json").read_text())["2"]
+    assert table["none (the recipe)"]["0"] == recipe["0"]
+    markdown = (tmp_path / "ablation.md").read_text()
+    assert "| none (the recipe) | `-` | 1 | " in markdown and "| n_steps |" not in markdown
+    assert "- Not trained and scored yet: n_steps, gamma_095." in markdown

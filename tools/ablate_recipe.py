@@ -11,7 +11,8 @@ default ``<out>/runs``: a recorded lever is not retrained), and writes
 ``<out>/ablation.{md,json}``: each run's greedy within-0-ft figure, no selection, time to the
 paper's figure and best greedy evaluation during training. A lever whose override changes nothing
 on this host (``bf16`` where ``model.precision=auto`` is fp32 already, a CPU without native bfloat16)
-is not trained: its row is the recipe's own run, marked as such.
+is not trained: its row is the recipe's own run, marked as such. ``--report-only`` reports the levers
+scored so far and names the others, so an ablation can be trained a few levers at a time.
 
     python tools/ablate_recipe.py --jobs 2                     # every lever, 4 tasks, seed 0, the recipe's budget
     python tools/ablate_recipe.py --frames 792080 --jobs 2     # every lever at 792,080 action steps
@@ -31,7 +32,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
     add_budget_arguments, add_records_argument, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
-    planned_run, resolve_budget, resolve_records, run_timing, train_all)
+    planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
@@ -99,9 +100,18 @@ def main() -> None:
     if not args.report_only:
         train_all(args, distinct)
         evaluate_runs(distinct, args.replications, args.eval_seed)
+    if not scored(recipe):
+        sys.exit(f"ablate_recipe: the recipe's own run has no evaluation in {recipe.results}: train it first "
+                 "(tools/reproduce_table1.py, or this tool without --report-only)")
+    missing = [lever for lever, r in runs.items() if not scored(r)]
+    if missing:  # a report of the levers scored so far: an ablation can be trained over several sessions
+        print(f"ablate_recipe: no evaluation yet for {', '.join(missing)} (in {args.records / 'ablation'}); "
+              "their rows are left out", file=sys.stderr)
     target = PAPER_TABLE1[str(args.tasks)]["0"][0]
     rows, table = [], {}
     for lever, r in runs.items():
+        if lever in missing:
+            continue
         t = run_timing(r)
         e = evaluation(r)
         override = LEVERS.get(lever, "")
@@ -114,7 +124,8 @@ def main() -> None:
                     f"{when} | {t.best['within_0ft']:.0f}% at {t.best['wall_minutes']:.1f} min | {t.progress['frames']:,} | "
                     f"{t.progress['updates']:,} |")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ablation.json").write_text(json.dumps(table, indent=2) + "\n")
+    (args.out / "ablation.json").write_text(json.dumps({**table, **({"levers_missing": missing} if missing else {})},
+                                                       indent=2) + "\n")
     budget = budget_text(args.frames, args.minutes)
     lines = ["# Ablation of the Table 1 recipe", "",
              f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each, "
@@ -128,7 +139,8 @@ def main() -> None:
              + budget_flags(args)
              + f" --jobs {args.jobs} --replications {args.replications}"
              + "".join(f" {o}" for o in args.overrides),
-             "```", "", f"- {provenance()}.", ""]
+             "```", "", *([f"- Not trained and scored yet: {', '.join(missing)}."] if missing else []),
+             f"- {provenance()}.", ""]
     (args.out / "ablation.md").write_text("\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")
 

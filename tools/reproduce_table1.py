@@ -438,7 +438,8 @@ def report(args) -> None:
                for k in args.tasks}
     empty = [k for k in args.tasks if not any(r.task_count == k and r.experiment == "table1" for r in runs)]
     if empty:
-        sys.exit(f"reproduce_table1: no evaluated run for --tasks {empty} under {args.runs}: train them first")
+        sys.exit(f"reproduce_table1: no evaluated run for --tasks {empty} in the records, {args.records}: "
+                 "train them first (or name their records with --records)")
     table: dict = {}
     baselines: dict = {}
     timing: dict = {}
