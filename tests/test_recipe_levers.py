@@ -311,6 +311,15 @@ def test_progress_bar_follows_the_budget_that_ends_the_run_first(progress, shown
     bar.close()
 
 
+def test_progress_bar_shows_no_loss_before_the_first_update_nor_accuracy_before_the_first_evaluation():
+    bar = BudgetBar(Config(), Progress(), enabled=False)
+    bar.set_postfix(40, 1.0, float("nan"), None)  # warm-up, or a resumed run refilling its buffer
+    assert bar.postfix == {"frames": 40, "eps": "1.000", "loss": "-", "acc0": "-"}
+    bar.set_postfix(52_000, 0.05, 0.012345, 87.0)
+    assert bar.postfix == {"frames": 52_000, "eps": "0.050", "loss": "0.0123", "acc0": "87.0%"}
+    bar.close()
+
+
 @pytest.mark.parametrize(
     "share, lr",
     [(0.0, 1e-3), (0.5, 1e-3), (0.75, 5.5e-4), (1.0, 1e-4), (1.2, 1e-4)],

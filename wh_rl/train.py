@@ -13,6 +13,7 @@ with ``trace.every=k``, every k-th training replication in ``traces/train.mcap``
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import threading
@@ -136,8 +137,12 @@ class BudgetBar:
         self.bar.set_description_str(self.description, refresh=False)
         self.bar.update(min(share, 1.0) - self.bar.n)
 
-    def set_postfix(self, **values) -> None:
-        self.bar.set_postfix(**values, refresh=False)
+    def set_postfix(self, frames: int, eps: float, loss: float, acc0: float | None) -> None:
+        """The run's state beside the bar: ``-`` for the loss before this process's first update (the
+        warm-up, or a resumed run refilling its buffer) and for the accuracy before the first evaluation."""
+        self.postfix = dict(frames=frames, eps=f"{eps:.3f}", loss="-" if math.isnan(loss) else f"{loss:.4f}",
+                            acc0="-" if acc0 is None else f"{acc0:.1f}%")
+        self.bar.set_postfix(**self.postfix, refresh=False)
 
     def close(self) -> None:
         self.bar.close()
@@ -418,12 +423,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 if logger is not None and updated:  # not while a resumed run refills its buffer
                     logger.log_scalar("train/loss", loss_value, step=progress.replications)
                     logger.log_scalar("train/lr", optimizer.param_groups[0]["lr"], step=progress.replications)
-                bar.set_postfix(
-                    frames=progress.frames,
-                    eps=f"{float(egreedy.eps):.3f}",
-                    loss=f"{loss_value:.4f}",
-                    acc0=f"{last_eval['0']['mean']:.1f}%" if last_eval else "-",
-                )
+                bar.set_postfix(progress.frames, float(egreedy.eps), loss_value, last_eval["0"]["mean"] if last_eval else None)
                 progress.wall_seconds = time.monotonic() - started
                 bar.update(progress)
                 if progress.replications >= progress.next_checkpoint and not finished:
