@@ -45,6 +45,15 @@ def test_eval_json_table_and_baselines_on_the_same_scenarios(smoke_run, tmp_path
     assert "| 0 ft |" in table and "89.76 (1.44)" in table and "shortest_path" in table
 
 
+def test_a_sweep_job_with_a_missing_checkpoint_does_not_stop_the_others(smoke_run, tmp_path):
+    out = evaluate("-m", f"checkpoint=/no/such/run,{smoke_run}", "replications=100", f"hydra.sweep.dir={tmp_path}")
+    error = "wh_rl.evaluate: error: /no/such/run: checkpoint not found"
+    assert out.returncode == 1
+    assert out.stderr.count(error) == 2 and "Traceback" not in out.stderr, out.stderr  # when it failed, at the end
+    assert not (tmp_path / "0" / "eval.json").exists()
+    assert json.loads((tmp_path / "1" / "eval.json").read_text())["2"]["replications"] == 100
+
+
 def test_other_task_count_and_errors(smoke_run, tmp_path):
     out = evaluate(f"checkpoint={smoke_run}", "task_count=3", "replications=100", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stderr

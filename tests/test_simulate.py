@@ -284,6 +284,16 @@ def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path):
     assert sorted(p.name for p in run_dir.iterdir()) == [".hydra", "simulate.log"]  # only Hydra's own record
 
 
+def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path):
+    sweep = tmp_path / "sweep"
+    out = simulate("-m", *cli_args(script, tmp_path / "unused"), "shift.rule=fifo,nearest", f"hydra.sweep.dir={sweep}")
+    error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"
+    assert out.returncode == 1
+    assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 2, out.stderr  # when it failed, at the end
+    assert not (sweep / "0" / "shift.json").exists()
+    assert json.loads((sweep / "1" / "shift.json").read_text())["config"]["shift"]["rule"] == "nearest"
+
+
 def test_dqn_model_whose_map_does_not_fit(tmp_path):
     run_dir = tmp_path / "run"
     out = simulate("shift=crossdock", "shift.rule=dqn", f"shift.model={ROOT / 'models' / 'paper-2tasks.pt'}",

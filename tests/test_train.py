@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from wh_rl.checkpoint import load_checkpoint
+from wh_rl.paths import config_dir
 from wh_rl.replay import check_trace, read_trace
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
@@ -74,6 +75,22 @@ def test_multirun_two_jobs(tmp_path):
               f"hydra.sweep.dir={tmp_path}")
     for job in ("0", "1"):
         assert load_checkpoint(tmp_path / job)["config"]["seed"] == int(job)
+
+
+def test_a_sweep_job_with_a_users_mistake_does_not_stop_the_others(tmp_path):
+    out = run_train("-m", *QUICK, "train.replications=20", "eval.interval_replications=0", "task_count=99,2",
+                    f"hydra.sweep.dir={tmp_path}", check=False)
+    assert out.returncode == 1
+    assert load_checkpoint(tmp_path / "1")["config"]["task_count"] == 2  # the job after the failed one ran
+    assert not (tmp_path / "0" / "checkpoint.pt").exists()
+    error = (f"wh_rl.train: error: {config_dir() / 'layout' / 'small.yaml'}: task_count=99 needs more than 99 task "
+             "candidates, but layout 'small' has 32")
+    lines = [line for line in out.stderr.splitlines() if line and "[torchrl][INFO]" not in line]
+    assert lines[0] == error  # when the job failed
+    assert lines[1].startswith(f"wh_rl.train: done in {tmp_path / '1'}: ")
+    assert lines[2:] == ["Error executing job with overrides: ['experiment=smoke', 'train.progress=False', "
+                         "'train.replications=20', 'eval.interval_replications=0', 'task_count=99']",
+                         error, "Set the environment variable HYDRA_FULL_ERROR=1 for a complete stack trace."]
 
 
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])

@@ -28,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
+from wh_rl.cli import fail
 from wh_rl.decision import load_actor, on_other_maps
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
 from wh_rl.env import make_env, resolve_device
@@ -187,7 +188,7 @@ register_schemas()
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="evaluate")
 def main(dict_cfg: DictConfig) -> None:
     if OmegaConf.is_missing(dict_cfg, "checkpoint"):
-        sys.exit("wh_rl.evaluate: error: checkpoint=<run dir or checkpoint file> is required")
+        fail("wh_rl.evaluate: error: checkpoint=<run dir or checkpoint file> is required")
     try:
         run = OmegaConf.to_object(dict_cfg)
         out = Path(HydraConfig.get().runtime.output_dir)
@@ -196,7 +197,7 @@ def main(dict_cfg: DictConfig) -> None:
         else:
             task_count, reports = evaluate_checkpoint(run, out)
     except (ConfigError, LayoutError, CheckpointError) as err:
-        sys.exit(f"wh_rl.evaluate: error: {err}")
+        fail(f"wh_rl.evaluate: error: {err}")
     if run.revisit_fallback:  # marked in every file, so the fallback's figure is never read as the greedy one
         reports["dqn"]["revisit_fallback"] = True
     ours = "DQN + revisit fallback" if run.revisit_fallback else "DQN (ours)"

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from wh_rl.atomic import write_text
 from wh_rl.checkpoint import CheckpointError
+from wh_rl.cli import fail
 from wh_rl.config import ConfigError
 from wh_rl.dispatch import load_selector, make_rule
 from wh_rl.layout import LayoutError, layout_from_config
@@ -94,7 +95,7 @@ def main(dict_cfg: DictConfig) -> None:
         cfg = OmegaConf.to_object(dict_cfg)
         plan = prepare(cfg)
     except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
-        sys.exit(f"wh_rl.simulate: error: {err}")
+        fail(f"wh_rl.simulate: error: {err}")
     out = Path(HydraConfig.get().runtime.output_dir)
     records, figures = run(plan, progress=True)
     if cfg.shift.trace:

@@ -1,9 +1,9 @@
 """``python -m wh_rl.train``: the paper's double DQN with TorchRL parts, one explicit loop.
 
-    python -m wh_rl.train task_count=4                  # the paper's scenario (experiment=paper)
+    python -m wh_rl.train task_count=4                  # our recipe on the paper's scenario (experiment=table1)
     python -m wh_rl.train experiment=smoke              # end to end in well under a minute
     python -m wh_rl.train -m task_count=2,3,4 seed=0,1  # a sweep, one numbered directory per job
-    python -m wh_rl.train resume=<run dir or checkpoint> [train.replications=...]
+    python -m wh_rl.train resume=<run dir or checkpoint> [train.max_frames=...]
 
 Outputs go to Hydra's run directory: ``checkpoint.pt`` (at intervals, on Ctrl-C or
 SIGTERM, and at the end), ``logs/`` (CSV scalars by default), ``train_summary.json`` and,
@@ -36,6 +36,7 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
+from wh_rl.cli import fail
 from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
@@ -475,7 +476,7 @@ def main(dict_cfg: DictConfig) -> None:
             if resume_from.get("finished"):
                 print(f"wh_rl.train: {path} is a finished run; resuming extends it to the new budget", file=sys.stderr)
             # The checkpoint's config, with the command line's dotted overrides on top
-            # (e.g. train.replications=100000 extends the budget).
+            # (e.g. train.max_frames=2000000 extends the budget).
             overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
             cfg = config_from_saved(resume_from["config"], overrides, source=str(path))
             run_dir = path.parent
@@ -483,9 +484,9 @@ def main(dict_cfg: DictConfig) -> None:
                   file=sys.stderr)
         summary = train(cfg, run_dir, resume_from)
     except USER_ERRORS as err:
-        sys.exit(f"wh_rl.train: error: {err}")
+        fail(f"wh_rl.train: error: {err}")
     except TrainingDiverged as err:
-        sys.exit(f"wh_rl.train: {err}")
+        fail(f"wh_rl.train: {err}")
     except KeyboardInterrupt:
         sys.exit(130)
     report = summary["last_eval"]

@@ -2,8 +2,10 @@
 # Training across generated warehouses (docs/results/generalization.md, tools/generalization.py):
 # a new map at every reset, drawn from 200 small generated maps (seeds 0-199, 10-16 cells a side, where
 # a random walk still finds tasks), padded to a 34x34 frame so that the paper's CNN takes the held-out
-# maps (16-32 a side, crossdock 20x34) and the paper layout (26x26); the Table 1 recipe with a shorter epsilon schedule
-# and target period for a short CPU budget. model=fcn needs no frame: env.frame=null is only faster.
+# maps (16-32 a side, crossdock 20x34) and the paper layout (26x26); the Table 1 recipe's lr, batch,
+# n-step, replay and epsilon schedule with a shorter target period for a short CPU budget, without table1's later levers
+# (masked moves, unvisited-first random moves, gamma 0.95, advantage learning, lr decay, precision auto: docs/recipe.md).
+# model=fcn needs no frame: env.frame=null is only faster.
 # The held-out suite (wh_rl.suite) uses seeds from 1,000,000 up, which training refuses.
 defaults:
   - override /layout: generated
