@@ -379,3 +379,30 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
     markdown = (tmp_path / "ablation.md").read_text()
     assert "| none (the recipe) | `-` | 1 | " in markdown and "| n_steps |" not in markdown
     assert "- Not trained and scored yet: n_steps, gamma_095." in markdown
+
+
+@pytest.mark.parametrize("tool, flags, message", [
+    (TOOL, ["--replications", "150"], "reproduce_table1: --replications 150: must be a positive multiple of 100"),
+    (TOOL, ["--check-replications", "50"], "reproduce_table1: --check-replications 50: must be a positive multiple of 100"),
+    (TOOL, ["--paper-preset", "5"], "reproduce_table1: --paper-preset [5]: the paper's Table 1 has 2, 3 and 4 tasks only"),
+    (TOOL, ["--frames", "100", "optim.nosuchkey=1"], "reproduce_table1: Could not override 'optim.nosuchkey'."),
+    (ROOT / "tools" / "ablate_recipe.py", ["--tasks", "7"], "ablate_recipe: --tasks [7]: the paper's Table 1 has 2, 3 and 4 tasks only"),
+    (ROOT / "tools" / "ablate_recipe.py", ["--jobs", "0"], "ablate_recipe: --jobs 0: must be at least 1"),
+    (ROOT / "tools" / "ablate_recipe.py", ["--replications", "0"], "ablate_recipe: --replications 0: must be a positive multiple of 100"),
+    (ROOT / "tools" / "ablate_recipe.py", ["--frames", "10", "optim.nosuchkey=1"], "ablate_recipe: Could not override 'optim.nosuchkey'."),
+])
+def test_bad_options_are_refused_before_anything_trains_or_is_written(tmp_path, tool, flags, message):
+    out = subprocess.run([sys.executable, str(tool), *flags, "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and out.stderr.startswith(message), out.stderr
+    assert "Traceback" not in out.stderr and list(tmp_path.iterdir()) == []
+
+
+def test_a_refused_keep_shipped_report_writes_nothing(toy_reproduction, tmp_path):
+    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
+                          "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == (f"reproduce_table1: --keep-shipped [2]: {tmp_path / 'table1_check.json'} must hold the check "
+                                  "of 500 replications, seed 0, to carry it over")
+    assert list(tmp_path.iterdir()) == []  # no table1.json or curves before the refusal

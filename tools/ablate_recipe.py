@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    add_budget_arguments, add_records_argument, budget_flags, budget_text, evaluate_runs, evaluation, minutes_to_paper,
-    planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
+    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_replications, check_task_counts,
+    evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
@@ -85,6 +85,10 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
+    check_task_counts("ablate_recipe", {"--tasks": [args.tasks]})
+    if args.jobs < 1:
+        sys.exit(f"ablate_recipe: --jobs {args.jobs}: must be at least 1")
+    check_replications("ablate_recipe", {"--replications": args.replications})
     resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
     resolve_records(args)
     recipe = planned_run(args, args.tasks, args.seed, "table1", f"{args.tasks}tasks/seed{args.seed}")

@@ -61,9 +61,9 @@ from omegaconf import OmegaConf  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
 from provenance import provenance  # noqa: E402
 
-from wh_rl.atomic import atomic_output  # noqa: E402
+from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.config import ConfigError, compose_config  # noqa: E402
+from wh_rl.config import ConfigError, EvaluateConfig, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
@@ -114,19 +114,41 @@ def add_budget_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def resolve_budget(args, tool: str) -> None:
-    """Check ``--frames`` / ``--minutes``; with neither, take the recipe's budget (``experiment=table1``
-    with the command's overrides), so that every run, the literal preset included, trains to the same
-    one and the report's command names it."""
+    """Check ``--frames`` / ``--minutes`` and the command's overrides (composed with ``experiment=table1``:
+    a bad one is one message before anything trains); with neither flag, take the recipe's budget, so
+    that every run, the literal preset included, trains to the same one and the report's command names it."""
     if args.frames is not None and args.frames < 1:
         sys.exit(f"{tool}: --frames {args.frames}: must be at least 1")
     if args.minutes is not None and args.minutes <= 0:
         sys.exit(f"{tool}: --minutes {args.minutes:g}: must be positive")
+    try:
+        train = compose_config(["experiment=table1", *args.overrides]).train
+    except (HydraException, ConfigError) as err:
+        sys.exit(f"{tool}: {err}" + (f" ({err.__cause__})" if err.__cause__ else ""))
     if args.frames is None and args.minutes is None:
-        try:
-            train = compose_config(["experiment=table1", *args.overrides]).train
-        except (HydraException, ConfigError) as err:  # a bad override: one message, before anything trains
-            sys.exit(f"{tool}: {err}" + (f" ({err.__cause__})" if err.__cause__ else ""))
         args.frames, args.minutes = train.max_frames, train.max_minutes
+
+
+def check_replications(tool: str, counts: dict[str, int]) -> None:
+    """Evaluations run in blocks of ``wh_rl.evaluate``'s ``block_size``: a count that is not a whole
+    number of blocks is refused before anything trains, not after."""
+    block = EvaluateConfig().block_size
+    for flag, count in counts.items():
+        if count < block or count % block:
+            sys.exit(f"{tool}: {flag} {count}: must be a positive multiple of {block} (evaluations run in blocks of {block})")
+
+
+def check_task_counts(tool: str, counts: dict[str, list[int]]) -> None:
+    for flag, ks in counts.items():
+        bad = [k for k in ks if str(k) not in PAPER_TABLE1]
+        if bad:
+            sys.exit(f"{tool}: {flag} {bad}: the paper's Table 1 has 2, 3 and 4 tasks only")
+
+
+def copy_atomically(source: Path, target: Path) -> None:
+    """``target`` becomes a whole copy of ``source`` or stays as it was (a killed copy leaves no half model)."""
+    with open(source, "rb") as stream, atomic_output(target, "wb") as out:
+        shutil.copyfileobj(stream, out)
 
 
 def budget_overrides(args) -> list[str]:
@@ -281,8 +303,7 @@ def keep_best_model(args, k: int) -> None:
             print(f"reproduce_table1: the best {k}-task seed, {best.seed}, has no model.pt in {best.directory} or its "
                   f"record {best.record}: shipping it needs it retrained", file=sys.stderr)
             return
-        with open(source, "rb") as model, atomic_output(kept, "wb") as stream:
-            shutil.copyfileobj(model, stream)
+        copy_atomically(source, kept)
     for other in recorded:
         if other != best:
             (other.record / "model.pt").unlink(missing_ok=True)
@@ -344,7 +365,7 @@ def evaluate_all(args, runs: list[Run]) -> None:
         ship = k in shipped_tasks(args)
         if ship:
             shipped = args.models / f"paper-{k}tasks.pt"
-            shutil.copyfile(require_model(best, f"shipping {shipped.name}"), shipped)
+            copy_atomically(require_model(best, f"shipping {shipped.name}"), shipped)
             run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
                 best.directory / "reproduce.log")
         if fallback or ship:  # one record of both evaluations
@@ -440,6 +461,7 @@ def report(args) -> None:
     if empty:
         sys.exit(f"reproduce_table1: no evaluated run for --tasks {empty} in the records, {args.records}: "
                  "train them first (or name their records with --records)")
+    kept = None if args.no_ship else kept_checks(args)  # before any file is written: a refusal leaves none
     table: dict = {}
     baselines: dict = {}
     timing: dict = {}
@@ -477,18 +499,16 @@ def report(args) -> None:
                 **evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached)}
     if fallbacks:
         table["revisit_fallback"] = fallbacks
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table1.json").write_text(json.dumps(table, indent=2) + "\n")
-    if not args.no_ship:
-        kept = kept_checks(args)
+    write_text(args.out / "table1.json", json.dumps(table, indent=2) + "\n")
+    if kept is not None:
         check.update(kept["eval"])
         for rule, by_count in kept["baselines"].items():
             check_baselines.setdefault(rule, {}).update(by_count)
-        (args.out / "table1_check.json").write_text(json.dumps(
+        write_text(args.out / "table1_check.json", json.dumps(
             {"replications": args.check_replications, "seed": args.eval_seed, "eval": dict(sorted(check.items())),
              "baselines": {rule: dict(sorted(by_count.items())) for rule, by_count in check_baselines.items()}},
             indent=2) + "\n")
-    (args.out / "table1.md").write_text(markdown(args, table, baselines, timing))
+    write_text(args.out / "table1.md", markdown(args, table, baselines, timing))
     print(f"reproduce_table1: wrote {args.out / 'table1.md'}, table1.json" + ("" if args.no_ship else ", table1_check.json")
           + " and the curves")
 
@@ -500,7 +520,10 @@ def kept_checks(args) -> dict:
     if not args.keep_shipped:
         return kept
     path = args.out / "table1_check.json"
-    previous = json.loads(path.read_text()) if path.is_file() else {}
+    try:
+        previous = json.loads(path.read_text()) if path.is_file() else {}
+    except json.JSONDecodeError as err:
+        sys.exit(f"reproduce_table1: --keep-shipped {args.keep_shipped}: {path}: not valid JSON ({err})")
     if (previous.get("replications"), previous.get("seed")) != (args.check_replications, args.eval_seed):
         sys.exit(f"reproduce_table1: --keep-shipped {args.keep_shipped}: {path} must hold the check of "
                  f"{args.check_replications} replications, seed {args.eval_seed}, to carry it over")
@@ -673,11 +696,12 @@ def main() -> None:
                         help="Hydra overrides for every run (the recipe itself lives in conf/experiment/table1.yaml), "
                              "e.g. layout=small train.replications=120 for a toy run")
     args = parser.parse_args()
-    bad = [k for k in args.tasks if str(k) not in PAPER_TABLE1]
-    if bad:
-        sys.exit(f"reproduce_table1: --tasks {bad}: the paper's Table 1 has 2, 3 and 4 tasks only")
+    check_task_counts("reproduce_table1", {"--tasks": args.tasks, "--paper-preset": args.paper_preset or [],
+                                           "--keep-shipped": args.keep_shipped})
     if args.jobs < 1:
         sys.exit(f"reproduce_table1: --jobs {args.jobs}: must be at least 1")
+    check_replications("reproduce_table1", {"--replications": args.replications,
+                                            "--check-replications": args.check_replications})
     resolve_budget(args, "reproduce_table1")
     resolve_records(args)
     if not args.report_only:
