@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_replications, check_task_counts,
+    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_jobs, check_replications, check_task_counts,
     evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
 from wh_rl.config import Config, compose_config  # noqa: E402
@@ -86,8 +86,7 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
     check_task_counts("ablate_recipe", {"--tasks": [args.tasks]})
-    if args.jobs < 1:
-        sys.exit(f"ablate_recipe: --jobs {args.jobs}: must be at least 1")
+    check_jobs("ablate_recipe", args.jobs)
     check_replications("ablate_recipe", {"--replications": args.replications})
     resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
     resolve_records(args)

@@ -130,15 +130,23 @@ def resolve_budget(args, tool: str) -> None:
 
 
 def check_replications(tool: str, counts: dict[str, int]) -> None:
-    """Evaluations run in blocks of ``wh_rl.evaluate``'s ``block_size``: a count that is not a whole
-    number of blocks is refused before anything trains, not after."""
-    block = EvaluateConfig().block_size
+    """Refuse, before anything trains rather than at the first evaluation, a count that
+    ``wh_rl.evaluate``'s own config check (``EvaluateConfig``: whole blocks of ``block_size``) would."""
     for flag, count in counts.items():
-        if count < block or count % block:
+        try:
+            EvaluateConfig(replications=count)
+        except ConfigError:
+            block = EvaluateConfig().block_size
             sys.exit(f"{tool}: {flag} {count}: must be a positive multiple of {block} (evaluations run in blocks of {block})")
 
 
+def check_jobs(tool: str, jobs: int) -> None:
+    if jobs < 1:
+        sys.exit(f"{tool}: --jobs {jobs}: must be at least 1")
+
+
 def check_task_counts(tool: str, counts: dict[str, list[int]]) -> None:
+    """Each flag's task counts must be Table 1's (2, 3, 4): the report looks up the paper's figures by them."""
     for flag, ks in counts.items():
         bad = [k for k in ks if str(k) not in PAPER_TABLE1]
         if bad:
@@ -698,8 +706,7 @@ def main() -> None:
     args = parser.parse_args()
     check_task_counts("reproduce_table1", {"--tasks": args.tasks, "--paper-preset": args.paper_preset or [],
                                            "--keep-shipped": args.keep_shipped})
-    if args.jobs < 1:
-        sys.exit(f"reproduce_table1: --jobs {args.jobs}: must be at least 1")
+    check_jobs("reproduce_table1", args.jobs)
     check_replications("reproduce_table1", {"--replications": args.replications,
                                             "--check-replications": args.check_replications})
     resolve_budget(args, "reproduce_table1")
