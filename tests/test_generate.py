@@ -61,6 +61,16 @@ def test_cli_writes_one_file_per_seed(tmp_path, capsys):
     assert "Layout(name='generated-6'" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("count, message", [("0", "argument --count: 0: must be at least 1"),
+                                            ("-2", "argument --count: -2: must be at least 1"),
+                                            ("two", "argument --count: 'two' is not a whole number")])
+def test_cli_refuses_a_count_below_one_and_writes_nothing(tmp_path, capsys, count, message):
+    with pytest.raises(SystemExit) as stop:
+        main(["--count", count, "--out", str(tmp_path / "maps")])
+    assert stop.value.code == 2 and capsys.readouterr().err.splitlines()[-1] == f"python -m wh_rl.generate: error: {message}"
+    assert not (tmp_path / "maps").exists()
+
+
 def test_layout_generated_config_builds_the_env():
     cfg = Config(task_count=4, layout=LayoutConfig(name="generated", generator=GeneratorConfig(seed=9)))
     env = make_env(cfg, num_envs=2)

@@ -195,6 +195,19 @@ def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproductio
         runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
 
 
+def test_relative_paths_mean_the_callers_directory_for_the_jobs_too(toy_reproduction, tmp_path):
+    """The evaluations run from the repository root; paths given relative to elsewhere still reach them."""
+    work = tmp_path / "work"
+    shutil.copytree(toy_reproduction / "runs", work / "runs")
+    shutil.rmtree(work / "runs" / "2tasks" / "seed0" / "evaluate")  # evaluated again, by a job
+    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "--replications", "200", "--no-train",
+                    "--no-ship", "--runs", "runs", "--records", "records", "--out", "out", *TOY],
+                   check=True, capture_output=True, cwd=work)
+    assert (work / "runs" / "2tasks" / "seed0" / "evaluate" / "eval.json").is_file()
+    assert json.loads((work / "out" / "table1.json").read_text())["2"]["seeds"]["0"]["0"]["mean"] == json.loads(
+        (toy_reproduction / "out" / "table1.json").read_text())["2"]["seeds"]["0"]["0"]["mean"]
+
+
 @pytest.mark.parametrize("killed_after", ["the old record moved aside", "the new record moved in"])
 def test_a_record_killed_mid_copy_is_whole_at_the_next_copy(tmp_path, killed_after):
     """A copy killed between its two renames leaves ``<record>.old`` beside the record or instead of

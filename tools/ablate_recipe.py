@@ -34,6 +34,7 @@ from reproduce_table1 import (  # noqa: E402
     add_budget_arguments, add_records_argument, budget_flags, budget_text, check_jobs, check_replications, check_task_counts,
     evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
+from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -79,8 +80,8 @@ def main() -> None:
     add_budget_arguments(parser)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--replications", type=int, default=10_000)
-    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "table1")
+    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     add_records_argument(parser)
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")

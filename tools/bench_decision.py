@@ -24,14 +24,18 @@ from __future__ import annotations
 import argparse
 import heapq
 import platform
+import sys
 import time
 from dataclasses import replace
 
 import torch
 
+from wh_rl.checkpoint import CheckpointError
+from wh_rl.cli import at_least_one
+from wh_rl.config import ConfigError
 from wh_rl.decision import TaskSelector
 from wh_rl.env import make_env
-from wh_rl.layout import parse_layout
+from wh_rl.layout import LayoutError, parse_layout
 from wh_rl.oracle import distance_table, shortest_distances
 
 
@@ -68,14 +72,19 @@ def per_decision(fn, calls: int, decisions_per_call: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", required=True, help="a trained run directory or checkpoint file")
-    parser.add_argument("--task-count", type=int, default=None, help="tasks per decision (default: the checkpoint's)")
-    parser.add_argument("--batch", type=int, default=100, help="decisions per batched call")
-    parser.add_argument("--decisions", type=int, default=500, help="scenarios timed per method (a multiple of --batch)")
-    parser.add_argument("--unbatched", type=int, default=100, help="scenarios timed one at a time")
+    parser.add_argument("--task-count", type=at_least_one, default=None, help="tasks per decision (default: the checkpoint's)")
+    parser.add_argument("--batch", type=at_least_one, default=100, help="decisions per batched call")
+    parser.add_argument("--decisions", type=at_least_one, default=500, help="scenarios timed per method (a multiple of --batch)")
+    parser.add_argument("--unbatched", type=at_least_one, default=100, help="scenarios timed one at a time")
     args = parser.parse_args()
-    selector = TaskSelector.from_checkpoint(args.checkpoint)
-    task_count = args.task_count or selector.cfg.task_count
-    layout = selector.env(1, task_count).base_env.layout
+    if args.decisions % args.batch:
+        parser.error(f"--decisions {args.decisions} is not a multiple of --batch {args.batch}")
+    try:
+        selector = TaskSelector.from_checkpoint(args.checkpoint)
+        task_count = args.task_count or selector.cfg.task_count
+        layout = selector.env(1, task_count).base_env.layout
+    except (CheckpointError, ConfigError, LayoutError) as err:
+        sys.exit(f"bench_decision: {err}")
     scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=args.decisions, seed=12345).reset()
     vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
     batches = [(vehicles[i:i + args.batch], tasks[i:i + args.batch]) for i in range(0, args.decisions, args.batch)]

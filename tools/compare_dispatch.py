@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
+from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.shift_report import collect, format_value  # noqa: E402
 
 CLASSIC = ["nearest", "rectilinear", "fcfs", "random", "priority_nearest"]
@@ -233,8 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hours", type=float, default=2.0)
     parser.add_argument("--replications", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--sweep", type=Path, default=ROOT / "runs" / "compare_dispatch")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
+    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     parser.add_argument("--report-only", action="store_true", help="rebuild the report from the sweep's outputs")
     parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides, e.g. shift.cell_seconds=1.5")
     args = parser.parse_args(argv)

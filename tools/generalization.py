@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance  # noqa: E402
 
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
+from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.config import HELDOUT_SEEDS  # noqa: E402
 from wh_rl.evaluate import format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
@@ -242,10 +243,10 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (each gets cores / jobs threads)")
     parser.add_argument("--suite-replications", type=int, default=1000, help="held-out suite, over its 10 maps")
     parser.add_argument("--paper-replications", type=int, default=1000, help="paper layout, zero-shot")
-    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "generalization")
-    parser.add_argument("--models-dir", type=Path, default=ROOT / "models",
+    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "generalization")
+    parser.add_argument("--models-dir", type=absolute_path, default=ROOT / "models",
                         help="where paper-<k>tasks.pt, the policies trained on the paper layout, are")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for training, e.g. optim.lr=1e-3")
     args = parser.parse_args()

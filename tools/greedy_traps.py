@@ -12,12 +12,14 @@ for good), 2 (stepping back and forth), or more (wandering).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import torch
 
-from wh_rl.checkpoint import load_checkpoint, resolve_checkpoint
-from wh_rl.config import config_from_saved
+from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from wh_rl.cli import at_least_one
+from wh_rl.config import ConfigError, config_from_saved
 from wh_rl.decision import load_actor
 from wh_rl.env import make_env
 
@@ -43,16 +45,23 @@ def traps(run: Path, replications: int, seed: int, window: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", type=Path, nargs="+", help="run directories or checkpoint files")
-    parser.add_argument("--replications", type=int, default=100)
+    parser.add_argument("--replications", type=at_least_one, default=100)
     parser.add_argument("--seed", type=int, default=123)
-    parser.add_argument("--window", type=int, default=20, help="last steps looked at")
+    parser.add_argument("--window", type=at_least_one, default=20, help="last steps looked at")
     args = parser.parse_args()
+    try:
+        checkpoints = [resolve_checkpoint(run) for run in args.runs]  # every path checked before the first is played
+    except CheckpointError as err:
+        sys.exit(f"greedy_traps: {err}")
     torch.set_num_threads(1)
     print(f"{args.replications} greedy replications each (seed {args.seed}); failed = no task within env.max_steps; "
           f"cells visited in the last {args.window} steps")
     print("| run | failed | one cell | two cells | more | share of bumps |\n|---|---:|---:|---:|---:|---:|")
-    for run in args.runs:
-        counts = traps(run, args.replications, args.seed, args.window)
+    for run, checkpoint in zip(args.runs, checkpoints):
+        try:
+            counts = traps(checkpoint, args.replications, args.seed, args.window)
+        except (CheckpointError, ConfigError) as err:
+            sys.exit(f"greedy_traps: {err}")
         print(f"| {run} | {counts['failed']} | {counts['one cell']} | {counts['two cells']} | {counts['more']} | "
               f"{counts['bump share']:.2f} |")
 

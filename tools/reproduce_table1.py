@@ -63,6 +63,7 @@ from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
+from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -189,7 +190,7 @@ def planned_run(args, task_count: int, seed: int, experiment: str, name: str, ov
 
 def add_records_argument(parser: argparse.ArgumentParser) -> None:
     """``--records``: where the runs' records are kept (``resolve_records``)."""
-    parser.add_argument("--records", type=Path, default=None,
+    parser.add_argument("--records", type=absolute_path, default=None,
                         help="the runs' records, committed beside the report (default: <out>/runs)")
 
 
@@ -689,9 +690,9 @@ def main() -> None:
     parser.add_argument("--replications", type=int, default=10_000, help="evaluation replications (Table 1: 10,000)")
     parser.add_argument("--check-replications", type=int, default=500,
                         help="replications of the small evaluation that tests reproduce from the shipped models")
-    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "table1")
-    parser.add_argument("--models", type=Path, default=ROOT / "models")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "table1")
+    parser.add_argument("--models", type=absolute_path, default=ROOT / "models")
+    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     add_records_argument(parser)
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation (the report from the records)")
     parser.add_argument("--no-train", action="store_true",

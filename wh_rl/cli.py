@@ -1,10 +1,12 @@
-"""How the Hydra entry points (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) end a run on a
-user's mistake: one message on stderr and exit status 1, no traceback, and in a sweep (``-m``) the
-sweep's other jobs still run."""
+"""How the command-line entry points end on a user's mistake: one message on stderr, no traceback.
+The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
+(``-m``), let the sweep's other jobs still run; the argparse ones refuse a count below one at parsing."""
 
 from __future__ import annotations
 
+import argparse
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 from hydra.core.hydra_config import HydraConfig
@@ -25,3 +27,21 @@ def fail(message: str) -> NoReturn:
         print(message, file=sys.stderr, flush=True)
         raise JobFailed(message)
     sys.exit(message)
+
+
+def at_least_one(text: str) -> int:
+    """An argparse ``type`` for a count of things to make or play (maps, replications, decisions):
+    a whole number of at least 1, refused by argparse's one-line usage error otherwise."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be at least 1")
+    return value
+
+
+def absolute_path(text: str) -> Path:
+    """An argparse ``type`` for a path that a tool hands to the jobs it starts: made absolute from the
+    caller's working directory at parsing, since the jobs run from the repository root."""
+    return Path(text).resolve()

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import yaml
 
+from wh_rl.cli import at_least_one
 from wh_rl.config import GeneratorConfig
 from wh_rl.layout import PATHWAY, STORAGE, WALL, Layout, LayoutError, parse_layout
 
@@ -104,9 +105,9 @@ def write_layout(layout: Layout, path: str | Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m wh_rl.generate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0, help="first seed")
-    parser.add_argument("--count", type=int, default=1, help="maps to write, seeds seed .. seed+count-1")
+    parser.add_argument("--count", type=at_least_one, default=1, help="maps to write, seeds seed .. seed+count-1")
     parser.add_argument("--out", type=Path, default=Path("."), help="folder for generated-<seed>.yaml files")
     parser.add_argument("--show", action="store_true", help="print each map")
     args = parser.parse_args(argv)
