@@ -762,6 +762,24 @@ def test_cli_errors_are_one_line_naming_the_file(tmp_path, capsys):
     assert capsys.readouterr().err == f"wh_rl.replay: error: {SMALL_TRACE}: no replication 7 (the trace holds 0..2)\n"
 
 
+def test_a_damaged_compressed_chunk_is_one_line_naming_the_file(tmp_path, capsys):
+    """Bytes flipped inside every chunk's zstd data: the decompressor's error, not a traceback."""
+    data = bytearray(SMALL_TRACE.read_bytes())
+    with open(SMALL_TRACE, "rb") as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    assert chunks and all(chunk.compression == "zstd" for chunk in chunks)
+    for chunk in chunks:
+        middle = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size // 2
+        data[middle:middle + 16] = bytes(byte ^ 0xFF for byte in data[middle:middle + 16])
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    for flags in ([], ["--check"], ["--show", "0"]):
+        assert main([str(damaged), *flags]) == 2
+        captured = capsys.readouterr()
+        assert captured.err.startswith(f"wh_rl.replay: error: {damaged}: damaged MCAP file (")
+        assert captured.err.count("\n") == 1 and captured.out == ""
+
+
 def test_cli_on_a_folder(tmp_path, capsys):
     for name in ("a.mcap", "b.mcap"):
         shutil.copy(SMALL_TRACE, tmp_path / name)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import torch
 from mcap.exceptions import McapError
+from zstandard import ZstdError
 from mcap.reader import make_reader
 from mcap.writer import MCAP0_MAGIC
 from tensordict import TensorDict
@@ -121,7 +122,7 @@ def read_trace(path: str | Path) -> Trace:
             replications = _replications(path, reader)
         except TraceError:
             raise
-        except (McapError, ValueError, KeyError, TypeError, struct.error) as err:
+        except (McapError, ZstdError, ValueError, KeyError, TypeError, struct.error) as err:
             raise TraceError(f"{path}: damaged MCAP file ({type(err).__name__}: {err})") from None
     config = records.get(CONFIG_RECORD)
     return Trace(path, spec, records.get(END_RECORD, {}).get("status", "unknown"),
