@@ -51,3 +51,19 @@ def test_errors_name_the_path(tmp_path, capsys):
     assert plot_curves.main([str(run), "--out", str(tmp_path)]) == 2
     assert "within_0ft.csv: line 2 is not 'step,value': 'broken'" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.png*"))  # nothing half-written
+
+
+@pytest.mark.parametrize("config, csv, why", [
+    (b"task_count: [2\n", b"100,50.0\n", ".hydra/config.yaml: not a readable YAML config (ParserError)"),
+    (b"layout: {name: small}\n", b"100,50.0\n", ".hydra/config.yaml: no 'task_count' or 'seed' key: not a wh_rl.train config"),
+    (b"task_count: 2\nseed: 0\n", b"100,\xff\xfe\n", "logs/scalars/train/within_0ft.csv: not a text CSV file (invalid start byte at byte 4)"),
+])
+def test_unreadable_run_files_are_one_message_and_write_nothing(tmp_path, capsys, config, csv, why):
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_bytes(config)
+    (run / "logs" / "scalars" / "train").mkdir(parents=True)
+    (run / "logs" / "scalars" / "train" / "within_0ft.csv").write_bytes(csv)
+    assert plot_curves.main([str(run), "--out", str(tmp_path / "figures")]) == 2
+    assert capsys.readouterr().err == f"plot_curves: error: {run / why}\n"
+    assert not (tmp_path / "figures").exists() or not any((tmp_path / "figures").iterdir())

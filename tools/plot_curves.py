@@ -19,7 +19,10 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import yaml
 from omegaconf import OmegaConf
+
+from wh_rl.atomic import atomic_output
 
 FT = (0, 5, 10, 15)
 COLORS = {0: "tab:blue", 5: "tab:orange", 10: "tab:green", 15: "tab:red"}
@@ -32,7 +35,11 @@ class CurveError(ValueError):
 def read_scalar(path: Path) -> tuple[list[int], list[float]]:
     """``step,value`` rows of a TorchRL CSV logger file."""
     steps, values = [], []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise CurveError(f"{path}: not a text CSV file ({err.reason} at byte {err.start})") from None
+    for number, line in enumerate(text.splitlines(), 1):
         try:
             step, value = line.split(",")
             steps.append(int(float(step)))
@@ -47,7 +54,14 @@ def run_config(run: Path) -> dict:
     ``config.yaml`` of a run's record (``tools/reproduce_table1.py``)."""
     for path in (run / ".hydra" / "config.yaml", run / "config.yaml"):
         if path.is_file():
-            return OmegaConf.to_container(OmegaConf.load(path))
+            try:
+                cfg = OmegaConf.to_container(OmegaConf.load(path))
+            except (yaml.YAMLError, UnicodeDecodeError) as err:
+                raise CurveError(f"{path}: not a readable YAML config ({type(err).__name__})") from None
+            missing = [key for key in ("task_count", "seed") if not isinstance(cfg, dict) or key not in cfg]
+            if missing:
+                raise CurveError(f"{path}: no {' or '.join(map(repr, missing))} key: not a wh_rl.train config")
+            return cfg
     raise CurveError(f"{run}: not a wh_rl.train run directory or run record (no .hydra/config.yaml or config.yaml)")
 
 
@@ -77,11 +91,11 @@ def plot_run(run: Path, out: Path, title_extra: str = "") -> Path:
     layout = cfg.get("layout", {}).get("name", "?")
     axes.set_title(f"{cfg['task_count']} tasks, layout {layout}, seed {cfg['seed']}{title_extra}")
     figure.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")
-    figure.savefig(partial, format="png")
-    plt.close(figure)
-    partial.replace(out)
+    try:
+        with atomic_output(out, "wb") as stream:
+            figure.savefig(stream, format="png")
+    finally:
+        plt.close(figure)
     return out
 
 
