@@ -195,6 +195,29 @@ def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproductio
         runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
 
 
+def test_shipping_adds_its_check_to_the_record_and_keeps_the_records_training(toy_reproduction, tmp_path):
+    """A run directory trained again after its record was made (the same model, other wall times):
+    shipping from it adds the check evaluation to the record and leaves the record's timing alone."""
+    best = json.loads((toy_reproduction / "out" / "table1.json").read_text())["2"]["best_seed"]
+    runs, records = tmp_path / "runs", tmp_path / "records"
+    shutil.copytree(toy_reproduction / "runs", runs)
+    shutil.copytree(toy_reproduction / "out" / "runs", records)
+    record = records / "2tasks" / f"seed{best}"
+    training = {path: path.read_bytes() for path in [record / "train_summary.json", *record.glob("logs/scalars/*/*.csv")]}
+    run_dir = runs / "2tasks" / f"seed{best}"
+    summary = json.loads((run_dir / "train_summary.json").read_text())
+    summary["progress"]["wall_seconds"] += 600.0
+    (run_dir / "train_summary.json").write_text(json.dumps(summary))
+    (run_dir / "logs" / "scalars" / "eval" / "wall_seconds.csv").write_text("1,1.0\n")
+    shutil.rmtree(record / "evaluate_check")
+    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--replications", "200",
+                    "--check-replications", "100", "--no-train", "--runs", str(runs), "--records", str(records),
+                    "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out"), *TOY],
+                   check=True, capture_output=True)
+    assert (record / "evaluate_check" / "eval.json").read_bytes() == (run_dir / "evaluate_check" / "eval.json").read_bytes()
+    assert {path: path.read_bytes() for path in training} == training
+
+
 def test_relative_paths_mean_the_callers_directory_for_the_jobs_too(toy_reproduction, tmp_path):
     """The evaluations run from the repository root; paths given relative to elsewhere still reach them."""
     work = tmp_path / "work"

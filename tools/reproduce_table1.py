@@ -242,12 +242,13 @@ def scored(r: Run) -> bool:
     return (r.results / "evaluate" / "eval.json").is_file()
 
 
-def write_record(r: Run) -> None:
-    """Copy what a report reads of the run directory into ``r.record`` (``RECORD_FILES``, and the
-    config its model trained with, after any resume, as ``config.yaml``) on top of the older record,
-    whose other files stay (the best seed's ``model.pt``; everything, once the run directory is
-    gone). A killed copy leaves the old record (for a moment as ``<record>.old``, which the next
-    copy restores, or drops once the new record is in place) or the new one, never a mix."""
+def write_record(r: Run, patterns: tuple[str, ...] = RECORD_FILES) -> None:
+    """Copy what a report reads of the run directory into ``r.record`` (``patterns``: by default
+    ``RECORD_FILES``, and the config its model trained with, after any resume, as ``config.yaml``)
+    on top of the older record, whose other files stay (the best seed's ``model.pt``; everything,
+    once the run directory is gone). A killed copy leaves the old record (for a moment as
+    ``<record>.old``, which the next copy restores, or drops once the new record is in place) or the
+    new one, never a mix."""
     if r.record is None:
         return
     partial = r.record.with_name(r.record.name + ".partial")
@@ -263,7 +264,7 @@ def write_record(r: Run) -> None:
     else:
         partial.mkdir(parents=True)
     left_out = {r.directory / name for name in RECORD_LEFT_OUT}
-    for pattern in RECORD_FILES:
+    for pattern in patterns:
         for source in sorted(r.directory.glob(pattern)):
             if source not in left_out:
                 target = partial / source.relative_to(r.directory)
@@ -377,8 +378,9 @@ def evaluate_all(args, runs: list[Run]) -> None:
             copy_atomically(require_model(best, f"shipping {shipped.name}"), shipped)
             run(evaluate_command(shipped, args.check_replications, args.eval_seed, best.directory / "evaluate_check"),
                 best.directory / "reproduce.log")
-        if fallback or ship:  # one record of both evaluations
-            write_record(best)
+        if fallback or ship:  # one record of both evaluations, beside the training the record already holds
+            write_record(best, tuple(f"{name}/{file}" for name in (FALLBACK_DIR, "evaluate_check")
+                                     for file in ("eval.json", "baselines.json")))
 
 
 def evaluation(r: Run) -> dict:
