@@ -27,12 +27,12 @@ from pathlib import Path
 
 import torch
 from mcap.exceptions import McapError
-from zstandard import ZstdError
 from mcap.reader import make_reader
 from mcap.writer import MCAP0_MAGIC
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import step_mdp
+from zstandard import ZstdError
 
 from wh_rl.env import ACTIONS
 from wh_rl.layout import LayoutError
