@@ -18,6 +18,21 @@ def test_paper_layout_counts():
     assert layout.obstacle.dtype == torch.bool and layout.obstacle.shape == (26, 26)
 
 
+def test_paper14_is_a_cut_of_the_paper_layout_the_paper_network_takes_unpadded():
+    """Rows 0-9 and 22-25 of the paper's map (its top cross aisle, the racks' first six rows, its
+    bottom cross aisle), first 13 columns, closed by a wall column."""
+    from wh_rl.config import ModelConfig
+    from wh_rl.models import min_input_side
+
+    cut, paper = load_layout("paper14"), load_layout("paper")
+    rows = [*range(10), *range(22, 26)]
+    assert (cut.height, cut.width, cut.num_pathway_cells, cut.num_task_candidates) == (14, 14, 108, 48)
+    assert torch.equal(cut.obstacle[:, :13], paper.obstacle[rows, :13]) and bool(cut.obstacle[:, 13].all())
+    assert torch.equal(cut.task_candidate[:, :12], paper.task_candidate[rows, :12])
+    model = ModelConfig()
+    assert min_input_side(model.kernels, model.strides) == 14
+
+
 def test_shipped_layouts():
     assert {"paper", "small", "crossdock"} <= set(available_layouts())
     small = load_layout("small")

@@ -268,6 +268,8 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
     table = json.loads((tmp_path / "ablation_out" / "ablation.json").read_text())
     assert list(table) == ["none (the recipe)", "mask_obstacles"]
     assert table["mask_obstacles"]["override"] == "policy.mask_obstacles=false"
+    # a toy run never reaches the paper's figure: neither its minutes nor its action steps
+    assert (table["mask_obstacles"]["minutes_to_paper"], table["mask_obstacles"]["frames_to_paper"]) == (None, None)
     ablated = load_checkpoint(tmp_path / "runs" / "ablation" / "mask_obstacles" / "model.pt")
     recipe = load_checkpoint(tmp_path / "runs" / "2tasks" / "seed0" / "model.pt")["config"]
     assert (ablated["config"]["policy"]["mask_obstacles"], recipe["policy"]["mask_obstacles"]) == (False, True)

@@ -251,6 +251,9 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("train.max_minutes=0", "train.max_minutes=0.0: must be positive"),
         ("loss.n_steps=0", "loss.n_steps=0: must be at least 1"),
         ("trace.every=5 collector.num_collectors=2", "trace.every=5: training traces need in-process collection"),
+        ("buffer.hindsight_goals=-1", "buffer.hindsight_goals=-1: must be >= 0 (0: off)"),
+        ("buffer.hindsight_goals=1 collector.num_collectors=2",
+         "buffer.hindsight_goals=1: hindsight relabelling follows each sub-env's replication through in-process"),
     ],
 )
 def test_config_errors_name_the_key(tmp_path, override, message):

@@ -34,6 +34,7 @@ from reproduce_table1 import (  # noqa: E402
     add_budget_arguments, add_records_argument, budget_flags, budget_text, check_jobs, check_replications, check_task_counts,
     evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
+from wh_rl.atomic import write_text  # noqa: E402
 from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
@@ -120,6 +121,7 @@ def main() -> None:
         e = evaluation(r)
         override = LEVERS.get(lever, "")
         table[lever] = {"override": override, **e, "minutes_to_paper": minutes_to_paper(t.reached),
+                        "frames_to_paper": t.reached["frames"] if t.reached else None,
                         "best_during_training": t.best, "progress": t.progress, "threads": t.threads,
                         **({"same_run_as_the_recipe": True} if lever in same else {})}
         when = f"{t.reached['wall_minutes']:.1f} min ({t.reached['frames']:,} steps)" if t.reached else "not reached"
@@ -127,8 +129,7 @@ def main() -> None:
         rows.append(f"| {name} | `{override or '-'}` | {t.threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {t.best['within_0ft']:.0f}% at {t.best['wall_minutes']:.1f} min | {t.progress['frames']:,} | "
                     f"{t.progress['updates']:,} |")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ablation.json").write_text(json.dumps({**table, **({"levers_missing": missing} if missing else {})},
+    write_text(args.out / "ablation.json", json.dumps({**table, **({"levers_missing": missing} if missing else {})},
                                                        indent=2) + "\n")
     budget = budget_text(args.frames, args.minutes)
     lines = ["# Ablation of the Table 1 recipe", "",
@@ -145,7 +146,7 @@ def main() -> None:
              + "".join(f" {o}" for o in args.overrides),
              "```", "", *([f"- Not trained and scored yet: {', '.join(missing)}."] if missing else []),
              f"- {provenance()}.", ""]
-    (args.out / "ablation.md").write_text("\n".join(lines))
+    write_text(args.out / "ablation.md", "\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")
 
 

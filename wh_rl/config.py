@@ -257,12 +257,18 @@ class OptimConfig:
 
 @dataclass
 class BufferConfig:
+    """Uniform replay over ``size`` transitions, updates from ``warmup_frames`` on; each training
+    replication that selects no task is stored ``hindsight_goals`` more times, relabelled with a
+    task on a cell it reached (``wh_rl.hindsight``; 0: off)."""
+
     size: int = 100_000
     warmup_frames: int = 5_000
+    hindsight_goals: int = 0
 
     def __post_init__(self) -> None:
         _require(self.size >= 1, "buffer.size", self.size, "must be at least 1")
         _require(self.warmup_frames >= 0, "buffer.warmup_frames", self.warmup_frames, "must be >= 0")
+        _require(self.hindsight_goals >= 0, "buffer.hindsight_goals", self.hindsight_goals, "must be >= 0 (0: off)")
 
 
 @dataclass
@@ -399,6 +405,9 @@ class Config:
         _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
                  "training traces need in-process collection (collector.num_collectors=0): worker "
                  "processes interleave their batches")
+        _require(not (self.buffer.hindsight_goals and self.collector.num_collectors), "buffer.hindsight_goals",
+                 self.buffer.hindsight_goals, "hindsight relabelling follows each sub-env's replication through "
+                 "in-process collection (collector.num_collectors=0): worker processes interleave their batches")
 
 
 @dataclass

@@ -39,6 +39,7 @@ from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, 
 from wh_rl.cli import fail
 from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
 from wh_rl.env import make_env
+from wh_rl.hindsight import HindsightRelabelling
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
 from wh_rl.models import make_actor, make_exploration_policy, with_resolved_precision
@@ -254,6 +255,15 @@ def one_update(cfg: Config, loss_module: DQNLoss, optimizer: torch.optim.Optimiz
     return loss.item()
 
 
+def make_hindsight(cfg: Config, env) -> HindsightRelabelling | None:
+    """``buffer.hindsight_goals`` relabelled copies of each failed training replication, through an
+    n-step window of their own (None when 0: off)."""
+    if not cfg.buffer.hindsight_goals:
+        return None
+    window = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
+    return HindsightRelabelling(env, cfg.buffer.hindsight_goals, cfg.env.max_steps, window)
+
+
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
     """Uniform replay over ``buffer.size`` transitions (int8 observations, as collected)."""
     return TensorDictReplayBuffer(
@@ -312,6 +322,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     optimizer = make_optimizer(cfg, loss_module, resume_from["optimizer"] if resume_from else None)
     buffer = make_replay_buffer(cfg, env)
     n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
+    hindsight = make_hindsight(cfg, env)
     advantage = make_advantage_learning(cfg, loss_module)
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
@@ -372,6 +383,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 transitions = data.reshape(-1) if n_step is None else n_step(data)
                 if transitions is not None:
                     buffer.extend(transitions)
+                relabelled = None if hindsight is None else hindsight(data)
+                if relabelled is not None:
+                    buffer.extend(relabelled)
                 data = data.reshape(-1)
                 progress.frames += data.shape[0]
                 egreedy.step(data.shape[0])
