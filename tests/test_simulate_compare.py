@@ -45,3 +45,28 @@ def test_report_only_without_a_sweep_is_refused(tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), "--report-only", "--sweep", str(tmp_path)], capture_output=True,
                          text=True, cwd=ROOT)
     assert out.returncode == 1 and f"no finished sweep under {tmp_path}" in out.stderr
+
+
+def test_a_missing_model_and_a_file_for_out_are_refused_before_any_sweep(tmp_path):
+    missing = subprocess.run([sys.executable, str(TOOL), "--models", str(tmp_path / "gone.pt"), "--sweep",
+                              str(tmp_path / "sweep")], capture_output=True, text=True, cwd=ROOT)
+    assert missing.returncode == 1 and missing.stderr == f"compare_dispatch: --models: {tmp_path / 'gone.pt'}: checkpoint not found\n"
+    (tmp_path / "out.md").write_text("a file")
+    as_file = subprocess.run([sys.executable, str(TOOL), "--out", str(tmp_path / "out.md"), "--sweep", str(tmp_path / "sweep")],
+                             capture_output=True, text=True, cwd=ROOT)
+    assert as_file.returncode == 1 and as_file.stderr == (
+        f"compare_dispatch: --out {tmp_path / 'out.md'} is a file; it names the folder for shift.md, shift.json and the plot\n")
+    assert not (tmp_path / "sweep").exists()
+
+
+@pytest.mark.parametrize("damaged", ["rules/0/shift.json", "timing.json"])
+def test_a_damaged_sweep_output_is_one_message(tmp_path, damaged):
+    (tmp_path / "rules" / "0").mkdir(parents=True)
+    (tmp_path / "rules" / "0" / "shift.json").write_text(json.dumps({"rule": "nearest"}))
+    (tmp_path / "timing.json").write_text(json.dumps({"minutes": 1.0}))
+    (tmp_path / damaged).write_text("{not json")
+    out = subprocess.run([sys.executable, str(TOOL), "--report-only", "--sweep", str(tmp_path), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.startswith(f"compare_dispatch: a sweep output under {tmp_path} is damaged (JSONDecodeError: ")
+    assert not (tmp_path / "out").exists()

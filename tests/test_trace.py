@@ -780,6 +780,17 @@ def test_a_damaged_compressed_chunk_is_one_line_naming_the_file(tmp_path, capsys
         assert captured.err.count("\n") == 1 and captured.out == ""
 
 
+def test_a_config_record_that_is_not_json_is_one_line_naming_the_file(tmp_path, capsys):
+    writer = TraceWriter(tmp_path / "bad_config.mcap", small_env(), config=CFG)
+    writer._config = "{not json"  # what a damaged or hand-edited config record holds
+    with writer:
+        pass
+    assert main([str(tmp_path / "bad_config.mcap")]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith(f"wh_rl.replay: error: {tmp_path / 'bad_config.mcap'}: damaged MCAP file (JSONDecodeError: ")
+    assert captured.err.count("\n") == 1 and captured.out == ""
+
+
 def test_cli_on_a_folder(tmp_path, capsys):
     for name in ("a.mcap", "b.mcap"):
         shutil.copy(SMALL_TRACE, tmp_path / name)

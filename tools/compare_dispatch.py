@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
+from wh_rl.checkpoint import CheckpointError, resolve_checkpoint  # noqa: E402
 from wh_rl.cli import absolute_path  # noqa: E402
 from wh_rl.shift_report import collect, format_value  # noqa: E402
 
@@ -240,6 +241,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides, e.g. shift.cell_seconds=1.5")
     args = parser.parse_args(argv)
     timing = args.sweep / "timing.json"
+    if args.out.exists() and not args.out.is_dir():
+        print(f"compare_dispatch: --out {args.out} is a file; it names the folder for shift.md, shift.json and the plot",
+              file=sys.stderr)
+        return 1
+    try:  # the sweep's jobs read the models from the repository's root
+        for model in [] if args.report_only else args.models:
+            resolve_checkpoint(ROOT / model)
+    except CheckpointError as err:
+        print(f"compare_dispatch: --models: {err}", file=sys.stderr)
+        return 1
     if not args.report_only:
         started = time.monotonic()
         commands = [sweep(args, "rules", ["shift.rule=" + ",".join(args.rules)])]
@@ -250,12 +261,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"compare_dispatch: failed: {' '.join(command)}", file=sys.stderr)
                 return 1
         write_text(timing, json.dumps({"minutes": (time.monotonic() - started) / 60}) + "\n")
-    reports = collect(args.sweep / "rules") + collect(args.sweep / "dqn")
-    if not reports or not timing.is_file():
+    try:
+        reports = collect(args.sweep / "rules") + collect(args.sweep / "dqn")
+        minutes = json.loads(timing.read_text())["minutes"] if timing.is_file() else None
+    except (ValueError, KeyError, TypeError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        print(f"compare_dispatch: a sweep output under {args.sweep} is damaged ({type(err).__name__}: {err}); "
+              "run the sweep again without --report-only", file=sys.stderr)
+        return 1
+    if not reports or minutes is None:
         print(f"compare_dispatch: no finished sweep under {args.sweep}", file=sys.stderr)
         return 1
     write_text(args.out / "shift.json", json.dumps(reports, indent=1, allow_nan=False) + "\n")
-    write_text(args.out / "shift.md", markdown(reports, json.loads(timing.read_text())["minutes"]))
+    write_text(args.out / "shift.md", markdown(reports, minutes))
     plot(reports, args.out / "shift_wait.png")
     print(f"compare_dispatch: wrote shift.md, shift.json and shift_wait.png to {args.out}")
     return 0

@@ -120,13 +120,13 @@ def read_trace(path: str | Path) -> Trace:
             records = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
             spec = _spec(path, records)
             replications = _replications(path, reader)
+            config = records.get(CONFIG_RECORD)
+            config = json.loads(config["json"]) if config else None
         except TraceError:
             raise
         except (McapError, ZstdError, ValueError, KeyError, TypeError, struct.error) as err:
             raise TraceError(f"{path}: damaged MCAP file ({type(err).__name__}: {err})") from None
-    config = records.get(CONFIG_RECORD)
-    return Trace(path, spec, records.get(END_RECORD, {}).get("status", "unknown"),
-                 json.loads(config["json"]) if config else None, replications)
+    return Trace(path, spec, records.get(END_RECORD, {}).get("status", "unknown"), config, replications)
 
 
 def _check_finished(path: Path, stream) -> None:
