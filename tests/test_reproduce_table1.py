@@ -14,6 +14,7 @@ import torch
 from omegaconf import OmegaConf
 
 from wh_rl.checkpoint import load_checkpoint
+from wh_rl.evaluate import format_stat
 from wh_rl.models import resolve_precision
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -315,6 +316,24 @@ def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reprodu
         assert cells[5] == f"{figures['0']['mean']:.2f} ({figures['0']['std']:.2f})"
         assert cells[8] == "not reached"
     assert "`experiment=paper`" in rows[1] and "`seed=0`" in rows[0]
+
+
+def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printing(tmp_path):
+    record = ROOT / "docs" / "results" / "runs" / "4tasks" / "seed1"  # a committed record: no .hydra, no checkpoint
+    compare = [sys.executable, str(ROOT / "tools" / "compare_runs.py")]
+    proc = subprocess.run([*compare, str(record)], check=True, capture_output=True, text=True)
+    row = proc.stdout.splitlines()[2]
+    figures = json.loads((record / "evaluate" / "eval.json").read_text())["4"]
+    assert row.startswith(f"| {record} | (a record: not kept) | ") and f"| {format_stat(figures['0'])} |" in row
+    for damaged, why in (("train_summary.json", "unreadable .hydra/overrides.yaml or train_summary.json (JSONDecodeError"),
+                         ("logs/scalars/eval/within_0ft.csv", "unreadable evaluate/eval.json, logs/scalars/eval or "
+                                                              "train_summary.json (CurveError")):
+        copy = tmp_path / damaged.replace("/", "_")
+        shutil.copytree(record, copy)
+        (copy / damaged).write_text("{not json" if damaged.endswith(".json") else "step,value,extra\n")
+        proc = subprocess.run([*compare, str(record), str(copy)], capture_output=True, text=True)
+        assert proc.returncode == 1 and proc.stdout == ""  # no half table before the message
+        assert proc.stderr.startswith(f"compare_runs: {copy}: {why}") and proc.stderr.count("\n") == 1
 
 
 def test_compare_runs_names_an_unfinished_run(tmp_path):

@@ -4,7 +4,8 @@ its Table 1 figures, for probes of a recipe change against the recipe's own run.
     python tools/compare_runs.py runs/table1/4tasks/seed0 runs/probes/*_4tasks_seed0
     python tools/compare_runs.py --evaluate runs/probes/*    # score the runs not yet scored first
 
-A run directory is a finished ``wh_rl.train`` run. Its greedy figures come from
+A run directory is a finished ``wh_rl.train`` run, or its record (``docs/results/runs/...``: its
+overrides are not kept there, the column says so). Its greedy figures come from
 ``<run>/evaluate/eval.json``, the Table 1 protocol of ``tools/reproduce_table1.py``;
 ``--evaluate`` writes it where it is missing (``--replications``, ``--eval-seed``: the table's
 scenarios by default). The "best" and "time to paper" columns read the evaluations made during
@@ -23,6 +24,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
+from plot_curves import CurveError, run_config  # noqa: E402
 from reproduce_table1 import Run, evaluate_runs, evaluation, scored, time_to_accuracy  # noqa: E402
 
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -31,20 +33,46 @@ COMMON = {"train.progress=false"}
 """Overrides every scripted run passes, left out of the table."""
 
 
-def load_run(directory: Path) -> tuple[Run, list[str], dict]:
-    """The run, its command-line overrides and its training summary; a clear exit if unfinished."""
+def load_run(directory: Path) -> tuple[Run, list[str] | None, dict]:
+    """The run (a run directory, or its record from ``tools/reproduce_table1.py``), its command-line
+    overrides (None for a record, which does not keep them) and its training summary; a clear exit
+    if it is unfinished or a file of it cannot be read."""
     summary_path = directory / "train_summary.json"
     if not summary_path.is_file():
         sys.exit(f"compare_runs: {summary_path} not found: {directory} is not a finished training run")
-    config = yaml.safe_load((directory / ".hydra" / "config.yaml").read_text())
-    overrides = yaml.safe_load((directory / ".hydra" / "overrides.yaml").read_text()) or []
-    run = Run(config["task_count"], config["seed"], config["experiment"], directory)
-    return run, [o for o in overrides if o not in COMMON], json.loads(summary_path.read_text())
+    overrides_path = directory / ".hydra" / "overrides.yaml"
+    try:
+        config = run_config(directory)
+        overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else None
+        summary = json.loads(summary_path.read_text())
+    except CurveError as err:
+        sys.exit(f"compare_runs: {err}")
+    except (yaml.YAMLError, ValueError, KeyError, TypeError) as err:  # JSON and Unicode errors are ValueErrors
+        sys.exit(f"compare_runs: {directory}: unreadable .hydra/overrides.yaml or train_summary.json "
+                 f"({type(err).__name__}: {err})")
+    run = Run(config["task_count"], config["seed"], config.get("experiment", "table1"), directory)
+    return run, None if overrides is None else [o for o in overrides if o not in COMMON], summary
+
+
+def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
+    """One run's row; a clear exit if its evaluation or training curves cannot be read."""
+    try:
+        figures = evaluation(r)
+        reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
+        changed = "(a record: not kept)" if overrides is None else " ".join(f"`{o}`" for o in overrides)
+        when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
+        progress = summary["progress"]
+        return (f"| {r.directory} | {changed} | {summary.get('threads', '-')} | {progress['updates']:,} | "
+                f"{progress['frames']:,} | {format_stat(figures['0'])} | {figures['no_selection']:.2f}% | "
+                f"{best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
+    except (OSError, CurveError, ValueError, KeyError, TypeError) as err:
+        sys.exit(f"compare_runs: {r.directory}: unreadable evaluate/eval.json, logs/scalars/eval or train_summary.json "
+                 f"({type(err).__name__}: {err})")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", type=Path, help="finished wh_rl.train run directories")
+    parser.add_argument("runs", nargs="+", type=Path, help="finished wh_rl.train run directories or their records")
     parser.add_argument("--evaluate", action="store_true", help="score the runs without evaluate/eval.json first")
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--eval-seed", type=int, default=0)
@@ -55,17 +83,11 @@ def main() -> None:
     unscored = [str(r.directory) for r, _, _ in loaded if not scored(r)]
     if unscored:
         sys.exit(f"compare_runs: no evaluate/eval.json in {', '.join(unscored)} (rerun with --evaluate)")
+    rows = [table_row(*each) for each in loaded]  # every row read before the table is printed: never half a table
     print("| run | overrides | threads | updates | action steps | greedy within 0 ft | no selection | "
           "best evaluation during training | time to the paper's figure |")
     print("|---|---|---:|---:|---:|---:|---:|---|---|")
-    for r, overrides, summary in loaded:
-        figures = evaluation(r)
-        progress = summary["progress"]
-        reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-        when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
-        print(f"| {r.directory} | {' '.join(f'`{o}`' for o in overrides)} | {summary.get('threads', '-')} | "
-              f"{progress['updates']:,} | {progress['frames']:,} | {format_stat(figures['0'])} | "
-              f"{figures['no_selection']:.2f}% | {best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
+    print("\n".join(rows))
 
 
 if __name__ == "__main__":
