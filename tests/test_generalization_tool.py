@@ -51,3 +51,12 @@ def test_errors_name_the_argument(tmp_path):
     assert out.returncode == 1 and "--jobs 0: must be at least 1" in out.stderr
     out = subprocess.run([sys.executable, str(TOOL), "--models-dir", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 1 and "no " in out.stderr and "paper-<k>tasks.pt for --tasks [2, 3, 4]" in out.stderr
+
+
+def test_a_report_without_runs_names_the_missing_file(tmp_path):
+    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--models", "fcn", "--report-only",
+                          "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr == (f"generalization: {tmp_path / 'runs' / 'fcn-2tasks' / 'suite' / 'suite.json'}: No such file or "
+                          "directory: train and evaluate first (without --report-only)\n")
+    assert not (tmp_path / "out").exists()
