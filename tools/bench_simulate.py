@@ -27,9 +27,11 @@ from dataclasses import replace
 import torch
 
 from wh_rl import dispatch
+from wh_rl.checkpoint import CheckpointError
 from wh_rl.dispatch import make_rule
+from wh_rl.layout import LayoutError
 from wh_rl.shift import run_shift
-from wh_rl.shift_config import RULES, ShiftConfig, SimulateConfig
+from wh_rl.shift_config import RULES, ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.shift_metrics import replication_metrics
 from wh_rl.shift_search import first_reached
 from wh_rl.shift_tasks import draw_tasks
@@ -69,7 +71,10 @@ def main() -> None:
     shift = ShiftConfig(rule="dqn", model=args.model, stations=STATIONS, vehicles=VEHICLES, hours=HOURS,
                         arrivals_per_hour=RATE, priority_shares=[0.7, 0.2, 0.1], due_after_s=[1800, 900, 300],
                         replications=1)
-    plan = prepare(SimulateConfig(shift=shift))
+    try:
+        plan = prepare(SimulateConfig(shift=shift))
+    except (CheckpointError, ShiftError, LayoutError) as err:
+        raise SystemExit(f"bench_simulate: {err}") from None
     print(f"start-up (map, distance table, {args.model}): {time.perf_counter() - start:.1f} s; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
     tasks = thousand_tasks(plan)

@@ -19,8 +19,12 @@ import time
 
 import torch
 
-from wh_rl.config import compose_config
+from hydra.errors import HydraException
+
+from wh_rl.cli import at_least_one
+from wh_rl.config import ConfigError, compose_config
 from wh_rl.env import make_env
+from wh_rl.layout import LayoutError
 from wh_rl.metrics import block_report
 from wh_rl.models import make_actor
 from wh_rl.rollouts import play_blocks
@@ -39,22 +43,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=10.0, help="wall-time budget of the fit")
     parser.add_argument("--lr", type=float, default=3e-4)
-    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--batch", type=at_least_one, default=64)
     parser.add_argument("--gamma", type=float, default=0.99)
     parser.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
-    parser.add_argument("--buffer", type=int, default=50_000, help="states kept for sampling")
-    parser.add_argument("--envs", type=int, default=16, help="walks stepped (new states) per update")
-    parser.add_argument("--eval-every", type=int, default=2_000, help="updates between greedy evaluations")
-    parser.add_argument("--eval-replications", type=int, default=500)
+    parser.add_argument("--buffer", type=at_least_one, default=50_000, help="states kept for sampling")
+    parser.add_argument("--envs", type=at_least_one, default=16, help="walks stepped (new states) per update")
+    parser.add_argument("--eval-every", type=at_least_one, default=2_000, help="updates between greedy evaluations")
+    parser.add_argument("--eval-replications", type=at_least_one, default=500)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. task_count=2 model.precision=bf16")
     args = parser.parse_args()
-    cfg = compose_config([f"seed={args.seed}", *args.overrides])
+    if args.minutes <= 0:
+        parser.error(f"--minutes {args.minutes:g}: must be positive")
+    try:  # the maps are read and checked against task_count when the envs are made
+        cfg = compose_config([f"seed={args.seed}", *args.overrides])
+        env = make_env(cfg, num_envs=args.envs)
+        eval_env = make_env(cfg, num_envs=100, seed=args.seed + 1_000_003)
+    except (HydraException, ConfigError, LayoutError) as err:
+        raise SystemExit(f"capacity_fit: {str(err).splitlines()[0]}") from None
     torch.set_flush_denormal(cfg.train.flush_denormal)  # the training loop's two speed settings
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
-    env = make_env(cfg, num_envs=args.envs)
-    eval_env = make_env(cfg, num_envs=100, seed=args.seed + 1_000_003)
     actor = make_actor(cfg, env)
     network = actor.module[0].module  # the Q-network inside QValueActor
     optimizer = torch.optim.Adam(network.parameters(), lr=args.lr, fused=cfg.optim.fused)
