@@ -285,7 +285,8 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
         assert {k: table[lever][k] for k in scored} == scored
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
     assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown
-    assert "seed 0, 400 action steps each" in markdown and "--frames 400 --jobs 1" in markdown
+    assert ("seed 0, 400 action steps each with `layout=small`, `train.replications=120`, "
+            "`eval.interval_replications=50` in every run, ") in markdown and "--frames 400 --jobs 1" in markdown
 
 
 @pytest.mark.parametrize("flags, same", [(frozenset({"avx2"}), ["bf16"]), (frozenset({"avx2", "amx_bf16"}), [])])

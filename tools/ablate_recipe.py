@@ -132,8 +132,9 @@ def main() -> None:
     write_text(args.out / "ablation.json", json.dumps({**table, **({"levers_missing": missing} if missing else {})},
                                                        indent=2) + "\n")
     budget = budget_text(args.frames, args.minutes)
+    common = f" with {', '.join(f'`{o}`' for o in args.overrides)} in every run" if args.overrides else ""
     lines = ["# Ablation of the Table 1 recipe", "",
-             f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each, "
+             f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each{common}, "
              f"{args.jobs} run(s) at a time on this machine's 2 cores (threads: one when a run shared them); greedy within 0 ft over {args.replications:,} "
              f"replications (blocks of 100, the same scenarios for every row). Paper: {target:.2f}%.", "",
              "| lever off | override | threads | greedy within 0 ft | no selection | time to the paper's figure | "
