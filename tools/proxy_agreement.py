@@ -8,7 +8,7 @@ correlation (average ranks for ties) and the share of lever pairs the proxy orde
 ablation does (pairs tied in either left out). Levers scored in only one file, and levers whose
 row is the recipe's own run in either (a no-op on that host), are named and left out.
 
-    python tools/proxy_agreement.py docs/results/ablation_paper14.json docs/results/ablation.json
+    python tools/proxy_agreement.py docs/results/proxy14/ablation.json docs/results/ablation.json
 """
 
 from __future__ import annotations

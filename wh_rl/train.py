@@ -255,13 +255,18 @@ def one_update(cfg: Config, loss_module: DQNLoss, optimizer: torch.optim.Optimiz
     return loss.item()
 
 
+def make_n_step(cfg: Config) -> NStepTransitions | None:
+    """An n-step window of ``loss.n_steps`` (None for one-step targets). Each stream of batches needs
+    its own: the window holds the last steps it was given."""
+    return NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
+
+
 def make_hindsight(cfg: Config, env) -> HindsightRelabelling | None:
     """``buffer.hindsight_goals`` relabelled copies of each failed training replication, through an
     n-step window of their own (None when 0: off)."""
     if not cfg.buffer.hindsight_goals:
         return None
-    window = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
-    return HindsightRelabelling(env, cfg.buffer.hindsight_goals, cfg.env.max_steps, window)
+    return HindsightRelabelling(env, cfg.buffer.hindsight_goals, cfg.env.max_steps, make_n_step(cfg))
 
 
 def make_replay_buffer(cfg: Config, env) -> TensorDictReplayBuffer:
@@ -321,7 +326,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     loss_module, target_updater = make_loss(cfg, actor)
     optimizer = make_optimizer(cfg, loss_module, resume_from["optimizer"] if resume_from else None)
     buffer = make_replay_buffer(cfg, env)
-    n_step = NStepTransitions(cfg.loss.n_steps, cfg.loss.gamma) if cfg.loss.n_steps > 1 else None
+    n_step = make_n_step(cfg)
     hindsight = make_hindsight(cfg, env)
     advantage = make_advantage_learning(cfg, loss_module)
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
