@@ -66,8 +66,8 @@ def test_table_of_effects_ranked_by_the_full_ablation(monkeypatch, capsys, tmp_p
 
 
 @pytest.mark.parametrize("content, message", [
-    (None, "cannot read {path}: No such file or directory"),
-    ("{not json", "{path} is not JSON: "),
+    (None, "{path}: No such file or directory"),
+    ("{not json", "{path}: not readable JSON (JSONDecodeError: "),
     (json.dumps({"a": {"0": {"mean": 1.0}}}), "{path} has no 'none (the recipe)' row: not an ablation.json"),
     (json.dumps({RECIPE: {"0": {"mean": 1.0}}, "a": {"override": "x"}}), "{path}: a row lacks its within-0-ft mean"),
 ])

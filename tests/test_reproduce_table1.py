@@ -464,3 +464,14 @@ def test_a_refused_keep_shipped_report_writes_nothing(toy_reproduction, tmp_path
     assert out.stderr.strip() == (f"reproduce_table1: --keep-shipped [2]: {tmp_path / 'table1_check.json'} must hold the check "
                                   "of 500 replications, seed 0, to carry it over")
     assert list(tmp_path.iterdir()) == []  # no table1.json or curves before the refusal
+
+
+def test_a_damaged_check_file_is_one_message_and_nothing_written(toy_reproduction, tmp_path):
+    check = tmp_path / "table1_check.json"
+    check.write_text('{"eval": ')
+    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
+                          "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.startswith(f"reproduce_table1: --keep-shipped [2]: {check}: not readable JSON (JSONDecodeError: ")
+    assert list(tmp_path.iterdir()) == [check] and check.read_text() == '{"eval": '

@@ -39,7 +39,7 @@ from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import write_text  # noqa: E402
 from wh_rl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path  # noqa: E402
+from wh_rl.cli import absolute_path, read_json  # noqa: E402
 from wh_rl.config import HELDOUT_SEEDS  # noqa: E402
 from wh_rl.evaluate import format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
@@ -130,14 +130,9 @@ def rule_reports(suite: dict) -> dict:
     return {name: {rule: reports[rule] for rule in RULES} for name, reports in suite["maps"].items()}
 
 
-def read_json(path: Path):
+def read_evaluation(path: Path):
     """A saved evaluation; a clear exit naming the file when it is missing or damaged."""
-    try:
-        return json.loads(path.read_text())
-    except OSError as err:
-        sys.exit(f"generalization: {path}: {err.strerror}: train and evaluate first (without --report-only)")
-    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
-        sys.exit(f"generalization: {path}: not a readable evaluation ({type(err).__name__}: {err})")
+    return read_json(path, "generalization", "train and evaluate first (without --report-only)")
 
 
 def collect(args) -> dict:
@@ -149,16 +144,16 @@ def collect(args) -> dict:
         suites = {}
         for model in args.models:
             directory = run_dir(args, model, task_count)
-            suites[model] = read_json(directory / "suite" / "suite.json")
+            suites[model] = read_evaluation(directory / "suite" / "suite.json")
             entry["heldout"][model] = suites[model]["pooled"]["dqn"]
             entry["per_map"][model] = {name: reports["dqn"] for name, reports in suites[model]["maps"].items()}
-            entry["paper"][model] = read_json(directory / "paper" / "eval.json")[str(task_count)]
+            entry["paper"][model] = read_evaluation(directory / "paper" / "eval.json")[str(task_count)]
             try:
                 entry["training"][model] = load_checkpoint(directory / "checkpoint.pt")["progress"]
             except CheckpointError as err:
                 sys.exit(f"generalization: {err}")
         reference = args.runs / f"trained-on-paper-{task_count}tasks"
-        entry["paper"]["trained on paper"] = read_json(reference / "eval.json")[str(task_count)]
+        entry["paper"]["trained on paper"] = read_evaluation(reference / "eval.json")[str(task_count)]
         suite = suites[args.models[0]]
         if any(rule_reports(other) != rule_reports(suite) for other in suites.values()):
             sys.exit(f"generalization: the {task_count}-task suite evaluations of {', '.join(args.models)} scored "
@@ -166,11 +161,11 @@ def collect(args) -> dict:
         entry["heldout"].update({rule: suite["pooled"][rule] for rule in RULES})
         entry["per_map"].update({rule: {name: reports[rule] for name, reports in suite["maps"].items()}
                                  for rule in RULES})
-        baselines = read_json(reference / "baselines.json")
+        baselines = read_evaluation(reference / "baselines.json")
         entry["paper"].update({rule: baselines[rule][str(task_count)] for rule in RULES})
         results[str(task_count)] = entry
     timing = args.runs / "evaluation.json"
-    return {"tasks": results, "evaluation": read_json(timing) if timing.is_file() else None}
+    return {"tasks": results, "evaluation": read_evaluation(timing) if timing.is_file() else None}
 
 
 def stat_table(reports: dict, title: str) -> list[str]:

@@ -15,23 +15,19 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from wh_rl.cli import read_json
 
 RECIPE = "none (the recipe)"  # tools/ablate_recipe.py's row of the recipe's own run
 
 
 def load_effects(path: Path) -> tuple[dict[str, float], list[str]]:
     """Per lever, the within-0-ft points lost with it off; and the levers that are the recipe's run."""
-    try:
-        table = json.loads(path.read_text())
-    except OSError as err:
-        sys.exit(f"proxy_agreement: cannot read {path}: {err.strerror}")
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        sys.exit(f"proxy_agreement: {path} is not JSON: {err}")
+    table = read_json(path, "proxy_agreement")
     if not isinstance(table, dict) or not isinstance(table.get(RECIPE), dict):
         sys.exit(f"proxy_agreement: {path} has no '{RECIPE}' row: not an ablation.json of tools/ablate_recipe.py")
     try:

@@ -63,7 +63,7 @@ from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path  # noqa: E402
+from wh_rl.cli import absolute_path, read_json  # noqa: E402
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -531,10 +531,7 @@ def kept_checks(args) -> dict:
     if not args.keep_shipped:
         return kept
     path = args.out / "table1_check.json"
-    try:
-        previous = json.loads(path.read_text()) if path.is_file() else {}
-    except json.JSONDecodeError as err:
-        sys.exit(f"reproduce_table1: --keep-shipped {args.keep_shipped}: {path}: not valid JSON ({err})")
+    previous = read_json(path, f"reproduce_table1: --keep-shipped {args.keep_shipped}") if path.is_file() else {}
     if (previous.get("replications"), previous.get("seed")) != (args.check_replications, args.eval_seed):
         sys.exit(f"reproduce_table1: --keep-shipped {args.keep_shipped}: {path} must hold the check of "
                  f"{args.check_replications} replications, seed {args.eval_seed}, to carry it over")

@@ -1,10 +1,12 @@
 """How the command-line entry points end on a user's mistake: one message on stderr, no traceback.
 The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
-(``-m``), let the sweep's other jobs still run; the argparse ones refuse a count below one at parsing."""
+(``-m``), let the sweep's other jobs still run; the argparse ones refuse a count below one at parsing
+and exit 1 naming the file when a JSON input is missing or damaged."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -45,3 +47,14 @@ def absolute_path(text: str) -> Path:
     """An argparse ``type`` for a path that a tool hands to the jobs it starts: made absolute from the
     caller's working directory at parsing, since the jobs run from the repository root."""
     return Path(text).resolve()
+
+
+def read_json(path: Path, tool: str, missing: str = "") -> object:
+    """A JSON file a tool reads, or a one-line exit naming ``tool`` and ``path`` when the file is
+    missing, unreadable or not JSON; ``missing`` says what to do when it is not there."""
+    try:
+        return json.loads(path.read_text())
+    except OSError as err:
+        sys.exit(f"{tool}: {path}: {err.strerror}" + (f": {missing}" if missing else ""))
+    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
+        sys.exit(f"{tool}: {path}: not readable JSON ({type(err).__name__}: {err})")
