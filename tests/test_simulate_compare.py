@@ -59,6 +59,18 @@ def test_a_missing_model_and_a_file_for_out_are_refused_before_any_sweep(tmp_pat
     assert not (tmp_path / "sweep").exists()
 
 
+def test_models_are_read_from_the_callers_directory(tmp_path, monkeypatch):
+    missing = subprocess.run([sys.executable, str(TOOL), "--models", "gone.pt", "--sweep", str(tmp_path / "sweep")],
+                             capture_output=True, text=True, cwd=tmp_path)
+    assert missing.returncode == 1 and missing.stderr == f"compare_dispatch: --models: {tmp_path / 'gone.pt'}: checkpoint not found\n"
+    monkeypatch.syspath_prepend(str(ROOT / "tools"))
+    import compare_dispatch
+
+    monkeypatch.chdir(ROOT / "docs")
+    assert compare_dispatch.model_path("../models/paper-2tasks.pt") == "models/paper-2tasks.pt"
+    assert compare_dispatch.model_path(str(tmp_path / "m.pt")) == str(tmp_path / "m.pt")
+
+
 @pytest.mark.parametrize("damaged", ["rules/0/shift.json", "timing.json"])
 def test_a_damaged_sweep_output_is_one_message(tmp_path, damaged):
     (tmp_path / "rules" / "0").mkdir(parents=True)

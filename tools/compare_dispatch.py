@@ -225,11 +225,19 @@ def plot(reports: list[dict], path: Path) -> None:
         figure.savefig(stream, format="png", dpi=110)
 
 
+def model_path(text: str) -> str:
+    """A ``--models`` path as the caller means it (from their working directory), written as the
+    sweep's jobs read it from the repository's root: relative to the root when inside it, so the
+    report names it ``models/...``."""
+    path = Path(text).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rules", nargs="+", default=CLASSIC, choices=CLASSIC)
-    parser.add_argument("--models", nargs="*", default=["models/paper-2tasks.pt", "models/paper-4tasks.pt"],
-                        help="one dqn rule per model (none: no dqn)")
+    parser.add_argument("--models", nargs="*", type=model_path, default=["models/paper-2tasks.pt", "models/paper-4tasks.pt"],
+                        help="one dqn rule per model (none: no dqn); paths from the working directory")
     parser.add_argument("--vehicles", nargs="+", type=int, default=[3, 6])
     parser.add_argument("--rates", nargs="+", type=float, default=[60, 120, 180, 240])
     parser.add_argument("--hours", type=float, default=2.0)
@@ -245,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compare_dispatch: --out {args.out} is a file; it names the folder for shift.md, shift.json and the plot",
               file=sys.stderr)
         return 1
-    try:  # the sweep's jobs read the models from the repository's root
+    try:
         for model in [] if args.report_only else args.models:
             resolve_checkpoint(ROOT / model)
     except CheckpointError as err:
