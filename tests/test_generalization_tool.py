@@ -48,7 +48,7 @@ def test_toy_generalization_writes_the_report(tmp_path):
 
 def test_errors_name_the_argument(tmp_path):
     out = subprocess.run([sys.executable, str(TOOL), "--jobs", "0"], capture_output=True, text=True)
-    assert out.returncode == 1 and "--jobs 0: must be at least 1" in out.stderr
+    assert out.returncode == 2 and out.stderr.splitlines()[-1].endswith("error: argument --jobs: 0: must be at least 1")
     out = subprocess.run([sys.executable, str(TOOL), "--models-dir", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 1 and "no " in out.stderr and "paper-<k>tasks.pt for --tasks [2, 3, 4]" in out.stderr
 

@@ -445,7 +445,6 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
     (TOOL, ["--paper-preset", "5"], "reproduce_table1: --paper-preset [5]: the paper's Table 1 has 2, 3 and 4 tasks only"),
     (TOOL, ["--frames", "100", "optim.nosuchkey=1"], "reproduce_table1: Could not override 'optim.nosuchkey'."),
     (ROOT / "tools" / "ablate_recipe.py", ["--tasks", "7"], "ablate_recipe: --tasks [7]: the paper's Table 1 has 2, 3 and 4 tasks only"),
-    (ROOT / "tools" / "ablate_recipe.py", ["--jobs", "0"], "ablate_recipe: --jobs 0: must be at least 1"),
     (ROOT / "tools" / "ablate_recipe.py", ["--replications", "0"], "ablate_recipe: --replications 0: must be a positive multiple of 100"),
     (ROOT / "tools" / "ablate_recipe.py", ["--frames", "10", "optim.nosuchkey=1"], "ablate_recipe: Could not override 'optim.nosuchkey'."),
 ])
@@ -454,6 +453,14 @@ def test_bad_options_are_refused_before_anything_trains_or_is_written(tmp_path, 
                          capture_output=True, text=True)
     assert out.returncode == 1 and out.stderr.startswith(message), out.stderr
     assert "Traceback" not in out.stderr and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("tool", [TOOL, ROOT / "tools" / "ablate_recipe.py"])
+def test_jobs_below_one_is_a_usage_error(tmp_path, tool):
+    out = subprocess.run([sys.executable, str(tool), "--jobs", "0", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.splitlines()[-1] == f"{tool.name}: error: argument --jobs: 0: must be at least 1"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_refused_keep_shipped_report_writes_nothing(toy_reproduction, tmp_path):

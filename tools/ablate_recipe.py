@@ -31,11 +31,11 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_jobs, check_replications, check_task_counts,
+    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_replications, check_task_counts,
     evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
 from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.cli import absolute_path  # noqa: E402
+from wh_rl.cli import absolute_path, at_least_one  # noqa: E402
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -79,7 +79,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-seed", type=int, default=0)
     add_budget_arguments(parser)
-    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--jobs", type=at_least_one, default=1)
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "table1")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
@@ -88,7 +88,6 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
     check_task_counts("ablate_recipe", {"--tasks": [args.tasks]})
-    check_jobs("ablate_recipe", args.jobs)
     check_replications("ablate_recipe", {"--replications": args.replications})
     resolve_budget(args, "ablate_recipe")  # train_command gives every run this budget
     resolve_records(args)

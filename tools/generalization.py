@@ -39,7 +39,7 @@ from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import write_text  # noqa: E402
 from wh_rl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path, read_json  # noqa: E402
+from wh_rl.cli import absolute_path, at_least_one, read_json  # noqa: E402
 from wh_rl.config import HELDOUT_SEEDS  # noqa: E402
 from wh_rl.evaluate import format_stat  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
@@ -249,7 +249,7 @@ def main() -> None:
     parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--minutes", type=float, default=15.0, help="training wall-time budget per run")
-    parser.add_argument("--jobs", type=int, default=2, help="runs at a time (each gets cores / jobs threads)")
+    parser.add_argument("--jobs", type=at_least_one, default=2, help="runs at a time (each gets cores / jobs threads)")
     parser.add_argument("--suite-replications", type=int, default=1000, help="held-out suite, over its 10 maps")
     parser.add_argument("--paper-replications", type=int, default=1000, help="paper layout, zero-shot")
     parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "generalization")
@@ -259,8 +259,6 @@ def main() -> None:
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for training, e.g. optim.lr=1e-3")
     args = parser.parse_args()
-    if args.jobs < 1:
-        sys.exit(f"generalization: --jobs {args.jobs}: must be at least 1")
     missing = [k for k in args.tasks if not (args.models_dir / f"paper-{k}tasks.pt").is_file()]
     if missing:
         sys.exit(f"generalization: no {args.models_dir}/paper-<k>tasks.pt for --tasks {missing} "

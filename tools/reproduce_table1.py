@@ -63,7 +63,7 @@ from provenance import provenance  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path, read_json  # noqa: E402
+from wh_rl.cli import absolute_path, at_least_one, read_json  # noqa: E402
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config  # noqa: E402
 from wh_rl.decision import export_model  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -139,11 +139,6 @@ def check_replications(tool: str, counts: dict[str, int]) -> None:
         except ConfigError:
             block = EvaluateConfig().block_size
             sys.exit(f"{tool}: {flag} {count}: must be a positive multiple of {block} (evaluations run in blocks of {block})")
-
-
-def check_jobs(tool: str, jobs: int) -> None:
-    if jobs < 1:
-        sys.exit(f"{tool}: --jobs {jobs}: must be at least 1")
 
 
 def check_task_counts(tool: str, counts: dict[str, list[int]]) -> None:
@@ -682,7 +677,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (Table 1 goal: 0 1 2)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation scenarios (the same for every run)")
     add_budget_arguments(parser)
-    parser.add_argument("--jobs", type=int, default=1, help="training runs at a time (2 cores here: at most 2)")
+    parser.add_argument("--jobs", type=at_least_one, default=1, help="training runs at a time (2 cores here: at most 2)")
     parser.add_argument("--paper-preset", type=int, nargs="*", metavar="K",
                         help="also train experiment=paper (the literal reading) at the same budget, first seed, "
                              "for these task counts (none given: every --tasks)")
@@ -706,7 +701,6 @@ def main() -> None:
     args = parser.parse_args()
     check_task_counts("reproduce_table1", {"--tasks": args.tasks, "--paper-preset": args.paper_preset or [],
                                            "--keep-shipped": args.keep_shipped})
-    check_jobs("reproduce_table1", args.jobs)
     check_replications("reproduce_table1", {"--replications": args.replications,
                                             "--check-replications": args.check_replications})
     resolve_budget(args, "reproduce_table1")
