@@ -346,13 +346,24 @@ def test_compare_runs_names_an_unfinished_run(tmp_path):
 
 def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():
     args = argparse.Namespace(seeds=[0, 1, 2], frames=1_300_000, minutes=None, tasks=[2, 3, 4], paper_preset=[4])
-    assert reproduce_table1.mixed_protocols(args, {2: 1, 3: 1, 4: 1}) == []  # one protocol: the command says it
-    assert reproduce_table1.mixed_protocols(args, {2: 2, 3: 2, 4: 1}) == [
-        "- Trained under different protocols (the threads column): 2, 3 tasks with `--jobs 2`; 4 tasks with "
-        "`--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --frames 1300000 --jobs 2 --no-ship`, then "
-        "`--tasks 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --paper-preset 4 --no-ship`, then the command above with "
-        "`--no-train`."]
-    note = reproduce_table1.mixed_protocols(args, {2: None, 3: 2, 4: 2})[0]
+    one = {("table1", 2): 1, ("table1", 3): 1, ("table1", 4): 1, ("paper", 4): 1}
+    assert reproduce_table1.mixed_protocols(args, one) == []  # one protocol: the command says it
+    assert reproduce_table1.mixed_protocols(args, {**one, ("table1", 2): 2, ("table1", 3): 2}) == [
+        "- Trained under different protocols (the threads column): 2, 3 tasks with `--jobs 2`; 4 tasks and the "
+        "`experiment=paper` row at 4 tasks with `--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --frames "
+        "1300000 --jobs 2 --no-ship`, then `--tasks 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --paper-preset 4 "
+        "--no-ship`, then the command above with `--no-train`."]
+    # this repository's table: the preset shared the cores with 3 tasks' seed 2, not 4 tasks' protocol
+    assert reproduce_table1.mixed_protocols(args, {**one, ("table1", 3): 2, ("paper", 4): 2}) == [
+        "- Trained under different protocols (the threads column): 2, 4 tasks with `--jobs 1`; 3 tasks and the "
+        "`experiment=paper` row at 4 tasks with `--jobs 2`. To train them so: `--tasks 2 4 --seeds 0 1 2 --frames "
+        "1300000 --jobs 1 --no-ship`, then `--tasks 3 --seeds 0 1 2 --frames 1300000 --jobs 2 --paper-preset 4 "
+        "--no-ship`, then the command above with `--no-train`."]
+    # only the preset differs: its step comes last, when the 4-task seeds it names are trained and kept
+    assert reproduce_table1.mixed_protocols(args, {**one, ("paper", 4): 2})[0].endswith(
+        "To train them so: `--tasks 2 3 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --no-ship`, then `--tasks 4 --seeds "
+        "0 1 2 --frames 1300000 --jobs 2 --paper-preset 4 --no-ship`, then the command above with `--no-train`.")
+    note = reproduce_table1.mixed_protocols(args, {("table1", 2): None, ("table1", 3): 2, ("table1", 4): 2})[0]
     assert note.startswith("- Trained under different protocols (the threads column): 2 tasks with mixed or "
                            "unrecorded threads; 3, 4 tasks with `--jobs 2`. To train them so: `--tasks 3 4 ")
 

@@ -407,14 +407,13 @@ def run_timing(r: Run) -> RunTiming:
                      budget_text(train["max_frames"], train["max_minutes"]))
 
 
-def protocols(timing: dict) -> dict[int, int | None]:
-    """Per task count, the ``--jobs`` its Table 1 seeds trained with, read from their threads in
-    ``report``'s timing (None when they differ or predate the record)."""
-    jobs: dict[int, set] = {}
+def protocols(timing: dict) -> dict[tuple[str, int], int | None]:
+    """Per experiment and task count, the ``--jobs`` its runs trained with, read from their threads
+    in ``report``'s timing (None when they differ or predate the record)."""
+    jobs: dict[tuple[str, int], set] = {}
     for r, t in timing.items():
-        if r.experiment == "table1":
-            jobs.setdefault(r.task_count, set()).add(JOBS_BY_THREADS.get(t.threads))
-    return {k: next(iter(v)) if len(v) == 1 else None for k, v in jobs.items()}
+        jobs.setdefault((r.experiment, r.task_count), set()).add(JOBS_BY_THREADS.get(t.threads))
+    return {key: next(iter(v)) if len(v) == 1 else None for key, v in jobs.items()}
 
 
 def best_run(runs: list[Run]) -> Run:
@@ -650,23 +649,30 @@ def shown(path: Path) -> Path:
     return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
-def mixed_protocols(args, jobs: dict[int, int | None]) -> list[str]:
-    """A note when the task counts trained under different ``--jobs``: the command above would
-    retrain a missing run under one, so say how each was trained and how to train them so."""
+def mixed_protocols(args, jobs: dict[tuple[str, int], int | None]) -> list[str]:
+    """A note when the runs trained under different ``--jobs``: the command above would retrain a
+    missing run under one, so say how each was trained and how to train them so. The literal
+    preset's runs count apart from their task count's seeds (they may have shared the cores with
+    another task count's)."""
     groups: dict = {}
-    for k, j in sorted(jobs.items()):
-        groups.setdefault(j, []).append(k)
+    for (experiment, k), j in sorted(jobs.items(), key=lambda item: (item[0][0] == "paper", item[0][1])):
+        groups.setdefault(j, {"table1": [], "paper": []})[experiment].append(k)
     if len(groups) < 2:
         return []
-    seeds, preset = " ".join(str(s) for s in args.seeds), preset_tasks(args)
-    trained = "; ".join(f"{', '.join(map(str, ks))} tasks " + (f"with `--jobs {j}`" if j else "with mixed or unrecorded threads")
-                        for j, ks in groups.items())
-    steps = []
-    for j, ks in groups.items():
+
+    def counts(ks: list[int]) -> str:
+        return ", ".join(map(str, ks))
+
+    trained = "; ".join(
+        " and ".join(([f"{counts(g['table1'])} tasks"] if g["table1"] else [])
+                     + ([f"the `experiment=paper` row at {counts(g['paper'])} tasks"] if g["paper"] else []))
+        + (f" with `--jobs {j}`" if j else " with mixed or unrecorded threads") for j, g in groups.items())
+    seeds, steps = " ".join(str(s) for s in args.seeds), []
+    # a preset-only step comes last: its --tasks names seeds that an earlier step trained (finished runs are kept)
+    for j, g in sorted(groups.items(), key=lambda item: not item[1]["table1"]):
         if j:
-            own = [k for k in ks if k in preset]
-            steps.append(f"`--tasks {' '.join(map(str, ks))} --seeds {seeds} {budget_flags(args)} --jobs {j}"
-                         + (f" --paper-preset {' '.join(map(str, own))}" if own else "") + " --no-ship`")
+            steps.append(f"`--tasks {' '.join(map(str, g['table1'] or g['paper']))} --seeds {seeds} {budget_flags(args)} --jobs {j}"
+                         + (f" --paper-preset {' '.join(map(str, g['paper']))}" if g["paper"] else "") + " --no-ship`")
     return [f"- Trained under different protocols (the threads column): {trained}. To train them so: "
             f"{', then '.join(steps)}, then the command above with `--no-train`."]
 
