@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance  # noqa: E402
+from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import CheckpointError, resolve_checkpoint  # noqa: E402
@@ -229,8 +229,7 @@ def model_path(text: str) -> str:
     """A ``--models`` path as the caller means it (from their working directory), written as the
     sweep's jobs read it from the repository's root: relative to the root when inside it, so the
     report names it ``models/...``."""
-    path = Path(text).resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+    return str(shown(absolute_path(text)))
 
 
 def main(argv: list[str] | None = None) -> int:

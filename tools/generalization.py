@@ -35,7 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance  # noqa: E402
+from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import write_text  # noqa: E402
 from wh_rl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
@@ -238,7 +238,7 @@ def markdown(args, collected: dict) -> str:
               f"- {provenance()}; {args.jobs} runs at a time.",
               "- Recipe, probes and why the greedy searches fail: `docs/recipe.md` (training across layouts).",
               "- Model overrides: " + "; ".join(f"`{m}`: {' '.join(MODELS[m]) or 'none'}" for m in args.models) + ".",
-              f"- Runs (not in the repository): `{args.runs.relative_to(ROOT) if args.runs.is_relative_to(ROOT) else args.runs}"
+              f"- Runs (not in the repository): `{shown(args.runs)}"
               "/<network>-<k>tasks` (training logs, checkpoints, `suite/` and `paper/` evaluations).", ""]
     return "\n".join(lines)
 

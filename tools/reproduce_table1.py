@@ -59,7 +59,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from hydra.errors import HydraException  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
-from provenance import provenance  # noqa: E402
+from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
 from wh_rl.checkpoint import load_checkpoint  # noqa: E402
@@ -642,11 +642,6 @@ def one_model_command(args, k: str, best_seed: int) -> list[str]:
         comment, checkpoint = ("# or, per task count, from a run's exported model (the shipped "
                                f"models/paper-<k>tasks.pt: the best seed{kept}):"), f"models/paper-{k}tasks.pt"
     return [comment, f"python -m wh_rl.evaluate checkpoint={checkpoint} replications={args.replications} seed={args.eval_seed}"]
-
-
-def shown(path: Path) -> Path:
-    """A path as a report names it: relative to the repository when inside it."""
-    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
 def mixed_protocols(args, jobs: dict[tuple[str, int], int | None]) -> list[str]:
