@@ -60,7 +60,7 @@ def test_other_task_count_and_errors(smoke_run, tmp_path):
     assert list(json.loads((tmp_path / "eval.json").read_text())) == ["3"]
     missing = evaluate("checkpoint=/no/such/run", f"hydra.run.dir={tmp_path / 'x'}")
     assert missing.returncode == 1 and "/no/such/run: checkpoint not found" in missing.stderr
-    assert "Traceback" not in missing.stderr
+    assert "Traceback" not in missing.stderr and not (tmp_path / "x").exists()
     partial = evaluate(f"checkpoint={smoke_run}", "replications=150", f"hydra.run.dir={tmp_path / 'y'}")
     assert partial.returncode == 1 and "replications=150: must be a multiple of block_size=100" in partial.stderr
     unset = evaluate(f"hydra.run.dir={tmp_path / 'z'}")

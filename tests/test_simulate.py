@@ -281,7 +281,7 @@ def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path):
     assert out.returncode == 1
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"wh_rl.simulate: error: {message.format(dir=d)}"), out.stderr
-    assert sorted(p.name for p in run_dir.iterdir()) == [".hydra", "simulate.log"]  # only Hydra's own record
+    assert not run_dir.exists()  # Hydra's own record of the refused run is gone too
 
 
 def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path):
@@ -290,7 +290,8 @@ def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path)
     error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"
     assert out.returncode == 1
     assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 2, out.stderr  # when it failed, at the end
-    assert not (sweep / "0" / "shift.json").exists()
+    assert not (sweep / "0").exists()  # the failed job left no folder; the sweep's own record stays
+    assert (sweep / "multirun.yaml").is_file()
     assert json.loads((sweep / "1" / "shift.json").read_text())["config"]["shift"]["rule"] == "nearest"
 
 
@@ -301,7 +302,7 @@ def test_dqn_model_whose_map_does_not_fit(tmp_path):
     assert out.returncode == 1 and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert out.stderr.startswith(f"wh_rl.simulate: error: shift.model={ROOT / 'models' / 'paper-2tasks.pt'}: ")
     assert "a 20x34 map does not fit the 26x26 frame" in out.stderr
-    assert sorted(p.name for p in run_dir.iterdir()) == [".hydra", "simulate.log"]
+    assert not run_dir.exists()
 
 
 def test_a_rule_sweep_puts_the_rules_side_by_side(script, tmp_path):

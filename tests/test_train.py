@@ -82,7 +82,7 @@ def test_a_sweep_job_with_a_users_mistake_does_not_stop_the_others(tmp_path):
                     f"hydra.sweep.dir={tmp_path}", check=False)
     assert out.returncode == 1
     assert load_checkpoint(tmp_path / "1")["config"]["task_count"] == 2  # the job after the failed one ran
-    assert not (tmp_path / "0" / "checkpoint.pt").exists()
+    assert not (tmp_path / "0").exists()  # the refused job left no folder behind
     error = (f"wh_rl.train: error: {config_dir() / 'layout' / 'small.yaml'}: task_count=99 needs more than 99 task "
              "candidates, but layout 'small' has 32")
     lines = [line for line in out.stderr.splitlines() if line and "[torchrl][INFO]" not in line]
@@ -257,11 +257,20 @@ def test_nan_loss_stops_with_a_message(tmp_path):
     ],
 )
 def test_config_errors_name_the_key(tmp_path, override, message):
-    out = run_train("experiment=smoke", *override.split(), f"hydra.run.dir={tmp_path}", check=False)
+    run_dir = tmp_path / "outputs" / "run"
+    out = run_train("experiment=smoke", *override.split(), f"hydra.run.dir={run_dir}", cwd=tmp_path, check=False)
     assert out.returncode != 0
     assert message in out.stderr
     assert "Traceback" not in out.stderr
-    assert not (tmp_path / "checkpoint.pt").exists()
+    assert list(tmp_path.iterdir()) == []  # nothing half-written: not even Hydra's record of the refused run
+
+
+def test_a_refused_run_keeps_a_folder_that_holds_anything_else(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    out = run_train("experiment=smoke", "task_count=40", f"hydra.run.dir={tmp_path}", check=False)
+    assert out.returncode == 1
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "notes.txt", "train.log"]
 
 
 def test_user_map_file_from_the_command_line(tmp_path):

@@ -1,12 +1,14 @@
 """How the command-line entry points end on a user's mistake: one message on stderr, no traceback.
 The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
-(``-m``), let the sweep's other jobs still run; the argparse ones refuse a count below one at parsing
-and exit 1 naming the file when a JSON input is missing or damaged."""
+(``-m``), let the sweep's other jobs still run, and leave no output folder behind that holds only what
+Hydra wrote before the job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
+the file when a JSON input is missing or damaged."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -24,11 +26,32 @@ class JobFailed(CompactHydraException):
 
 def fail(message: str) -> NoReturn:
     """End this run with ``message``: ``sys.exit`` in a single run; in a sweep job, print it now (a
-    long sweep shows each failure when it happens) and raise ``JobFailed`` so the sweep goes on."""
-    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        print(message, file=sys.stderr, flush=True)
-        raise JobFailed(message)
+    long sweep shows each failure when it happens) and raise ``JobFailed`` so the sweep goes on.
+    Either way the job's output folder goes if the job wrote nothing into it (``discard_untouched_output``)."""
+    if HydraConfig.initialized():
+        discard_untouched_output()
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            print(message, file=sys.stderr, flush=True)
+            raise JobFailed(message)
     sys.exit(message)
+
+
+def discard_untouched_output() -> None:
+    """Remove this Hydra job's output folder if it holds only what Hydra writes before the job runs (its
+    ``.hydra/`` and the job's log), and the folders above it that this leaves empty, up to the working
+    directory: a run refused for a user's mistake (``task_count=400``) leaves nothing behind. A folder
+    holding anything else (a checkpoint, a trace, a file of the user's) is kept whole."""
+    hydra = HydraConfig.get()
+    output = Path(hydra.runtime.output_dir)
+    hydra_files = {hydra.output_subdir, f"{hydra.job.name}.log"}
+    if not output.is_dir() or any(entry.name not in hydra_files for entry in output.iterdir()):
+        return
+    shutil.rmtree(output)
+    cwd = Path.cwd()
+    for folder in output.parents:
+        if cwd not in folder.parents or any(folder.iterdir()):
+            break
+        folder.rmdir()
 
 
 def at_least_one(text: str) -> int:
