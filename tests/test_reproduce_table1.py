@@ -74,8 +74,8 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
     assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 | 1 | " in markdown  # --jobs 2: one thread each
     assert f"| 2 | {best} | {seeds[best]['0']['mean']:.2f} | {fallback['0']['mean']:.2f} (" in markdown
-    assert ("--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 layout=small train.replications=120 "
-            "eval.interval_replications=50") in markdown
+    assert (f"--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 --runs {runs} --models {tmp_path / 'models'} "
+            f"--out {tmp_path / 'out'} layout=small train.replications=120 eval.interval_replications=50") in markdown
     assert (tmp_path / "out" / "curves_2tasks.png").read_bytes()[:4] == b"\x89PNG"
     before = (tmp_path / "out" / "table1.json").read_text()
     subprocess.run([sys.executable, str(TOOL), *common, "--jobs", "2", "--report-only"], check=True, capture_output=True)
@@ -155,7 +155,9 @@ def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
     subprocess.run([sys.executable, str(TOOL), *args, "--out", str(elsewhere), "--records", str(out / "runs"),
                     "--report-only"], check=True, capture_output=True)
     assert (elsewhere / "table1.json").read_text() == (out / "table1.json").read_text()
-    assert f"--paper-preset 2 --records {out / 'runs'}\n" in (elsewhere / "table1.md").read_text()
+    # the command names every path that is not the default, or it would remake the project's own report
+    assert (f"--paper-preset 2 --runs {tmp_path / 'runs'} --models {tmp_path / 'models'} --out {elsewhere} "
+            f"--records {out / 'runs'}\n") in (elsewhere / "table1.md").read_text()
     (out / "table1.json").unlink()
     subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
     assert not (tmp_path / "runs").exists()  # recorded runs count as finished and scored: nothing trains
@@ -286,7 +288,9 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
     assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown
     assert ("seed 0, 400 action steps each with `layout=small`, `train.replications=120`, "
-            "`eval.interval_replications=50` in every run, ") in markdown and "--frames 400 --jobs 1" in markdown
+            "`eval.interval_replications=50` in every run, ") in markdown
+    assert (f"--tasks 2 --seed 0 --frames 400 --jobs 1 --replications 200 --runs {tmp_path / 'runs'} "
+            f"--out {tmp_path / 'ablation_out'} layout=small") in markdown  # its paths, not the project's
 
 
 @pytest.mark.parametrize("flags, same", [(frozenset({"avx2"}), ["bf16"]), (frozenset({"avx2", "amx_bf16"}), [])])

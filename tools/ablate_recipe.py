@@ -31,11 +31,11 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    add_budget_arguments, add_records_argument, budget_flags, budget_text, check_replications, check_task_counts,
-    evaluate_runs, evaluation, minutes_to_paper, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
+    add_budget_arguments, add_path_arguments, budget_flags, budget_text, check_replications, check_task_counts,
+    evaluate_runs, evaluation, minutes_to_paper, path_flags, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
 
 from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.cli import absolute_path, at_least_one  # noqa: E402
+from wh_rl.cli import at_least_one  # noqa: E402
 from wh_rl.config import Config, compose_config  # noqa: E402
 from wh_rl.env import resolve_device  # noqa: E402
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
@@ -81,9 +81,7 @@ def main() -> None:
     add_budget_arguments(parser)
     parser.add_argument("--jobs", type=at_least_one, default=1)
     parser.add_argument("--replications", type=int, default=10_000)
-    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "table1")
-    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
-    add_records_argument(parser)
+    add_path_arguments(parser, ("runs", "out"))
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for every run (e.g. layout=small for a toy run)")
     args = parser.parse_args()
@@ -142,7 +140,7 @@ def main() -> None:
              "```bash",
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
              + budget_flags(args)
-             + f" --jobs {args.jobs} --replications {args.replications}"
+             + f" --jobs {args.jobs} --replications {args.replications}" + path_flags(args)
              + "".join(f" {o}" for o in args.overrides),
              "```", "", *([f"- Not trained and scored yet: {', '.join(missing)}."] if missing else []),
              f"- {provenance()}.", ""]

@@ -183,10 +183,25 @@ def planned_run(args, task_count: int, seed: int, experiment: str, name: str, ov
     return Run(task_count, seed, experiment, args.runs / name, args.records / name, overrides)
 
 
-def add_records_argument(parser: argparse.ArgumentParser) -> None:
-    """``--records``: where the runs' records are kept (``resolve_records``)."""
+DEFAULT_PATHS = {"runs": ROOT / "runs" / "table1", "models": ROOT / "models", "out": ROOT / "docs" / "results"}
+"""Where the runs, the shipped models and the report go unless ``--runs``, ``--models``, ``--out`` say."""
+
+
+def add_path_arguments(parser: argparse.ArgumentParser, names: tuple[str, ...] = ("runs", "models", "out")) -> None:
+    """``--runs``, ``--models``, ``--out`` (those of ``names``, defaults ``DEFAULT_PATHS``) and ``--records``
+    (where the runs' records are kept, ``resolve_records``)."""
+    for name in names:
+        parser.add_argument(f"--{name}", type=absolute_path, default=DEFAULT_PATHS[name])
     parser.add_argument("--records", type=absolute_path, default=None,
                         help="the runs' records, committed beside the report (default: <out>/runs)")
+
+
+def path_flags(args) -> str:
+    """The path options that differ from their defaults: the report's command repeats them, since
+    without them it would read the project's own runs and records and overwrite its own report."""
+    defaults = {**DEFAULT_PATHS, "records": args.out / "runs"}
+    return "".join(f" --{name} {shown(getattr(args, name))}" for name, default in defaults.items()
+                   if name in vars(args) and getattr(args, name) != default)
 
 
 def resolve_records(args) -> None:
@@ -616,7 +631,7 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               f"python tools/reproduce_table1.py --tasks {' '.join(tasks)} --seeds {seeds} {budget_flags(args)} "
               f"--jobs {args.jobs}" + (f" --paper-preset {' '.join(map(str, preset))}" if preset else "")
               + (" --no-ship" if args.no_ship else "")
-              + (f" --records {shown(args.records)}" if args.records != args.out / "runs" else "")
+              + path_flags(args)
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
               *one_model_command(args, tasks[-1], table[tasks[-1]]["best_seed"]),
@@ -685,10 +700,7 @@ def main() -> None:
     parser.add_argument("--replications", type=int, default=10_000, help="evaluation replications (Table 1: 10,000)")
     parser.add_argument("--check-replications", type=int, default=500,
                         help="replications of the small evaluation that tests reproduce from the shipped models")
-    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "table1")
-    parser.add_argument("--models", type=absolute_path, default=ROOT / "models")
-    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
-    add_records_argument(parser)
+    add_path_arguments(parser)
     parser.add_argument("--report-only", action="store_true", help="skip training and evaluation (the report from the records)")
     parser.add_argument("--no-train", action="store_true",
                         help="skip training: evaluate the finished runs and report them (missing seeds are named)")
