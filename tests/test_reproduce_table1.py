@@ -13,6 +13,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import load_checkpoint
 from wh_rl.evaluate import format_stat
 from wh_rl.models import resolve_precision
@@ -52,6 +53,7 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
         assert entry.pop("minutes_to_paper") is None  # a toy run never reaches the paper's figure
         assert entry.pop("threads") == 1  # --jobs 2: one thread each
         assert entry.pop("precision") == resolve_precision("auto", torch.device("cpu"))  # the recipe's auto, as resolved here
+        assert entry.pop("commit") == code_commit()  # the code that trained it (this checkout)
         assert entry == evaluation
     # the mean over seeds of the block means; the std over all 4 blocks (2 a seed)
     assert table["2"]["0"]["mean"] == pytest.approx((seeds[0]["0"]["mean"] + seeds[1]["0"]["mean"]) / 2, abs=1e-4)
@@ -73,6 +75,8 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
     markdown = (tmp_path / "out" / "table1.md").read_text()
     assert "| 0 ft | " in markdown and "89.76 (1.44)" in markdown and "| 2 | " in markdown
     assert "experiment=paper" in markdown and "| table1 2 tasks seed 1 | 1 | " in markdown  # --jobs 2: one thread each
+    assert f"| table1 2 tasks seed 1 | 1 | {table['2']['seeds']['1']['precision']} | {code_commit()} | " in markdown
+    assert f"- CPU the runs trained on: {cpu_name()}.\n" in markdown  # all three runs on this machine
     assert f"| 2 | {best} | {seeds[best]['0']['mean']:.2f} | {fallback['0']['mean']:.2f} (" in markdown
     assert (f"--tasks 2 --seeds 0 1 --minutes 5 --jobs 2 --paper-preset 2 --runs {runs} --models {tmp_path / 'models'} "
             f"--out {tmp_path / 'out'} layout=small train.replications=120 eval.interval_replications=50") in markdown
@@ -286,7 +290,8 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
         scored = json.loads((run_dir / "evaluate" / "eval.json").read_text())["2"]
         assert {k: table[lever][k] for k in scored} == scored
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
-    assert "| mask_obstacles | `policy.mask_obstacles=false` | " in markdown and "Paper: 89.76%" in markdown
+    assert f"| mask_obstacles | `policy.mask_obstacles=false` | 2 | {code_commit()} | " in markdown  # alone: two threads
+    assert "Paper: 89.76%" in markdown and f"- CPU the runs trained on: {cpu_name()}.\n" in markdown
     assert ("seed 0, 400 action steps each with `layout=small`, `train.replications=120`, "
             "`eval.interval_replications=50` in every run, ") in markdown
     assert (f"--tasks 2 --seed 0 --frames 400 --jobs 1 --replications 200 --runs {tmp_path / 'runs'} "
@@ -346,6 +351,18 @@ def test_compare_runs_names_an_unfinished_run(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 1
     assert proc.stderr.strip() == f"compare_runs: {tmp_path}/train_summary.json not found: {tmp_path} is not a finished training run"
+
+
+def test_the_report_names_each_cpu_with_its_runs_and_the_runs_trained_before_the_record():
+    def timing(cpu):
+        return reproduce_table1.RunTiming({}, None, {}, 2, "bf16", "abc1234", cpu, "1,300,000 action steps")
+
+    runs = [reproduce_table1.Run(4, seed, "table1", Path(f"seed{seed}")) for seed in (0, 1, 2)]
+    assert reproduce_table1.training_cpus({r: timing("Xeon") for r in runs}) == ["- CPU the runs trained on: Xeon."]
+    mixed = dict(zip(runs, (timing("Xeon"), timing("EPYC"), timing(None))))
+    assert reproduce_table1.training_cpus(mixed) == [
+        "- CPUs the runs trained on: Xeon (table1 4 tasks seed 0); EPYC (table1 4 tasks seed 1); "
+        "not recorded (table1 4 tasks seed 2)."]
 
 
 def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():

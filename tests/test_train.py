@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import load_checkpoint
 from wh_rl.paths import config_dir
 from wh_rl.replay import check_trace, read_trace
@@ -42,6 +43,8 @@ def test_smoke_run_writes_metrics_and_checkpoint(tmp_path):
     summary = json.loads((tmp_path / "train_summary.json").read_text())
     assert summary["progress"]["replications"] >= 100
     assert set(summary["last_eval"]) >= {"0", "5", "10", "15", "no_selection", "mean_steps"}
+    assert (summary["commit"], summary["cpu"]) == (code_commit(), cpu_name())  # the code and CPU that trained it
+    assert summary["commit"] is not None  # the tests run from a checkout
     checkpoint = load_checkpoint(tmp_path)
     assert checkpoint["finished"] and checkpoint["config"]["experiment"] == "smoke"
     assert checkpoint["progress"] == summary["progress"]

@@ -32,7 +32,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
     add_budget_arguments, add_path_arguments, budget_flags, budget_text, check_replications, check_task_counts,
-    evaluate_runs, evaluation, minutes_to_paper, path_flags, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all)
+    evaluate_runs, evaluation, minutes_to_paper, path_flags, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all,
+    training_cpus)
 
 from wh_rl.atomic import write_text  # noqa: E402
 from wh_rl.cli import at_least_one  # noqa: E402
@@ -110,20 +111,20 @@ def main() -> None:
         print(f"ablate_recipe: no evaluation yet for {', '.join(missing)} (in {args.records / 'ablation'}); "
               "their rows are left out", file=sys.stderr)
     target = PAPER_TABLE1[str(args.tasks)]["0"][0]
-    rows, table = [], {}
+    rows, table, timings = [], {}, {}
     for lever, r in runs.items():
         if lever in missing:
             continue
-        t = run_timing(r)
+        t = timings[r] = run_timing(r)
         e = evaluation(r)
         override = LEVERS.get(lever, "")
         table[lever] = {"override": override, **e, "minutes_to_paper": minutes_to_paper(t.reached),
                         "frames_to_paper": t.reached["frames"] if t.reached else None,
-                        "best_during_training": t.best, "progress": t.progress, "threads": t.threads,
+                        "best_during_training": t.best, "progress": t.progress, "threads": t.threads, "commit": t.commit,
                         **({"same_run_as_the_recipe": True} if lever in same else {})}
         when = f"{t.reached['wall_minutes']:.1f} min ({t.reached['frames']:,} steps)" if t.reached else "not reached"
         name = f"{lever} (the recipe's own run: no change on this host)" if lever in same else lever
-        rows.append(f"| {name} | `{override or '-'}` | {t.threads or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
+        rows.append(f"| {name} | `{override or '-'}` | {t.threads or '-'} | {t.commit or '-'} | {format_stat(e['0'])} | {e['no_selection']:.2f}% | "
                     f"{when} | {t.best['within_0ft']:.0f}% at {t.best['wall_minutes']:.1f} min | {t.progress['frames']:,} | "
                     f"{t.progress['updates']:,} |")
     write_text(args.out / "ablation.json", json.dumps({**table, **({"levers_missing": missing} if missing else {})},
@@ -132,18 +133,19 @@ def main() -> None:
     common = f" with {', '.join(f'`{o}`' for o in args.overrides)} in every run" if args.overrides else ""
     lines = ["# Ablation of the Table 1 recipe", "",
              f"`experiment=table1` with one lever off, {args.tasks} tasks, seed {args.seed}, {budget} each{common}, "
-             f"{args.jobs} run(s) at a time on this machine's 2 cores (threads: one when a run shared them); greedy within 0 ft over {args.replications:,} "
+             "on this machine's 2 cores (threads: two when a run had them alone, one when it shared them with a second run); "
+             f"greedy within 0 ft over {args.replications:,} "
              f"replications (blocks of 100, the same scenarios for every row). Paper: {target:.2f}%.", "",
-             "| lever off | override | threads | greedy within 0 ft | no selection | time to the paper's figure | "
+             "| lever off | override | threads | code commit | greedy within 0 ft | no selection | time to the paper's figure | "
              "best greedy evaluation during training | action steps | updates |",
-             "|---|---|---:|---:|---:|---|---|---:|---:|", *rows, "",
+             "|---|---|---:|---|---:|---:|---|---|---:|---:|", *rows, "",
              "```bash",
              f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
              + budget_flags(args)
              + f" --jobs {args.jobs} --replications {args.replications}" + path_flags(args)
              + "".join(f" {o}" for o in args.overrides),
              "```", "", *([f"- Not trained and scored yet: {', '.join(missing)}."] if missing else []),
-             f"- {provenance()}.", ""]
+             *training_cpus(timings), f"- This report: {provenance()}.", ""]
     write_text(args.out / "ablation.md", "\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")
 

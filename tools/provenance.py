@@ -6,17 +6,17 @@ from __future__ import annotations
 import datetime
 import os
 import platform
-import subprocess
 from pathlib import Path
+
+from wh_rl.build_info import code_commit, cpu_name
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def provenance() -> str:
-    """``Commit <short hash>, <date>; <platform>, <n> CPU cores, Python <version>``."""
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
-    return (f"Commit {commit}, {datetime.date.today().isoformat()}; {platform.platform()}, "
-            f"{os.cpu_count()} CPU cores, Python {platform.python_version()}")
+    """``Commit <short hash>[-dirty], <date>; <platform>, <CPU model>, <n> CPU cores, Python <version>``."""
+    return (f"Commit {code_commit(ROOT)}, {datetime.date.today().isoformat()}; {platform.platform()}, "
+            f"{cpu_name() or 'CPU model unknown'}, {os.cpu_count()} CPU cores, Python {platform.python_version()}")
 
 
 def shown(path: Path) -> Path:

@@ -399,9 +399,10 @@ def evaluation(r: Run) -> dict:
 
 @dataclass(frozen=True)
 class RunTiming:
-    """A run's progress at its end, torch threads and the precision ``model.precision`` resolved
-    to (``train_summary.json``; None for runs trained before it recorded them: one thread when it
-    shared the machine's 2 cores with a second run (``--jobs 2``), two alone), the budget it
+    """A run's progress at its end, torch threads, the precision ``model.precision`` resolved
+    to, the code commit and the CPU that trained it (``train_summary.json``; None for runs trained
+    before it recorded them: one thread when it shared the machine's 2 cores with a second run
+    (``--jobs 2``), two alone), the budget it
     trained to, and its first (``reached``, None if never) and best greedy evaluations during
     training against the paper's within-0-ft figure (``time_to_accuracy``)."""
 
@@ -410,6 +411,8 @@ class RunTiming:
     best: dict
     threads: int | None
     precision: str | None
+    commit: str | None
+    cpu: str | None
     budget: str
 
 
@@ -419,7 +422,7 @@ def run_timing(r: Run) -> RunTiming:
     reached, best = time_to_accuracy(r.record, PAPER_TABLE1[str(r.task_count)]["0"][0])
     train = OmegaConf.load(r.record / "config.yaml").train  # the budget it trained to, after any resume
     return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
-                     budget_text(train["max_frames"], train["max_minutes"]))
+                     summary.get("commit"), summary.get("cpu"), budget_text(train["max_frames"], train["max_minutes"]))
 
 
 def protocols(timing: dict) -> dict[tuple[str, int], int | None]:
@@ -493,7 +496,8 @@ def report(args) -> None:
         for r in seeds:
             timing[r] = run_timing(r)
             per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached),
-                                     "threads": timing[r].threads, "precision": timing[r].precision}
+                                     "threads": timing[r].threads, "precision": timing[r].precision,
+                                     "commit": timing[r].commit}
         best = best_run(seeds)
         table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed, "best_seed": best.seed}
         if missing[k]:
@@ -613,16 +617,16 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               "`eval.interval_replications`) at or above the paper's within-0-ft figure. Threads: a run with one",
               "shared this machine's 2 cores with a second run (`--jobs 2`), a run with two had them alone (`--jobs 1`).",
               "Precision: what `model.precision=auto` became on the machine (bf16 where its CPU computes bfloat16 natively).", "",
-              "| run | threads | precision | budget | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
+              "| run | threads | precision | code commit | budget | trained for | action steps | updates | replications | time to paper's 0-ft figure | "
               "best greedy evaluation | final, within 0 ft |",
-              "|---|---:|---|---|---:|---:|---:|---:|---|---|---:|"]
+              "|---|---:|---|---|---|---:|---:|---:|---:|---|---|---:|"]
 
     def when(e: dict) -> str:
         return f"{e['within_0ft']:.0f}% at {e['wall_minutes']:.1f} min, {e['frames']:,} steps"
 
     for r, t in timing.items():
         final = table["paper_preset"][str(r.task_count)] if r.experiment == "paper" else table[str(r.task_count)]["seeds"][str(r.seed)]
-        lines.append(f"| {r.label} | {t.threads or '-'} | {t.precision or '-'} | {t.budget} | {t.progress['wall_seconds'] / 60:.1f} min | {t.progress['frames']:,} | "
+        lines.append(f"| {r.label} | {t.threads or '-'} | {t.precision or '-'} | {t.commit or '-'} | {t.budget} | {t.progress['wall_seconds'] / 60:.1f} min | {t.progress['frames']:,} | "
                      f"{t.progress['updates']:,} | {t.progress['replications']:,} | {when(t.reached) if t.reached else 'not reached'} | "
                      f"{when(t.best)} | {final['0']['mean']:.2f}% |")
     overrides = " ".join(args.overrides)
@@ -635,8 +639,8 @@ def markdown(args, table: dict, baselines: dict, timing: dict) -> str:
               + (f" --keep-shipped {' '.join(map(str, args.keep_shipped))}" if args.keep_shipped else "")
               + (f" {overrides}" if overrides else ""),
               *one_model_command(args, tasks[-1], table[tasks[-1]]["best_seed"]),
-              "```", "", *mixed_protocols(args, protocols(timing)),
-              f"- {provenance()}.",
+              "```", "", *mixed_protocols(args, protocols(timing)), *training_cpus(timing),
+              f"- This report: {provenance()}.",
               "- Recipe: `conf/experiment/table1.yaml`; its deviations from the paper, what was tried and what these",
               "  results say: `docs/recipe.md`. Decision latency: `docs/benchmarks.md` (it names the model it timed).",
               f"- This report is made from the runs' records, `{shown(args.records)}/<k>tasks/seed<s>`: each run's training",
@@ -657,6 +661,17 @@ def one_model_command(args, k: str, best_seed: int) -> list[str]:
         comment, checkpoint = ("# or, per task count, from a run's exported model (the shipped "
                                f"models/paper-<k>tasks.pt: the best seed{kept}):"), f"models/paper-{k}tasks.pt"
     return [comment, f"python -m wh_rl.evaluate checkpoint={checkpoint} replications={args.replications} seed={args.eval_seed}"]
+
+
+def training_cpus(timing: dict[Run, RunTiming]) -> list[str]:
+    """A line naming the CPUs the runs trained on (their ``train_summary.json``), each with its
+    runs when there is more than one; runs from before the record are named as such."""
+    cpus: dict[str, list[str]] = {}
+    for r, t in timing.items():
+        cpus.setdefault(t.cpu or "not recorded", []).append(r.label)
+    if len(cpus) == 1:
+        return [f"- CPU the runs trained on: {next(iter(cpus))}."]
+    return ["- CPUs the runs trained on: " + "; ".join(f"{cpu} ({', '.join(labels)})" for cpu, labels in cpus.items()) + "."]
 
 
 def mixed_protocols(args, jobs: dict[tuple[str, int], int | None]) -> list[str]:

@@ -10,6 +10,7 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.modules import EGreedyModule, QValueActor
 
+from wh_rl.build_info import cpuinfo_value
 from wh_rl.config import RANDOM_MOVE_MASKS, Config, ModelConfig
 
 
@@ -21,12 +22,7 @@ long in bf16 as in fp32 (``tools/bench_train.py``, docs/benchmarks.md)."""
 
 def cpu_flags(cpuinfo: Path = Path("/proc/cpuinfo")) -> frozenset[str]:
     """The CPU's feature flags from Linux's ``/proc/cpuinfo`` (none elsewhere)."""
-    try:
-        text = cpuinfo.read_text()
-    except OSError:
-        return frozenset()
-    line = next((line for line in text.splitlines() if line.startswith("flags")), "flags:")
-    return frozenset(line.split(":", 1)[1].split())
+    return frozenset((cpuinfo_value("flags", cpuinfo) or "").split())
 
 
 def resolve_precision(name: str, device: torch.device) -> str:

@@ -35,6 +35,8 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
+from wh_rl.atomic import write_text
+from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
 from wh_rl.cli import fail
 from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
@@ -465,8 +467,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     progress.wall_seconds = time.monotonic() - started
     checkpoint(finished=True)
     summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path),
-               "threads": torch.get_num_threads(), "precision": cfg.model.precision}
-    (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+               "threads": torch.get_num_threads(), "precision": cfg.model.precision,
+               "commit": code_commit(), "cpu": cpu_name()}
+    write_text(run_dir / "train_summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
