@@ -335,15 +335,27 @@ def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printin
     row = proc.stdout.splitlines()[2]
     figures = json.loads((record / "evaluate" / "eval.json").read_text())["4"]
     assert row.startswith(f"| {record} | (a record: not kept) | ") and f"| {format_stat(figures['0'])} |" in row
-    for damaged, why in (("train_summary.json", "unreadable .hydra/overrides.yaml or train_summary.json (JSONDecodeError"),
-                         ("logs/scalars/eval/within_0ft.csv", "unreadable evaluate/eval.json, logs/scalars/eval or "
-                                                              "train_summary.json (CurveError")):
-        copy = tmp_path / damaged.replace("/", "_")
+    eval_csv = "logs/scalars/eval/within_0ft.csv"
+    for damaged, text, why in (
+            ("train_summary.json", "{not json", "train_summary.json: not readable JSON (JSONDecodeError: "),
+            ("train_summary.json", '{"threads": 2}', "train_summary.json: no 'progress' with 'updates' and 'frames': "
+                                                     "not a wh_rl.train summary\n"),
+            ("evaluate/eval.json", '{"2": {}}', "evaluate/eval.json: no 4-task figures\n"),
+            (eval_csv, "step,value,extra\n", f"{eval_csv}: line 1 is not 'step,value': 'step,value,extra'\n"),
+            (eval_csv, "", f"{eval_csv}: no greedy evaluation during training\n"),
+            ("logs/scalars/eval/frames.csv", None, "logs/scalars/eval/frames.csv: No such file or directory\n"),
+            (".hydra/overrides.yaml", "[seed=1", ".hydra/overrides.yaml: not readable YAML (ParserError)\n"),
+            (".hydra/overrides.yaml", "seed: 1\n", ".hydra/overrides.yaml: not Hydra's list of overrides\n")):
+        copy = tmp_path / f"{damaged.replace('/', '_')}_{len(text or '')}"
         shutil.copytree(record, copy)
-        (copy / damaged).write_text("{not json" if damaged.endswith(".json") else "step,value,extra\n")
+        if text is None:
+            (copy / damaged).unlink()
+        else:
+            (copy / damaged).parent.mkdir(exist_ok=True)  # a record has no .hydra/: the copy becomes a run directory
+            (copy / damaged).write_text(text)
         proc = subprocess.run([*compare, str(record), str(copy)], capture_output=True, text=True)
         assert proc.returncode == 1 and proc.stdout == ""  # no half table before the message
-        assert proc.stderr.startswith(f"compare_runs: {copy}: {why}") and proc.stderr.count("\n") == 1
+        assert proc.stderr.startswith(f"compare_runs: {copy}/{why}") and proc.stderr.count("\n") == 1, proc.stderr
 
 
 def test_compare_runs_names_an_unfinished_run(tmp_path):

@@ -15,7 +15,6 @@ training (``logs/scalars/eval``).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -25,7 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from plot_curves import CurveError, run_config  # noqa: E402
-from reproduce_table1 import Run, evaluate_runs, evaluation, scored, time_to_accuracy  # noqa: E402
+from reproduce_table1 import Run, evaluate_runs, scored, time_to_accuracy  # noqa: E402
+
+from wh_rl.cli import read_json  # noqa: E402
 
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
@@ -36,38 +37,50 @@ COMMON = {"train.progress=false"}
 def load_run(directory: Path) -> tuple[Run, list[str] | None, dict]:
     """The run (a run directory, or its record from ``tools/reproduce_table1.py``), its command-line
     overrides (None for a record, which does not keep them) and its training summary; a clear exit
-    if it is unfinished or a file of it cannot be read."""
+    naming the file if it is unfinished or a file of it cannot be read."""
     summary_path = directory / "train_summary.json"
     if not summary_path.is_file():
         sys.exit(f"compare_runs: {summary_path} not found: {directory} is not a finished training run")
-    overrides_path = directory / ".hydra" / "overrides.yaml"
     try:
         config = run_config(directory)
-        overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else None
-        summary = json.loads(summary_path.read_text())
     except CurveError as err:
         sys.exit(f"compare_runs: {err}")
-    except (yaml.YAMLError, ValueError, KeyError, TypeError) as err:  # JSON and Unicode errors are ValueErrors
-        sys.exit(f"compare_runs: {directory}: unreadable .hydra/overrides.yaml or train_summary.json "
-                 f"({type(err).__name__}: {err})")
+    overrides_path = directory / ".hydra" / "overrides.yaml"
+    overrides = None
+    if overrides_path.is_file():
+        try:
+            overrides = yaml.safe_load(overrides_path.read_text()) or []
+        except (yaml.YAMLError, UnicodeDecodeError) as err:
+            sys.exit(f"compare_runs: {overrides_path}: not readable YAML ({type(err).__name__})")
+        if not isinstance(overrides, list):
+            sys.exit(f"compare_runs: {overrides_path}: not Hydra's list of overrides")
+    summary = read_json(summary_path, "compare_runs")
+    progress = summary.get("progress") if isinstance(summary, dict) else None
+    if not isinstance(progress, dict) or not {"updates", "frames"} <= progress.keys():
+        sys.exit(f"compare_runs: {summary_path}: no 'progress' with 'updates' and 'frames': not a wh_rl.train summary")
     run = Run(config["task_count"], config["seed"], config.get("experiment", "table1"), directory)
     return run, None if overrides is None else [o for o in overrides if o not in COMMON], summary
 
 
 def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
-    """One run's row; a clear exit if its evaluation or training curves cannot be read."""
+    """One run's row; a clear exit naming the file if its evaluation or training curves cannot be read."""
+    eval_path = r.results / "evaluate" / "eval.json"
+    scores = read_json(eval_path, "compare_runs")
+    figures = scores.get(str(r.task_count)) if isinstance(scores, dict) else None
+    if not isinstance(figures, dict) or not {"0", "no_selection"} <= figures.keys():
+        sys.exit(f"compare_runs: {eval_path}: no {r.task_count}-task figures")
     try:
-        figures = evaluation(r)
         reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-        changed = "(a record: not kept)" if overrides is None else " ".join(f"`{o}`" for o in overrides)
-        when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
-        progress = summary["progress"]
-        return (f"| {r.directory} | {changed} | {summary.get('threads', '-')} | {progress['updates']:,} | "
-                f"{progress['frames']:,} | {format_stat(figures['0'])} | {figures['no_selection']:.2f}% | "
-                f"{best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
-    except (OSError, CurveError, ValueError, KeyError, TypeError) as err:
-        sys.exit(f"compare_runs: {r.directory}: unreadable evaluate/eval.json, logs/scalars/eval or train_summary.json "
-                 f"({type(err).__name__}: {err})")
+    except CurveError as err:
+        sys.exit(f"compare_runs: {err}")
+    except OSError as err:
+        sys.exit(f"compare_runs: {err.filename}: {err.strerror}")
+    changed = "(a record: not kept)" if overrides is None else " ".join(f"`{o}`" for o in overrides)
+    when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
+    progress = summary["progress"]
+    return (f"| {r.directory} | {changed} | {summary.get('threads', '-')} | {progress['updates']:,} | "
+            f"{progress['frames']:,} | {format_stat(figures['0'])} | {figures['no_selection']:.2f}% | "
+            f"{best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
 
 
 def main() -> None:

@@ -447,6 +447,8 @@ def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
     _, wall = read_scalar(scalars / "wall_seconds.csv")
     evaluations = [{"within_0ft": value, "replications": replications, "frames": int(frame), "wall_minutes": seconds / 60}
                    for replications, value, frame, seconds in zip(steps, accuracy, frames, wall)]
+    if not evaluations:
+        raise CurveError(f"{scalars / 'within_0ft.csv'}: no greedy evaluation during training")
     reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
 
