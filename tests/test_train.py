@@ -159,6 +159,24 @@ def test_resume_after_kill_continues_from_saved_counters(tmp_path, start_trainin
     assert final["progress"]["updates"] > saved["progress"]["updates"]
 
 
+def test_a_resumed_run_keeps_to_its_own_directory(tmp_path):
+    run_dir = tmp_path / "run"
+    run_train(*QUICK, "train.max_frames=640", "eval.at_end=false", f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    (run_dir / "train.log").write_text("the first part's log\n")
+    files = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
+    run_train(f"resume={run_dir}", "train.max_frames=960", "train.progress=false", cwd=tmp_path)  # Hydra's default dir
+    assert sorted(tmp_path.iterdir()) == [run_dir]  # no outputs/<date>/<time>/ beside it
+    assert load_checkpoint(run_dir)["progress"]["frames"] == 960
+    assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == files  # the same files, grown
+    assert (run_dir / "train.log").read_text().startswith("the first part's log\n")
+    # a folder of the user's that holds anything else stays
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep\n")
+    run_train(f"resume={run_dir}", "train.max_frames=1280", "train.progress=false", f"hydra.run.dir={mine}", cwd=tmp_path)
+    assert sorted(p.name for p in mine.iterdir()) == [".hydra", "notes.txt", "train.log"]
+
+
 def test_resume_refills_the_replay_buffer_before_updating(tmp_path):
     # smoke: 32 action steps a batch, 2 updates a batch from the 500-step warm-up (the 16th batch) on
     run_train(*QUICK, "train.replications=100000", "train.max_frames=1600", "eval.at_end=false",

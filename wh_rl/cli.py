@@ -2,12 +2,14 @@
 The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
 (``-m``), let the sweep's other jobs still run, and leave no output folder behind that holds only what
 Hydra wrote before the job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
-the file when a JSON input is missing or damaged."""
+the file when a JSON input is missing or damaged. Also where a resumed training run's Hydra job log
+goes (``move_job_log_to``: into the run it resumes, leaving no new output folder)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shutil
 import sys
 from pathlib import Path
@@ -52,6 +54,29 @@ def discard_untouched_output() -> None:
         if cwd not in folder.parents or any(folder.iterdir()):
             break
         folder.rmdir()
+
+
+def move_job_log_to(run_dir: Path) -> None:
+    """A resumed run keeps to the run directory it resumes: Hydra's log for this job goes on in that
+    directory's log (what it holds so far appended there), and the output folder Hydra made for the
+    command is removed when that leaves it holding only Hydra's own files (``discard_untouched_output``)."""
+    hydra = HydraConfig.get()
+    output = Path(hydra.runtime.output_dir).resolve()
+    if output == run_dir.resolve():
+        return
+    target = run_dir / f"{hydra.job.name}.log"
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, logging.FileHandler) and Path(handler.baseFilename).parent == output:
+            handler.close()
+            with open(target, "a", encoding="utf-8") as log:
+                log.write(Path(handler.baseFilename).read_text(encoding="utf-8"))
+            moved = logging.FileHandler(target, encoding="utf-8")
+            moved.setLevel(handler.level)
+            moved.setFormatter(handler.formatter)
+            root.removeHandler(handler)
+            root.addHandler(moved)
+    discard_untouched_output()
 
 
 def at_least_one(text: str) -> int:

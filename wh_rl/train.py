@@ -38,7 +38,7 @@ from tqdm import tqdm
 from wh_rl.atomic import write_text
 from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
-from wh_rl.cli import fail
+from wh_rl.cli import fail, move_job_log_to
 from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
 from wh_rl.env import make_env
 from wh_rl.hindsight import HindsightRelabelling
@@ -502,6 +502,7 @@ def main(dict_cfg: DictConfig) -> None:
             overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
             cfg = config_from_saved(resume_from["config"], overrides, source=str(path))
             run_dir = path.parent
+            move_job_log_to(run_dir)
             print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
                   file=sys.stderr)
         summary = train(cfg, run_dir, resume_from)
