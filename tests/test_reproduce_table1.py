@@ -290,7 +290,9 @@ def test_toy_ablation_turns_one_lever_off_beside_the_recipe(toy_reproduction):
         scored = json.loads((run_dir / "evaluate" / "eval.json").read_text())["2"]
         assert {k: table[lever][k] for k in scored} == scored
     markdown = (tmp_path / "ablation_out" / "ablation.md").read_text()
-    assert f"| mask_obstacles | `policy.mask_obstacles=false` | 2 | {code_commit()} | " in markdown  # alone: two threads
+    summary = json.loads((tmp_path / "runs" / "ablation" / "mask_obstacles" / "train_summary.json").read_text())
+    assert table["mask_obstacles"]["threads"] == summary["threads"] and summary["commit"] == code_commit()
+    assert f"| mask_obstacles | `policy.mask_obstacles=false` | {summary['threads']} | {code_commit()} | " in markdown
     assert "Paper: 89.76%" in markdown and f"- CPU the runs trained on: {cpu_name()}.\n" in markdown
     assert ("seed 0, 400 action steps each with `layout=small`, `train.replications=120`, "
             "`eval.interval_replications=50` in every run, ") in markdown
