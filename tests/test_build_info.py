@@ -21,6 +21,15 @@ def test_commit_is_heads_short_hash_and_dirty_when_a_tracked_file_changed(tmp_pa
     assert code_commit(tmp_path) == head
     (tmp_path / "untracked.txt").write_text("a run's output\n")  # untracked files are not the code
     assert code_commit(tmp_path) == head
+    for report in (tmp_path / "docs" / "results" / "table1.md", tmp_path / "NOTES.md"):  # nor the reports
+        report.parent.mkdir(parents=True, exist_ok=True)
+        report.write_text("old\n")
+        git("add", str(report), cwd=tmp_path)
+    git("commit", "-q", "-m", "reports", cwd=tmp_path)
+    head = git("rev-parse", "--short", "HEAD", cwd=tmp_path)
+    for report in (tmp_path / "docs" / "results" / "table1.md", tmp_path / "NOTES.md"):
+        report.write_text("remade\n")
+    assert code_commit(tmp_path) == head
     (tmp_path / "a.py").write_text("x = 2\n")
     assert code_commit(tmp_path) == f"{head}-dirty"
 

@@ -11,15 +11,20 @@ CHECKOUT = Path(__file__).resolve().parents[1]
 """The folder above the package: a git checkout when ``wh_rl`` runs from one (editable or ``PYTHONPATH``)."""
 
 
+NOT_CODE = (":(exclude)docs", ":(exclude)*.md")
+"""Git pathspecs of what a changed file there does not make the code dirty."""
+
+
 def code_commit(checkout: Path = CHECKOUT) -> str | None:
-    """The short hash of ``checkout``'s HEAD, with ``-dirty`` when a tracked file differs from it;
-    None when ``wh_rl`` does not run from a git checkout (an installed wheel) or git is missing."""
+    """The short hash of ``checkout``'s HEAD, with ``-dirty`` when a tracked file of the code differs
+    from it (not ``docs/`` or a markdown file: the reports a tool writes there while it runs); None
+    when ``wh_rl`` does not run from a git checkout (an installed wheel) or git is missing."""
     if not (checkout / ".git").exists():  # a wheel in a venv inside some checkout must not take its HEAD
         return None
     try:
         head, changed = (subprocess.run(["git", *command], cwd=checkout, capture_output=True, text=True,
                                         check=True).stdout.strip()
-                         for command in (["rev-parse", "--short", "HEAD"], ["status", "--porcelain", "--untracked-files=no"]))
+                         for command in (["rev-parse", "--short", "HEAD"], ["status", "--porcelain", "--untracked-files=no", "--", ".", *NOT_CODE]))
     except (OSError, subprocess.CalledProcessError):
         return None
     return head + ("-dirty" if changed else "")
