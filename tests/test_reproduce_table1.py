@@ -483,6 +483,12 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
     markdown = (tmp_path / "ablation.md").read_text()
     assert "| none (the recipe) | `-` | 1 | " in markdown and "| n_steps |" not in markdown
     assert "- Not trained and scored yet: n_steps, gamma_095." in markdown
+    assert "python tools/ablate_recipe.py --levers n_steps gamma_095 --tasks 2 " in markdown
+    every = subprocess.run([sys.executable, str(ROOT / "tools" / "ablate_recipe.py"), "--tasks", "2", "--report-only",
+                            "--runs", str(runs), "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
+                           capture_output=True, text=True)
+    assert every.returncode == 0, every.stderr  # no --levers: every lever, and the command says none
+    assert "python tools/ablate_recipe.py --tasks 2 --seed 0 " in (tmp_path / "ablation.md").read_text()
 
 
 @pytest.mark.parametrize("tool, flags, message", [

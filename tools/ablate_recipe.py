@@ -140,7 +140,8 @@ def main() -> None:
              "best greedy evaluation during training | action steps | updates |",
              "|---|---|---:|---|---:|---:|---|---|---:|---:|", *rows, "",
              "```bash",
-             f"python tools/ablate_recipe.py --levers {' '.join(args.levers)} --tasks {args.tasks} --seed {args.seed} "
+             "python tools/ablate_recipe.py" + (f" --levers {' '.join(args.levers)}" if args.levers != list(LEVERS) else "")
+             + f" --tasks {args.tasks} --seed {args.seed} "
              + budget_flags(args)
              + f" --jobs {args.jobs} --replications {args.replications}" + path_flags(args)
              + "".join(f" {o}" for o in args.overrides),
