@@ -10,7 +10,6 @@ from pathlib import Path
 CHECKOUT = Path(__file__).resolve().parents[1]
 """The folder above the package: a git checkout when ``wh_rl`` runs from one (editable or ``PYTHONPATH``)."""
 
-
 NOT_CODE = (":(exclude)docs", ":(exclude)*.md")
 """Git pathspecs of what a changed file there does not make the code dirty."""
 
@@ -21,10 +20,13 @@ def code_commit(checkout: Path = CHECKOUT) -> str | None:
     when ``wh_rl`` does not run from a git checkout (an installed wheel) or git is missing."""
     if not (checkout / ".git").exists():  # a wheel in a venv inside some checkout must not take its HEAD
         return None
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=checkout, capture_output=True, text=True, check=True).stdout.strip()
+
     try:
-        head, changed = (subprocess.run(["git", *command], cwd=checkout, capture_output=True, text=True,
-                                        check=True).stdout.strip()
-                         for command in (["rev-parse", "--short", "HEAD"], ["status", "--porcelain", "--untracked-files=no", "--", ".", *NOT_CODE]))
+        head = git("rev-parse", "--short", "HEAD")
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", *NOT_CODE)
     except (OSError, subprocess.CalledProcessError):
         return None
     return head + ("-dirty" if changed else "")
