@@ -27,7 +27,6 @@ from plot_curves import CurveError, run_config  # noqa: E402
 from reproduce_table1 import Run, evaluate_runs, scored, time_to_accuracy  # noqa: E402
 
 from wh_rl.cli import read_json  # noqa: E402
-
 from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
 
 COMMON = {"train.progress=false"}

@@ -316,6 +316,7 @@ def log_report(logger, prefix: str, report: dict, step: int) -> None:
 def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     """Train, evaluate periodically, checkpoint; return the summary written to
     ``train_summary.json``."""
+    commit = code_commit()  # the code this process loaded, whatever the checkout holds when the run ends
     torch.set_flush_denormal(cfg.train.flush_denormal)
     torch.manual_seed(cfg.seed)
     env = make_env(cfg)
@@ -468,7 +469,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     checkpoint(finished=True)
     summary = {"progress": asdict(progress), "last_eval": last_eval, "checkpoint": str(checkpoint_path),
                "threads": torch.get_num_threads(), "precision": cfg.model.precision,
-               "commit": code_commit(), "cpu": cpu_name()}
+               "commit": commit, "cpu": cpu_name()}
     write_text(run_dir / "train_summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
