@@ -360,6 +360,38 @@ def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printin
         assert proc.stderr.startswith(f"compare_runs: {copy}/{why}") and proc.stderr.count("\n") == 1, proc.stderr
 
 
+@pytest.mark.parametrize("damaged, text, why", [
+    ("evaluate/eval.json", "{not json", "evaluate/eval.json: not readable JSON (JSONDecodeError: "),
+    ("evaluate/eval.json", '{"4": {"0": {"mean": 90.0, "std": 1.0}}}', "evaluate/eval.json: no 4-task figures\n"),
+    ("train_summary.json", "[]", "train_summary.json: no 'progress' with 'updates' and 'frames': not a wh_rl.train summary\n"),
+    ("logs/scalars/eval/within_0ft.csv", "", "logs/scalars/eval/within_0ft.csv: no greedy evaluation during training\n"),
+    ("logs/scalars/eval/wall_seconds.csv", None, "logs/scalars/eval/wall_seconds.csv: No such file or directory\n"),
+    ("config.yaml", "train: [", "config.yaml: not a readable YAML config (ParserError)\n"),
+])
+def test_a_damaged_record_is_one_message_naming_its_file_and_no_report(tmp_path, monkeypatch, capsys, damaged, text, why):
+    """``--report-only`` over a committed record with one file damaged: one line naming that file
+    (no traceback), and no report written, since every record is checked before anything is."""
+    records, out = tmp_path / "records", tmp_path / "out"
+    record = records / "4tasks" / "seed0"
+    shutil.copytree(ROOT / "docs" / "results" / "amx_bf16" / "runs" / "4tasks" / "seed0", record,
+                    ignore=shutil.ignore_patterns("model.pt"))
+    argv = ["reproduce_table1.py", "--tasks", "4", "--seeds", "0", "--report-only", "--no-ship",
+            "--records", str(records), "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    reproduce_table1.main()  # the undamaged record makes a report
+    assert json.loads((out / "table1.json").read_text())["4"]["seeds"]["0"]["0"]["mean"] == 86.86
+    shutil.rmtree(out)
+    if text is None:
+        (record / damaged).unlink()
+    else:
+        (record / damaged).write_text(text)
+    with pytest.raises(SystemExit) as exit_:
+        reproduce_table1.main()
+    message = f"{exit_.value.code}\n"
+    assert message.startswith(f"reproduce_table1: {record}/{why}") and message.count("\n") == 1, message
+    assert not (out / "table1.json").exists() and not (out / "table1.md").exists() and not list(out.glob("*.png"))
+
+
 def test_compare_runs_names_an_unfinished_run(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(tmp_path)],
                           capture_output=True, text=True)

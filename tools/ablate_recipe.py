@@ -115,8 +115,8 @@ def main() -> None:
     for lever, r in runs.items():
         if lever in missing:
             continue
-        t = timings[r] = run_timing(r)
-        e = evaluation(r)
+        t = timings[r] = run_timing(r, "ablate_recipe")
+        e = evaluation(r, "ablate_recipe")
         override = LEVERS.get(lever, "")
         table[lever] = {"override": override, **e, "minutes_to_paper": minutes_to_paper(t.reached),
                         "frames_to_paper": t.reached["frames"] if t.reached else None,

@@ -24,10 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from plot_curves import CurveError, run_config  # noqa: E402
-from reproduce_table1 import Run, evaluate_runs, scored, time_to_accuracy  # noqa: E402
+from reproduce_table1 import Run, evaluate_runs, evaluation, paper_timing, scored, train_summary  # noqa: E402
 
-from wh_rl.cli import read_json  # noqa: E402
-from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
+from wh_rl.evaluate import format_stat  # noqa: E402
 
 COMMON = {"train.progress=false"}
 """Overrides every scripted run passes, left out of the table."""
@@ -53,27 +52,15 @@ def load_run(directory: Path) -> tuple[Run, list[str] | None, dict]:
             sys.exit(f"compare_runs: {overrides_path}: not readable YAML ({type(err).__name__})")
         if not isinstance(overrides, list):
             sys.exit(f"compare_runs: {overrides_path}: not Hydra's list of overrides")
-    summary = read_json(summary_path, "compare_runs")
-    progress = summary.get("progress") if isinstance(summary, dict) else None
-    if not isinstance(progress, dict) or not {"updates", "frames"} <= progress.keys():
-        sys.exit(f"compare_runs: {summary_path}: no 'progress' with 'updates' and 'frames': not a wh_rl.train summary")
+    summary = train_summary(directory, "compare_runs")
     run = Run(config["task_count"], config["seed"], config.get("experiment", "table1"), directory)
     return run, None if overrides is None else [o for o in overrides if o not in COMMON], summary
 
 
 def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
     """One run's row; a clear exit naming the file if its evaluation or training curves cannot be read."""
-    eval_path = r.results / "evaluate" / "eval.json"
-    scores = read_json(eval_path, "compare_runs")
-    figures = scores.get(str(r.task_count)) if isinstance(scores, dict) else None
-    if not isinstance(figures, dict) or not {"0", "no_selection"} <= figures.keys():
-        sys.exit(f"compare_runs: {eval_path}: no {r.task_count}-task figures")
-    try:
-        reached, best = time_to_accuracy(r.directory, PAPER_TABLE1[str(r.task_count)]["0"][0])
-    except CurveError as err:
-        sys.exit(f"compare_runs: {err}")
-    except OSError as err:
-        sys.exit(f"compare_runs: {err.filename}: {err.strerror}")
+    figures = evaluation(r, "compare_runs")
+    reached, best = paper_timing(r.directory, r.task_count, "compare_runs")
     changed = "(a record: not kept)" if overrides is None else " ".join(f"`{o}`" for o in overrides)
     when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
     progress = summary["progress"]

@@ -58,7 +58,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from hydra.errors import HydraException  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
-from plot_curves import CurveError, plot_run, read_scalar  # noqa: E402
+from plot_curves import CurveError, plot_run, read_scalar, run_config  # noqa: E402
 from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
@@ -393,8 +393,26 @@ def evaluate_all(args, runs: list[Run]) -> None:
                                      for file in ("eval.json", "baselines.json")))
 
 
-def evaluation(r: Run) -> dict:
-    return json.loads((r.results / "evaluate" / "eval.json").read_text())[str(r.task_count)]
+def evaluation(r: Run, tool: str = "reproduce_table1") -> dict:
+    """The run's Table 1 figures (``evaluate/eval.json``); a one-line exit naming ``tool`` and the
+    file when it cannot be read or holds no figures for the run's task count."""
+    path = r.results / "evaluate" / "eval.json"
+    scores = read_json(path, tool)
+    figures = scores.get(str(r.task_count)) if isinstance(scores, dict) else None
+    if not isinstance(figures, dict) or not {*map(str, FT_THRESHOLDS), *STAT_FIELDS, "replications", "blocks"} <= figures.keys():
+        sys.exit(f"{tool}: {path}: no {r.task_count}-task figures")
+    return figures
+
+
+def train_summary(run_dir: Path, tool: str = "reproduce_table1") -> dict:
+    """The run's ``train_summary.json``; a one-line exit naming ``tool`` and the file when it cannot
+    be read or is not a ``wh_rl.train`` summary."""
+    path = run_dir / "train_summary.json"
+    summary = read_json(path, tool)
+    progress = summary.get("progress") if isinstance(summary, dict) else None
+    if not isinstance(progress, dict) or not {"updates", "frames"} <= progress.keys():
+        sys.exit(f"{tool}: {path}: no 'progress' with 'updates' and 'frames': not a wh_rl.train summary")
+    return summary
 
 
 @dataclass(frozen=True)
@@ -416,11 +434,14 @@ class RunTiming:
     budget: str
 
 
-def run_timing(r: Run) -> RunTiming:
-    """From the run's record."""
-    summary = json.loads((r.record / "train_summary.json").read_text())
-    reached, best = time_to_accuracy(r.record, PAPER_TABLE1[str(r.task_count)]["0"][0])
-    train = OmegaConf.load(r.record / "config.yaml").train  # the budget it trained to, after any resume
+def run_timing(r: Run, tool: str = "reproduce_table1") -> RunTiming:
+    """From the run's record; a one-line exit naming ``tool`` and the file of it at fault."""
+    summary = train_summary(r.record, tool)
+    reached, best = paper_timing(r.record, r.task_count, tool)
+    try:
+        train = run_config(r.record)["train"]  # the budget it trained to, after any resume
+    except CurveError as err:
+        sys.exit(f"{tool}: {err}")
     return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
                      summary.get("commit"), summary.get("cpu"), budget_text(train["max_frames"], train["max_minutes"]))
 
@@ -451,6 +472,17 @@ def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
         raise CurveError(f"{scalars / 'within_0ft.csv'}: no greedy evaluation during training")
     reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
+
+
+def paper_timing(run_dir: Path, task_count: int, tool: str) -> tuple[dict | None, dict]:
+    """``time_to_accuracy`` against the paper's within-0-ft figure for ``task_count``; a one-line
+    exit naming ``tool`` and the curve file at fault."""
+    try:
+        return time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
+    except CurveError as err:
+        sys.exit(f"{tool}: {err}")
+    except OSError as err:
+        sys.exit(f"{tool}: {err.filename}: {err.strerror}")
 
 
 def minutes_to_paper(reached: dict | None) -> float | None:
@@ -487,31 +519,31 @@ def report(args) -> None:
         sys.exit(f"reproduce_table1: no evaluated run for --tasks {empty} in the records, {args.records}: "
                  "train them first (or name their records with --records)")
     kept = None if args.no_ship else kept_checks(args)  # before any file is written: a refusal leaves none
+    timing = {r: run_timing(r) for r in runs}  # every record read and checked before anything is written
+    figures = {r: evaluation(r) for r in runs}
     table: dict = {}
     baselines: dict = {}
-    timing: dict = {}
     check, check_baselines = {}, {}
     fallbacks: dict = {}
     for k in args.tasks:
         seeds = [r for r in runs if r.task_count == k and r.experiment == "table1"]
         per_seed = {}
         for r in seeds:
-            timing[r] = run_timing(r)
-            per_seed[str(r.seed)] = {**evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached),
+            per_seed[str(r.seed)] = {**figures[r], "minutes_to_paper": minutes_to_paper(timing[r].reached),
                                      "threads": timing[r].threads, "precision": timing[r].precision,
                                      "commit": timing[r].commit}
         best = best_run(seeds)
-        table[str(k)] = {**pooled([evaluation(r) for r in seeds]), "seeds": per_seed, "best_seed": best.seed}
+        table[str(k)] = {**pooled([figures[r] for r in seeds]), "seeds": per_seed, "best_seed": best.seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]
-        baselines[str(k)] = json.loads((seeds[0].record / "evaluate" / "baselines.json").read_text())
+        baselines[str(k)] = read_json(seeds[0].record / "evaluate" / "baselines.json", "reproduce_table1")
         fallback = best.record / FALLBACK_DIR / "eval.json"
         if fallback.is_file():
             fallbacks[str(k)] = {
-                **json.loads(fallback.read_text())[str(k)], "seed": best.seed, "greedy_0ft": evaluation(best)["0"]["mean"]}
+                **read_json(fallback, "reproduce_table1")[str(k)], "seed": best.seed, "greedy_0ft": figures[best]["0"]["mean"]}
         if k in shipped_tasks(args):
-            check.update(json.loads((best.record / "evaluate_check" / "eval.json").read_text()))
-            for rule, by_count in json.loads((best.record / "evaluate_check" / "baselines.json").read_text()).items():
+            check.update(read_json(best.record / "evaluate_check" / "eval.json", "reproduce_table1"))
+            for rule, by_count in read_json(best.record / "evaluate_check" / "baselines.json", "reproduce_table1").items():
                 check_baselines.setdefault(rule, {}).update(by_count)
         try:
             plot_run(best.record, args.out / f"curves_{k}tasks.png")
@@ -520,9 +552,8 @@ def report(args) -> None:
     if preset_tasks(args):  # the task counts whose literal run has been trained and scored
         table["paper_preset"] = {}
         for r in (r for r in runs if r.experiment == "paper"):
-            timing[r] = run_timing(r)
             table["paper_preset"][str(r.task_count)] = {
-                **evaluation(r), "minutes_to_paper": minutes_to_paper(timing[r].reached)}
+                **figures[r], "minutes_to_paper": minutes_to_paper(timing[r].reached)}
     if fallbacks:
         table["revisit_fallback"] = fallbacks
     write_text(args.out / "table1.json", json.dumps(table, indent=2) + "\n")
