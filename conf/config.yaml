@@ -6,6 +6,7 @@ defaults:
   - model: paper_cnn
   - _self_
   - experiment: table1
+  - override hydra/callbacks: sweep_failures
 
 task_count: 4
 seed: 0

@@ -7,6 +7,7 @@ defaults:
   - wh_rl_evaluate_schema
   - layout: null
   - _self_
+  - override hydra/callbacks: sweep_failures
 
 hydra:
   run:

@@ -8,6 +8,7 @@ defaults:
   - layout: paper
   - shift: paper
   - _self_
+  - override hydra/callbacks: sweep_failures
 
 hydra:
   run:

@@ -49,7 +49,8 @@ def test_a_sweep_job_with_a_missing_checkpoint_does_not_stop_the_others(smoke_ru
     out = evaluate("-m", f"checkpoint=/no/such/run,{smoke_run}", "replications=100", f"hydra.sweep.dir={tmp_path}")
     error = "wh_rl.evaluate: error: /no/such/run: checkpoint not found"
     assert out.returncode == 1
-    assert out.stderr.count(error) == 2 and "Traceback" not in out.stderr, out.stderr  # when it failed, at the end
+    assert out.stderr.count(error) == 1 and "Traceback" not in out.stderr, out.stderr  # when it failed
+    assert out.stderr.splitlines()[-1] == "wh_rl.evaluate: 1 of 2 sweep jobs failed (#0); each error is above"
     assert not (tmp_path / "0" / "eval.json").exists()
     assert json.loads((tmp_path / "1" / "eval.json").read_text())["2"]["replications"] == 100
 

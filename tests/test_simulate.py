@@ -289,7 +289,8 @@ def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path)
     out = simulate("-m", *cli_args(script, tmp_path / "unused"), "shift.rule=fifo,nearest", f"hydra.sweep.dir={sweep}")
     error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"
     assert out.returncode == 1
-    assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 2, out.stderr  # when it failed, at the end
+    assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 1, out.stderr  # when it failed
+    assert out.stderr.splitlines()[-1] == "wh_rl.simulate: 1 of 2 sweep jobs failed (#0); each error is above"
     assert not (sweep / "0").exists()  # the failed job left no folder; the sweep's own record stays
     assert (sweep / "multirun.yaml").is_file()
     assert json.loads((sweep / "1" / "shift.json").read_text())["config"]["shift"]["rule"] == "nearest"

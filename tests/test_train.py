@@ -91,9 +91,18 @@ def test_a_sweep_job_with_a_users_mistake_does_not_stop_the_others(tmp_path):
     lines = [line for line in out.stderr.splitlines() if line and "[torchrl][INFO]" not in line]
     assert lines[0] == error  # when the job failed
     assert lines[1].startswith(f"wh_rl.train: done in {tmp_path / '1'}: ")
-    assert lines[2:] == ["Error executing job with overrides: ['experiment=smoke', 'train.progress=False', "
-                         "'train.replications=20', 'eval.interval_replications=0', 'task_count=99']",
-                         error, "Set the environment variable HYDRA_FULL_ERROR=1 for a complete stack trace."]
+    assert lines[2:] == ["wh_rl.train: 1 of 2 sweep jobs failed (#0); each error is above"]  # no HYDRA_FULL_ERROR hint
+    assert (tmp_path / "multirun.yaml").is_file()
+
+
+def test_a_sweep_whose_every_job_failed_leaves_no_sweep_folder(tmp_path):
+    sweep = tmp_path / "sweep"
+    out = run_train("-m", *QUICK, "task_count=99,98", f"hydra.sweep.dir={sweep}", check=False)
+    assert out.returncode == 1 and not sweep.exists() and "Traceback" not in out.stderr
+    errors = [f"wh_rl.train: error: {config_dir() / 'layout' / 'small.yaml'}: task_count={k} needs more than {k} task "
+              "candidates, but layout 'small' has 32" for k in (99, 98)]
+    lines = [line for line in out.stderr.splitlines() if line and "[HYDRA]" not in line]
+    assert lines == [*errors, "wh_rl.train: 2 of 2 sweep jobs failed (#0, #1); each error is above"]
 
 
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])

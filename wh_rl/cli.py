@@ -1,7 +1,7 @@
 """How the command-line entry points end on a user's mistake: one message on stderr, no traceback.
 The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
-(``-m``), let the sweep's other jobs still run, and leave no output folder behind that holds only what
-Hydra wrote before the job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
+(``-m``), let the sweep's other jobs still run, end it with one line naming the jobs that failed
+(``SweepFailures``), and leave no output folder behind that holds only what Hydra wrote before the job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
 the file when a JSON input is missing or damaged. Also where a resumed training run's Hydra job log
 goes (``move_job_log_to``: into the run it resumes, leaving no new output folder)."""
 
@@ -10,13 +10,16 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import shutil
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.utils import JobReturn, JobStatus
 from hydra.errors import CompactHydraException
+from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 
 
@@ -44,16 +47,57 @@ def discard_untouched_output() -> None:
     directory: a run refused for a user's mistake (``task_count=400``) leaves nothing behind. A folder
     holding anything else (a checkpoint, a trace, a file of the user's) is kept whole."""
     hydra = HydraConfig.get()
-    output = Path(hydra.runtime.output_dir)
-    hydra_files = {hydra.output_subdir, f"{hydra.job.name}.log"}
-    if not output.is_dir() or any(entry.name not in hydra_files for entry in output.iterdir()):
+    remove_if_only(Path(hydra.runtime.output_dir), {hydra.output_subdir, f"{hydra.job.name}.log"})
+
+
+def remove_if_only(folder: Path, names: set[str]) -> None:
+    """Remove ``folder`` if it holds nothing but entries named in ``names``, and the folders above it
+    that this leaves empty, up to the working directory."""
+    folder = folder.resolve()
+    if not folder.is_dir() or any(entry.name not in names for entry in folder.iterdir()):
         return
-    shutil.rmtree(output)
+    shutil.rmtree(folder)
     cwd = Path.cwd()
-    for folder in output.parents:
-        if cwd not in folder.parents or any(folder.iterdir()):
+    for parent in folder.parents:
+        if cwd not in parent.parents or any(parent.iterdir()):
             break
-        folder.rmdir()
+        parent.rmdir()
+
+
+class SweepFailures(Callback):
+    """Ends a sweep whose jobs ``fail``ed on a user's mistake with one line and exit 1, once every job
+    has run. Without it Hydra ends the sweep by printing the first failure again with a hint to set
+    HYDRA_FULL_ERROR for a stack trace a user's mistake does not have, and keeps the sweep folder
+    when it holds only its ``multirun.yaml`` (every job failed); this callback removes that folder.
+    It acts only where the jobs run in the sweep's own process (the default launcher): a launcher
+    that runs them elsewhere keeps Hydra's ending, which still exits 1."""
+
+    def __init__(self) -> None:
+        self.sweep_pid: int | None = None
+        self.jobs = 0
+        self.failed: list[JobFailed] = []
+        self.numbers: list[int] = []
+
+    def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
+        self.sweep_pid = os.getpid()
+
+    def on_job_end(self, config: Any, job_return: JobReturn, **kwargs: Any) -> None:
+        if os.getpid() != self.sweep_pid:
+            return
+        self.jobs += 1
+        error = job_return._return_value  # the job's exception; the public property would raise it
+        if job_return.status == JobStatus.FAILED and isinstance(error, JobFailed):
+            self.failed.append(error)
+            self.numbers.append(job_return.hydra_cfg.hydra.job.num)
+            job_return.status, job_return.return_value = JobStatus.COMPLETED, None  # reported at the sweep's end
+
+    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
+        if not self.failed:
+            return
+        remove_if_only(Path(config.hydra.sweep.dir), {"multirun.yaml"})
+        tool = str(self.failed[0]).split(":", 1)[0]
+        jobs = ", ".join(f"#{n}" for n in self.numbers)
+        sys.exit(f"{tool}: {len(self.failed)} of {self.jobs} sweep jobs failed ({jobs}); each error is above")
 
 
 def move_job_log_to(run_dir: Path) -> None:
