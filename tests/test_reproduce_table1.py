@@ -411,6 +411,22 @@ def test_the_report_names_each_cpu_with_its_runs_and_the_runs_trained_before_the
         "not recorded (table1 4 tasks seed 2)."]
 
 
+def test_an_ablation_report_names_its_runs_by_lever_in_the_cpu_line():
+    import ablate_recipe
+
+    def run(*overrides):
+        return reproduce_table1.Run(4, 0, "table1", Path("/".join(("r", *overrides))), overrides=tuple(overrides))
+
+    recipe, n_steps, gamma = run(), run("loss.n_steps=1"), run("loss.gamma=0.99")
+    runs = {ablate_recipe.RECIPE: recipe, "bf16": recipe, "n_steps": n_steps, "gamma_095": gamma}  # bf16: the recipe's run
+    names = ablate_recipe.run_names(runs)
+    assert names == {recipe: "the recipe", n_steps: "n_steps", gamma: "gamma_095"}
+    timing = {r: reproduce_table1.RunTiming({}, None, {}, 1, "bf16", None, cpu, "-")
+              for r, cpu in ((recipe, "Xeon"), (n_steps, None), (gamma, "Xeon"))}
+    assert reproduce_table1.training_cpus(timing, names) == [
+        "- CPUs the runs trained on: Xeon (the recipe, gamma_095); not recorded (n_steps)."]
+
+
 def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():
     args = argparse.Namespace(seeds=[0, 1, 2], frames=1_300_000, minutes=None, tasks=[2, 3, 4], paper_preset=[4])
     one = {("table1", 2): 1, ("table1", 3): 1, ("table1", 4): 1, ("paper", 4): 1}

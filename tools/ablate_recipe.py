@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from provenance import provenance  # noqa: E402
 from reproduce_table1 import (  # noqa: E402
-    add_budget_arguments, add_path_arguments, budget_flags, budget_text, check_replications, check_task_counts,
+    Run, add_budget_arguments, add_path_arguments, budget_flags, budget_text, check_replications, check_task_counts,
     evaluate_runs, evaluation, minutes_to_paper, path_flags, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all,
     training_cpus)
 
@@ -56,6 +56,14 @@ LEVERS = {
 previous recipe's value)."""
 
 RECIPE = "none (the recipe)"
+
+
+def run_names(runs: dict[str, Run]) -> dict[Run, str]:
+    """What the report calls each run: its lever, or "the recipe" (also for a lever that is the recipe's run here)."""
+    names: dict[Run, str] = {}
+    for lever, r in runs.items():
+        names.setdefault(r, "the recipe" if lever == RECIPE else lever)
+    return names
 
 
 def trained_config(overrides: list[str]) -> Config:
@@ -146,7 +154,7 @@ def main() -> None:
              + f" --jobs {args.jobs} --replications {args.replications}" + path_flags(args)
              + "".join(f" {o}" for o in args.overrides),
              "```", "", *([f"- Not trained and scored yet: {', '.join(missing)}."] if missing else []),
-             *training_cpus(timings), f"- This report: {provenance()}.", ""]
+             *training_cpus(timings, run_names(runs)), f"- This report: {provenance()}.", ""]
     write_text(args.out / "ablation.md", "\n".join(lines))
     print(f"ablate_recipe: wrote {args.out / 'ablation.md'} and ablation.json")
 

@@ -696,12 +696,13 @@ def one_model_command(args, k: str, best_seed: int) -> list[str]:
     return [comment, f"python -m wh_rl.evaluate checkpoint={checkpoint} replications={args.replications} seed={args.eval_seed}"]
 
 
-def training_cpus(timing: dict[Run, RunTiming]) -> list[str]:
+def training_cpus(timing: dict[Run, RunTiming], names: dict[Run, str] | None = None) -> list[str]:
     """A line naming the CPUs the runs trained on (their ``train_summary.json``), each with its
-    runs when there is more than one; runs from before the record are named as such."""
+    runs when there is more than one (by ``names``, how the report calls them, else their labels);
+    runs from before the record are named as such."""
     cpus: dict[str, list[str]] = {}
     for r, t in timing.items():
-        cpus.setdefault(t.cpu or "not recorded", []).append(r.label)
+        cpus.setdefault(t.cpu or "not recorded", []).append((names or {}).get(r, r.label))
     if len(cpus) == 1:
         return [f"- CPU the runs trained on: {next(iter(cpus))}."]
     return ["- CPUs the runs trained on: " + "; ".join(f"{cpu} ({', '.join(labels)})" for cpu, labels in cpus.items()) + "."]
