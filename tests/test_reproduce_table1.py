@@ -368,7 +368,7 @@ def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printin
     ("logs/scalars/eval/wall_seconds.csv", None, "logs/scalars/eval/wall_seconds.csv: No such file or directory\n"),
     ("config.yaml", "train: [", "config.yaml: not a readable YAML config (ParserError)\n"),
 ])
-def test_a_damaged_record_is_one_message_naming_its_file_and_no_report(tmp_path, monkeypatch, capsys, damaged, text, why):
+def test_a_damaged_record_is_one_message_naming_its_file_and_no_report(tmp_path, monkeypatch, damaged, text, why):
     """``--report-only`` over a committed record with one file damaged: one line naming that file
     (no traceback), and no report written, since every record is checked before anything is."""
     records, out = tmp_path / "records", tmp_path / "out"

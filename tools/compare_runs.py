@@ -23,8 +23,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from plot_curves import CurveError, run_config  # noqa: E402
-from reproduce_table1 import Run, evaluate_runs, evaluation, paper_timing, scored, train_summary  # noqa: E402
+from reproduce_table1 import Run, checked_config, evaluate_runs, evaluation, paper_timing, scored, train_summary  # noqa: E402
 
 from wh_rl.evaluate import format_stat  # noqa: E402
 
@@ -39,10 +38,7 @@ def load_run(directory: Path) -> tuple[Run, list[str] | None, dict]:
     summary_path = directory / "train_summary.json"
     if not summary_path.is_file():
         sys.exit(f"compare_runs: {summary_path} not found: {directory} is not a finished training run")
-    try:
-        config = run_config(directory)
-    except CurveError as err:
-        sys.exit(f"compare_runs: {err}")
+    config = checked_config(directory, "compare_runs")
     overrides_path = directory / ".hydra" / "overrides.yaml"
     overrides = None
     if overrides_path.is_file():

@@ -438,10 +438,7 @@ def run_timing(r: Run, tool: str = "reproduce_table1") -> RunTiming:
     """From the run's record; a one-line exit naming ``tool`` and the file of it at fault."""
     summary = train_summary(r.record, tool)
     reached, best = paper_timing(r.record, r.task_count, tool)
-    try:
-        train = run_config(r.record)["train"]  # the budget it trained to, after any resume
-    except CurveError as err:
-        sys.exit(f"{tool}: {err}")
+    train = checked_config(r.record, tool)["train"]  # the budget it trained to, after any resume
     return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
                      summary.get("commit"), summary.get("cpu"), budget_text(train["max_frames"], train["max_minutes"]))
 
@@ -455,8 +452,9 @@ def protocols(timing: dict) -> dict[tuple[str, int], int | None]:
     return {key: next(iter(v)) if len(v) == 1 else None for key, v in jobs.items()}
 
 
-def best_run(runs: list[Run]) -> Run:
-    return max(runs, key=lambda r: (evaluation(r)["0"]["mean"], -r.seed))
+def best_run(runs: list[Run], figures=evaluation) -> Run:
+    """The run highest within 0 ft (the lowest seed on a tie); ``figures``: a run's Table 1 figures."""
+    return max(runs, key=lambda r: (figures(r)["0"]["mean"], -r.seed))
 
 
 def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
@@ -472,6 +470,14 @@ def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
         raise CurveError(f"{scalars / 'within_0ft.csv'}: no greedy evaluation during training")
     reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
+
+
+def checked_config(run_dir: Path, tool: str) -> dict:
+    """``run_config``, or a one-line exit naming ``tool`` and the config file at fault."""
+    try:
+        return run_config(run_dir)
+    except CurveError as err:
+        sys.exit(f"{tool}: {err}")
 
 
 def paper_timing(run_dir: Path, task_count: int, tool: str) -> tuple[dict | None, dict]:
@@ -532,7 +538,7 @@ def report(args) -> None:
             per_seed[str(r.seed)] = {**figures[r], "minutes_to_paper": minutes_to_paper(timing[r].reached),
                                      "threads": timing[r].threads, "precision": timing[r].precision,
                                      "commit": timing[r].commit}
-        best = best_run(seeds)
+        best = best_run(seeds, figures.__getitem__)
         table[str(k)] = {**pooled([figures[r] for r in seeds]), "seeds": per_seed, "best_seed": best.seed}
         if missing[k]:
             table[str(k)]["seeds_missing"] = missing[k]

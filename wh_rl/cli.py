@@ -1,7 +1,8 @@
 """How the command-line entry points end on a user's mistake: one message on stderr, no traceback.
 The Hydra ones (``wh_rl.train``, ``wh_rl.evaluate``, ``wh_rl.simulate``) exit 1 and, in a sweep
 (``-m``), let the sweep's other jobs still run, end it with one line naming the jobs that failed
-(``SweepFailures``), and leave no output folder behind that holds only what Hydra wrote before the job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
+(``SweepFailures``), and leave no output folder behind that holds only what Hydra wrote before the
+job ran; the argparse ones refuse a count below one at parsing and exit 1 naming
 the file when a JSON input is missing or damaged. Also where a resumed training run's Hydra job log
 goes (``move_job_log_to``: into the run it resumes, leaving no new output folder)."""
 
@@ -75,8 +76,7 @@ class SweepFailures(Callback):
     def __init__(self) -> None:
         self.sweep_pid: int | None = None
         self.jobs = 0
-        self.failed: list[JobFailed] = []
-        self.numbers: list[int] = []
+        self.failed: list[tuple[int, JobFailed]] = []  # each failed job's number and error
 
     def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
         self.sweep_pid = os.getpid()
@@ -87,16 +87,15 @@ class SweepFailures(Callback):
         self.jobs += 1
         error = job_return._return_value  # the job's exception; the public property would raise it
         if job_return.status == JobStatus.FAILED and isinstance(error, JobFailed):
-            self.failed.append(error)
-            self.numbers.append(job_return.hydra_cfg.hydra.job.num)
+            self.failed.append((job_return.hydra_cfg.hydra.job.num, error))
             job_return.status, job_return.return_value = JobStatus.COMPLETED, None  # reported at the sweep's end
 
     def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
         if not self.failed:
             return
         remove_if_only(Path(config.hydra.sweep.dir), {"multirun.yaml"})
-        tool = str(self.failed[0]).split(":", 1)[0]
-        jobs = ", ".join(f"#{n}" for n in self.numbers)
+        tool = str(self.failed[0][1]).split(":", 1)[0]
+        jobs = ", ".join(f"#{n}" for n, _ in self.failed)
         sys.exit(f"{tool}: {len(self.failed)} of {self.jobs} sweep jobs failed ({jobs}); each error is above")
 
 
