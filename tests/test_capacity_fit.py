@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from wh_rl.paths import config_dir
 
@@ -39,3 +40,27 @@ def test_bad_overrides_are_one_message(monkeypatch, override, message):
     with pytest.raises(SystemExit) as stop:
         run(monkeypatch, override)
     assert str(stop.value.code) == message
+
+
+def test_advantage_learning_targets_keep_the_best_move_and_scale_every_gap():
+    q_star = torch.tensor([[0.5, 0.25, -0.5, 0.5], [-0.25, 0.0, -1.0, -0.5]])
+    assert capacity_fit.advantage_learning_targets(q_star, 0.0) is q_star
+    assert torch.equal(capacity_fit.advantage_learning_targets(q_star, 0.75),  # gaps times 4
+                       torch.tensor([[0.5, -0.5, -3.5, 0.5], [-1.0, 0.0, -4.0, -2.0]]))
+
+
+def test_the_loss_over_free_moves_leaves_the_blocked_ones_out():
+    q = torch.tensor([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 0.0]])
+    targets = torch.tensor([[1.0, 0.0, 3.0, 10.0], [1.0, 3.0, 0.0, 0.0]])
+    free = torch.tensor([[True, True, True, False], [True, False, False, False]])
+    assert capacity_fit.fit_loss(q, targets, None).item() == (4 + 36 + 1 + 9) / 8
+    assert capacity_fit.fit_loss(q, targets, free).item() == (4 + 1) / 4
+
+
+@pytest.mark.parametrize("alpha", ["1", "-0.1", "1.5"])
+def test_an_advantage_learning_coefficient_outside_0_1_is_a_usage_error(monkeypatch, capsys, alpha):
+    with pytest.raises(SystemExit) as stop:
+        run(monkeypatch, "--advantage-learning", alpha)
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"capacity_fit.py: error: argument --advantage-learning: {alpha}: must be in [0, 1)")

@@ -7,9 +7,13 @@ preferably unvisited cell; each state's target is ``WarehouseEnv.optimal_action_
 greedy policy plays Table-1 replications, as ``wh_rl.evaluate`` does. With exact
 targets this bounds what the DQN can reach after as many updates, and it ranks
 learning rate, batch, input scale, gamma and precision in minutes rather than hours.
+``--advantage-learning`` fits the fixed point of the recipe's advantage-learning target
+instead of Q* itself, and ``--loss-moves free`` leaves blocked moves out of the loss, as a
+DQN with masked moves never trains them.
 
     python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
     python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
+    python tools/capacity_fit.py --minutes 100 --gamma 0.95 --advantage-learning 0.9 --loss-moves free
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from wh_rl.config import ConfigError, compose_config
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import block_report
-from wh_rl.models import make_actor
+from wh_rl.models import make_actor, resolve_precision
 from wh_rl.rollouts import play_blocks
 
 
@@ -39,12 +43,41 @@ def behaviour_actions(td, q_star: torch.Tensor, optimal: float, generator: torch
     return torch.where(take_best, best, random)
 
 
+def advantage_learning_targets(q_star: torch.Tensor, alpha: float) -> torch.Tensor:
+    """The fixed point of advantage learning (Bellemare et al., 2016) with coefficient ``alpha``:
+    the best move keeps V* = max Q*, every other move's gap to it grows by 1 / (1 - alpha).
+    With ``alpha`` 0 it is Q* itself, unrounded."""
+    if alpha == 0:
+        return q_star
+    best = q_star.max(1, keepdim=True).values
+    return best - (best - q_star) / (1 - alpha)
+
+
+def fit_loss(q: torch.Tensor, targets: torch.Tensor, moves: torch.Tensor | None) -> torch.Tensor:
+    """Mean squared error over all four moves, or over the ``moves`` a ``[B, 4]`` mask keeps."""
+    if moves is None:
+        return torch.nn.functional.mse_loss(q, targets)
+    return (q - targets).square()[moves].mean()
+
+
+def alpha_in_unit_interval(text: str) -> float:
+    """argparse type: an advantage-learning coefficient in [0, 1)."""
+    alpha = float(text)
+    if not 0 <= alpha < 1:
+        raise argparse.ArgumentTypeError(f"{text}: must be in [0, 1)")
+    return alpha
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--minutes", type=float, default=10.0, help="wall-time budget of the fit")
     parser.add_argument("--lr", type=float, default=3e-4)
     parser.add_argument("--batch", type=at_least_one, default=64)
     parser.add_argument("--gamma", type=float, default=0.99)
+    parser.add_argument("--advantage-learning", type=alpha_in_unit_interval, default=0.0, metavar="ALPHA",
+                        help="fit the advantage-learning fixed point: gaps to the best move times 1/(1-ALPHA)")
+    parser.add_argument("--loss-moves", choices=("all", "free"), default="all",
+                        help="the moves the loss covers: all four, or those onto pathway cells (action_mask)")
     parser.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
     parser.add_argument("--buffer", type=at_least_one, default=50_000, help="states kept for sampling")
     parser.add_argument("--envs", type=at_least_one, default=16, help="walks stepped (new states) per update")
@@ -70,10 +103,11 @@ def main() -> None:
     obs_shape = env.observation_spec["observation"].shape[1:]
     states = torch.zeros(args.buffer, *obs_shape, dtype=torch.int8)
     targets = torch.zeros(args.buffer, 4)
+    free_moves = torch.zeros(args.buffer, 4, dtype=torch.bool)
     stored = 0
     td = env.reset()
     print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
-          f"{args.gamma}, {cfg.model.precision}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
+          f"{args.gamma}, advantage learning {args.advantage_learning}, loss over {args.loss_moves} moves, {resolve_precision(cfg.model.precision, torch.device('cpu'))}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
           f"{cfg.policy.mask_obstacles}, optim.fused={cfg.optim.fused}, train.flush_denormal={cfg.train.flush_denormal}, "
           f"{torch.get_num_threads()} thread(s)")
     print("| updates | minutes | mse | greedy within 0 ft | within 15 ft | no selection |")
@@ -82,14 +116,16 @@ def main() -> None:
     while True:
         q_star = env.base_env.optimal_action_values(args.gamma)
         slots = torch.arange(stored, stored + args.envs) % args.buffer
-        states[slots], targets[slots] = td["observation"], q_star
+        states[slots], free_moves[slots] = td["observation"], td["action_mask"]
+        targets[slots] = advantage_learning_targets(q_star, args.advantage_learning)
         stored += args.envs
         td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
         _, td = env.step_and_maybe_reset(td)
         if stored < 10 * args.batch:
             continue
         pick = torch.randint(min(stored, args.buffer), (args.batch,), generator=generator)
-        loss = torch.nn.functional.mse_loss(network(states[pick]), targets[pick])
+        moves = free_moves[pick] if args.loss_moves == "free" else None
+        loss = fit_loss(network(states[pick]), targets[pick], moves)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
