@@ -17,22 +17,17 @@ from pathlib import Path
 
 import torch
 
-from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
 from wh_rl.cli import at_least_one
-from wh_rl.config import ConfigError, config_from_saved
-from wh_rl.decision import load_actor
-from wh_rl.env import make_env
+from wh_rl.config import ConfigError
+from wh_rl.decision import greedy_on_own_map
 
 
 @torch.no_grad()
 def traps(run: Path, replications: int, seed: int, window: int) -> dict:
     """Counts of failed greedy searches by distinct cells in their last ``window`` steps."""
-    path = resolve_checkpoint(run)
-    checkpoint = load_checkpoint(path)
-    cfg = config_from_saved(checkpoint["config"], source=str(path))
-    cfg.device = "cpu"
-    env = make_env(cfg, num_envs=replications, seed=seed)
-    steps = env.rollout(cfg.env.max_steps, policy=load_actor(checkpoint, cfg, env), break_when_any_done=False)
+    cfg, env, actor = greedy_on_own_map(resolve_checkpoint(run), replications, seed)
+    steps = env.rollout(cfg.env.max_steps, policy=actor, break_when_any_done=False)
     ended_early = steps["next", "done"].squeeze(-1)[:, :-1].any(1)
     failed = ~ended_early & (steps["next", "selected_task"][:, -1] < 0)
     cells = steps["next", "vehicle_position"][failed][:, -window:]

@@ -14,16 +14,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import torch
 
-from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
 from wh_rl.cli import at_least_one
-from wh_rl.config import ConfigError, config_from_saved
-from wh_rl.decision import load_actor
-from wh_rl.env import make_env
+from wh_rl.config import ConfigError
+from wh_rl.decision import greedy_on_own_map
 from wh_rl.oracle import baseline_selection
 from wh_rl.rollouts import play_replications
 
@@ -56,14 +54,8 @@ def wrong_picks(selected: torch.Tensor, task_distances: torch.Tensor, rectilinea
 @torch.no_grad()
 def play(run: Path, replications: int, seed: int, precision: str | None) -> dict:
     """``wrong_picks`` of ``replications`` greedy searches of the model at ``run``."""
-    path = resolve_checkpoint(run)
-    checkpoint = load_checkpoint(path)
-    cfg = config_from_saved(checkpoint["config"], source=str(path))
-    cfg.device = "cpu"
-    if precision is not None:
-        cfg.model = replace(cfg.model, precision=precision)
-    env = make_env(cfg, num_envs=replications, seed=seed)
-    played = play_replications(env, load_actor(checkpoint, cfg, env), skip_finished=True, stop_loops=True)
+    _, env, actor = greedy_on_own_map(resolve_checkpoint(run), replications, seed, precision)
+    played = play_replications(env, actor, skip_finished=True, stop_loops=True)
     rectilinear = baseline_selection("rectilinear", played["vehicle_position"], played["task_positions"],
                                      played["task_distances"])
     return wrong_picks(played["selected_task"], played["task_distances"], rectilinear)

@@ -49,6 +49,19 @@ def load_actor(checkpoint: dict, cfg: Config, env):
     return actor
 
 
+def greedy_on_own_map(path: str | Path, num_envs: int, seed: int, precision: str | None = None):
+    """``(cfg, env, actor)`` for playing the model or checkpoint at ``path`` on fresh scenarios
+    of its own map: its config, ``num_envs`` ``make_env`` envs seeded ``seed`` and its greedy
+    actor, on the CPU; ``precision`` (``fp32``, ``bf16``) plays it in another than it trained in."""
+    checkpoint = load_checkpoint(path)
+    cfg = config_from_saved(checkpoint["config"], source=str(path))
+    cfg.device = "cpu"
+    if precision is not None:
+        cfg.model = replace(cfg.model, precision=precision)
+    env = make_env(cfg, num_envs=num_envs, seed=seed)
+    return cfg, env, load_actor(checkpoint, cfg, env)
+
+
 def on_other_maps(cfg: Config) -> Config:
     """``cfg`` for playing its policy on a map it was not trained on (``make_env(...,
     layout=...)``): the paper's CNN sees the map padded with walls to its input frame
