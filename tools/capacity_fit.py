@@ -107,7 +107,8 @@ def main() -> None:
     stored = 0
     td = env.reset()
     print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
-          f"{args.gamma}, advantage learning {args.advantage_learning}, loss over {args.loss_moves} moves, {resolve_precision(cfg.model.precision, torch.device('cpu'))}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
+          f"{args.gamma}, advantage learning {args.advantage_learning}, loss over {args.loss_moves} moves, "
+          f"{resolve_precision(cfg.model.precision, torch.device('cpu'))}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
           f"{cfg.policy.mask_obstacles}, optim.fused={cfg.optim.fused}, train.flush_denormal={cfg.train.flush_denormal}, "
           f"{torch.get_num_threads()} thread(s)")
     print("| updates | minutes | mse | greedy within 0 ft | within 15 ft | no selection |")

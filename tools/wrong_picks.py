@@ -22,6 +22,7 @@ from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
 from wh_rl.cli import at_least_one
 from wh_rl.config import ConfigError
 from wh_rl.decision import greedy_on_own_map
+from wh_rl.metrics import regret_cells
 from wh_rl.oracle import baseline_selection
 from wh_rl.rollouts import play_replications
 
@@ -36,16 +37,15 @@ def wrong_picks(selected: torch.Tensor, task_distances: torch.Tensor, rectilinea
     """Counts of the wrong picks among ``[B]`` selections (``-1``: none) against the exact
     ``[B, K]`` path distances, with ``rectilinear`` ``[B]`` the rule's choices."""
     nearest = task_distances.min(1).values
-    chosen = task_distances.gather(1, selected.clamp(min=0).unsqueeze(1)).squeeze(1)
-    excess = torch.where(selected >= 0, chosen - nearest, -1)
+    excess = regret_cells(selected, task_distances)  # -1 where nothing was selected
     wrong = excess > 0
-    rectilinear_right = task_distances.gather(1, rectilinear.unsqueeze(1)).squeeze(1) == nearest
+    rectilinear_right = regret_cells(rectilinear, task_distances) == 0
     counts = {"replications": len(selected), "no selection": int((selected < 0).sum()), "wrong": int(wrong.sum()),
               "rectilinear right": int((wrong & rectilinear_right).sum()),
               "rectilinear task": int((wrong & (selected == rectilinear)).sum())}
     for low, high in EXCESS_BINS:
-        below_high = excess <= high if high is not None else torch.ones_like(wrong)
-        counts[bin_label(low, high)] = int((wrong & (excess >= low) & below_high).sum())
+        in_bin = (excess >= low) if high is None else (excess >= low) & (excess <= high)
+        counts[bin_label(low, high)] = int((wrong & in_bin).sum())
     counts["nearest, wrong picks"] = float(nearest[wrong].float().mean()) if wrong.any() else float("nan")
     counts["nearest, all"] = float(nearest.float().mean())
     return counts
