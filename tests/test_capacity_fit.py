@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from wh_rl.paths import config_dir
 
@@ -49,12 +50,14 @@ def test_advantage_learning_targets_keep_the_best_move_and_scale_every_gap():
                        torch.tensor([[0.5, -0.5, -3.5, 0.5], [-1.0, 0.0, -4.0, -2.0]]))
 
 
-def test_the_loss_over_free_moves_leaves_the_blocked_ones_out():
+def test_the_loss_covers_all_free_or_taken_moves_as_asked():
     q = torch.tensor([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 0.0]])
     targets = torch.tensor([[1.0, 0.0, 3.0, 10.0], [1.0, 3.0, 0.0, 0.0]])
-    free = torch.tensor([[True, True, True, False], [True, False, False, False]])
-    assert capacity_fit.fit_loss(q, targets, None).item() == (4 + 36 + 1 + 9) / 8
-    assert capacity_fit.fit_loss(q, targets, free).item() == (4 + 1) / 4
+    td = TensorDict({"action_mask": torch.tensor([[True, True, True, False], [True, False, False, False]]),
+                     "action": torch.tensor([3, 1])}, batch_size=[2])
+    losses = {moves: capacity_fit.fit_loss(q, targets, capacity_fit.moves_in_loss(td, moves)).item()
+              for moves in ("all", "free", "taken")}
+    assert losses == {"all": (4 + 36 + 1 + 9) / 8, "free": (0 + 4 + 0 + 1) / 4, "taken": (36 + 9) / 2}
 
 
 @pytest.mark.parametrize("alpha", ["1", "-0.1", "1.5"])

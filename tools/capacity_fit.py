@@ -9,7 +9,8 @@ targets this bounds what the DQN can reach after as many updates, and it ranks
 learning rate, batch, input scale, gamma and precision in minutes rather than hours.
 ``--advantage-learning`` fits the fixed point of the recipe's advantage-learning target
 instead of Q* itself, and ``--loss-moves free`` leaves blocked moves out of the loss, as a
-DQN with masked moves never trains them.
+DQN with masked moves never trains them; ``--loss-moves taken`` trains only the move the walk
+took from each state, one target per state as a DQN's transition carries.
 
     python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
     python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
@@ -53,10 +54,18 @@ def advantage_learning_targets(q_star: torch.Tensor, alpha: float) -> torch.Tens
     return best - (best - q_star) / (1 - alpha)
 
 
-def fit_loss(q: torch.Tensor, targets: torch.Tensor, moves: torch.Tensor | None) -> torch.Tensor:
-    """Mean squared error over all four moves, or over the ``moves`` a ``[B, 4]`` mask keeps."""
-    if moves is None:
-        return torch.nn.functional.mse_loss(q, targets)
+def moves_in_loss(td, loss_moves: str) -> torch.Tensor:
+    """The ``[B, 4]`` mask of the moves whose targets a state contributes to the loss: ``all`` four,
+    the ``free`` ones (``action_mask``: onto pathway cells), or the one ``taken`` (``td["action"]``)."""
+    if loss_moves == "all":
+        return torch.ones_like(td["action_mask"])
+    if loss_moves == "free":
+        return td["action_mask"]
+    return torch.nn.functional.one_hot(td["action"], 4).bool()
+
+
+def fit_loss(q: torch.Tensor, targets: torch.Tensor, moves: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over the moves a ``[B, 4]`` mask keeps."""
     return (q - targets).square()[moves].mean()
 
 
@@ -76,8 +85,9 @@ def main() -> None:
     parser.add_argument("--gamma", type=float, default=0.99)
     parser.add_argument("--advantage-learning", type=alpha_in_unit_interval, default=0.0, metavar="ALPHA",
                         help="fit the advantage-learning fixed point: gaps to the best move times 1/(1-ALPHA)")
-    parser.add_argument("--loss-moves", choices=("all", "free"), default="all",
-                        help="the moves the loss covers: all four, or those onto pathway cells (action_mask)")
+    parser.add_argument("--loss-moves", choices=("all", "free", "taken"), default="all",
+                        help="the moves the loss covers: all four, those onto pathway cells (action_mask), "
+                             "or the one the walk took")
     parser.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
     parser.add_argument("--buffer", type=at_least_one, default=50_000, help="states kept for sampling")
     parser.add_argument("--envs", type=at_least_one, default=16, help="walks stepped (new states) per update")
@@ -103,7 +113,7 @@ def main() -> None:
     obs_shape = env.observation_spec["observation"].shape[1:]
     states = torch.zeros(args.buffer, *obs_shape, dtype=torch.int8)
     targets = torch.zeros(args.buffer, 4)
-    free_moves = torch.zeros(args.buffer, 4, dtype=torch.bool)
+    loss_moves = torch.zeros(args.buffer, 4, dtype=torch.bool)
     stored = 0
     td = env.reset()
     print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
@@ -117,16 +127,15 @@ def main() -> None:
     while True:
         q_star = env.base_env.optimal_action_values(args.gamma)
         slots = torch.arange(stored, stored + args.envs) % args.buffer
-        states[slots], free_moves[slots] = td["observation"], td["action_mask"]
+        td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
+        states[slots], loss_moves[slots] = td["observation"], moves_in_loss(td, args.loss_moves)
         targets[slots] = advantage_learning_targets(q_star, args.advantage_learning)
         stored += args.envs
-        td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
         _, td = env.step_and_maybe_reset(td)
         if stored < 10 * args.batch:
             continue
         pick = torch.randint(min(stored, args.buffer), (args.batch,), generator=generator)
-        moves = free_moves[pick] if args.loss_moves == "free" else None
-        loss = fit_loss(network(states[pick]), targets[pick], moves)
+        loss = fit_loss(network(states[pick]), targets[pick], loss_moves[pick])
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
