@@ -67,3 +67,11 @@ def test_an_advantage_learning_coefficient_outside_0_1_is_a_usage_error(monkeypa
     assert stop.value.code == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
         f"capacity_fit.py: error: argument --advantage-learning: {alpha}: must be in [0, 1)")
+
+
+def test_optimal_walks_and_dqn_walks_are_one_choice(monkeypatch, capsys):
+    with pytest.raises(SystemExit) as stop:
+        run(monkeypatch, "--optimal", "0.9", "--dqn-walks")
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "capacity_fit.py: error: argument --dqn-walks: not allowed with argument --optimal")

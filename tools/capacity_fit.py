@@ -10,11 +10,15 @@ learning rate, batch, input scale, gamma and precision in minutes rather than ho
 ``--advantage-learning`` fits the fixed point of the recipe's advantage-learning target
 instead of Q* itself, and ``--loss-moves free`` leaves blocked moves out of the loss, as a
 DQN with masked moves never trains them; ``--loss-moves taken`` trains only the move the walk
-took from each state, one target per state as a DQN's transition carries.
+took from each state, one target per state as a DQN's transition carries. ``--dqn-walks`` walks
+by the recipe's epsilon-greedy exploration of the network being fitted (``cfg.exploration``,
+stepped per action step as the training loop does) instead of the optimal move, so that the
+states and moves trained are those a DQN's replay would hold, with exact targets.
 
     python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
     python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
     python tools/capacity_fit.py --minutes 100 --gamma 0.95 --advantage-learning 0.9 --loss-moves free
+    python tools/capacity_fit.py --minutes 100 --gamma 0.95 --advantage-learning 0.9 --loss-moves taken --dqn-walks
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from wh_rl.config import ConfigError, compose_config
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import block_report
-from wh_rl.models import make_actor, resolve_precision
+from wh_rl.models import make_actor, make_exploration_policy, resolve_precision
 from wh_rl.rollouts import play_blocks
 
 
@@ -88,7 +92,10 @@ def main() -> None:
     parser.add_argument("--loss-moves", choices=("all", "free", "taken"), default="all",
                         help="the moves the loss covers: all four, those onto pathway cells (action_mask), "
                              "or the one the walk took")
-    parser.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
+    walks = parser.add_mutually_exclusive_group()
+    walks.add_argument("--optimal", type=float, default=0.5, help="share of optimal moves in the walks")
+    walks.add_argument("--dqn-walks", action="store_true",
+                       help="walk by the recipe's epsilon-greedy exploration of the network being fitted")
     parser.add_argument("--buffer", type=at_least_one, default=50_000, help="states kept for sampling")
     parser.add_argument("--envs", type=at_least_one, default=16, help="walks stepped (new states) per update")
     parser.add_argument("--eval-every", type=at_least_one, default=2_000, help="updates between greedy evaluations")
@@ -108,6 +115,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     actor = make_actor(cfg, env)
+    explore, egreedy = make_exploration_policy(cfg, env, actor)
     network = actor.module[0].module  # the Q-network inside QValueActor
     optimizer = torch.optim.Adam(network.parameters(), lr=args.lr, fused=cfg.optim.fused)
     obs_shape = env.observation_spec["observation"].shape[1:]
@@ -117,7 +125,8 @@ def main() -> None:
     stored = 0
     td = env.reset()
     print(f"capacity fit: {cfg.layout.name}, {cfg.task_count} tasks, lr {args.lr}, batch {args.batch}, gamma "
-          f"{args.gamma}, advantage learning {args.advantage_learning}, loss over {args.loss_moves} moves, "
+          f"{args.gamma}, advantage learning {args.advantage_learning}, loss over {args.loss_moves} moves, walks: "
+          f"{'epsilon-greedy on the fit' if args.dqn_walks else f'{args.optimal:g} optimal'}, "
           f"{resolve_precision(cfg.model.precision, torch.device('cpu'))}, obs_scale {cfg.model.obs_scale}, policy.mask_obstacles="
           f"{cfg.policy.mask_obstacles}, optim.fused={cfg.optim.fused}, train.flush_denormal={cfg.train.flush_denormal}, "
           f"{torch.get_num_threads()} thread(s)")
@@ -127,7 +136,12 @@ def main() -> None:
     while True:
         q_star = env.base_env.optimal_action_values(args.gamma)
         slots = torch.arange(stored, stored + args.envs) % args.buffer
-        td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
+        if args.dqn_walks:
+            with torch.no_grad():
+                explore(td)
+            egreedy.step(args.envs)
+        else:
+            td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
         states[slots], loss_moves[slots] = td["observation"], moves_in_loss(td, args.loss_moves)
         targets[slots] = advantage_learning_targets(q_star, args.advantage_learning)
         stored += args.envs
