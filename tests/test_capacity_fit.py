@@ -9,6 +9,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from wh_rl.checkpoint import load_checkpoint
+from wh_rl.decision import greedy_on_own_map
+from wh_rl.oracle import advantage_learning_values
 from wh_rl.paths import config_dir
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
@@ -24,6 +27,7 @@ def run(monkeypatch, *args: str) -> None:
     (["--batch", "0"], "argument --batch: 0: must be at least 1"),
     (["--eval-every", "-1"], "argument --eval-every: -1: must be at least 1"),
     (["--minutes", "0"], "--minutes 0: must be positive"),
+    (["--eval-replications", "50"], "--eval-replications 50: must be a multiple of 100 (blocks of 100)"),
 ])
 def test_counts_it_cannot_fit_are_usage_errors(monkeypatch, capsys, args, message):
     with pytest.raises(SystemExit) as stop:
@@ -45,8 +49,8 @@ def test_bad_overrides_are_one_message(monkeypatch, override, message):
 
 def test_advantage_learning_targets_keep_the_best_move_and_scale_every_gap():
     q_star = torch.tensor([[0.5, 0.25, -0.5, 0.5], [-0.25, 0.0, -1.0, -0.5]])
-    assert capacity_fit.advantage_learning_targets(q_star, 0.0) is q_star
-    assert torch.equal(capacity_fit.advantage_learning_targets(q_star, 0.75),  # gaps times 4
+    assert advantage_learning_values(q_star, 0.0) is q_star
+    assert torch.equal(advantage_learning_values(q_star, 0.75),  # gaps times 4
                        torch.tensor([[0.5, -0.5, -3.5, 0.5], [-1.0, 0.0, -4.0, -2.0]]))
 
 
@@ -75,3 +79,14 @@ def test_optimal_walks_and_dqn_walks_are_one_choice(monkeypatch, capsys):
     assert stop.value.code == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
         "capacity_fit.py: error: argument --dqn-walks: not allowed with argument --optimal")
+
+
+def test_the_saved_fit_is_a_model_file_with_the_fits_gamma_and_alpha(monkeypatch, tmp_path, capsys):
+    path = tmp_path / "fit.pt"
+    run(monkeypatch, "--minutes", "0.02", "--eval-replications", "100", "--gamma", "0.9", "--advantage-learning",
+        "0.5", "--loss-moves", "taken", "--dqn-walks", "--save", str(path), "layout=small", "task_count=2")
+    cfg, _, actor = greedy_on_own_map(path, 1, 0)
+    saved = load_checkpoint(path)
+    assert (cfg.layout.name, cfg.task_count, cfg.loss.gamma, cfg.loss.advantage_learning) == ("small", 2, 0.9, 0.5)
+    assert saved["progress"]["updates"] == int(capsys.readouterr().out.splitlines()[-1].split("|")[1].replace(",", ""))
+    assert all(torch.equal(a, b) for a, b in zip(actor.state_dict().values(), saved["actor"].values()))

@@ -358,10 +358,12 @@ def test_optimal_action_values_on_a_scripted_position(tiny_layout):
 
     expected = [-1 + gamma * value(4), -1 + gamma * value(4), -0.01 + gamma * value(5), -0.01 + gamma * value(3)]
     assert env.optimal_action_values(gamma)[0].tolist() == pytest.approx(expected, abs=1e-6)
+    assert env.nearest_task_distances()[0].tolist() == [4, 4, 5, 3, 4]  # up, down bump; left, right; here
     td = step(env, scenario(env, [3, 3], [[1, 3]]), RIGHT)
     td = step(env, td, UP)
     td = step(env, td, UP)  # (1, 4), next to the task: moving left reaches it
     q = env.optimal_action_values(1.0)[0].tolist()
+    assert env.nearest_task_distances()[0].tolist() == [1, 2, 0, 1, 1]
     assert q == pytest.approx([-1 + value(1), -0.01 + (-0.01 + 1.0), 1.0, -1 + value(1)], abs=1e-6)
 
 

@@ -13,7 +13,9 @@ DQN with masked moves never trains them; ``--loss-moves taken`` trains only the 
 took from each state, one target per state as a DQN's transition carries. ``--dqn-walks`` walks
 by the recipe's epsilon-greedy exploration of the network being fitted (``cfg.exploration``,
 stepped per action step as the training loop does) instead of the optimal move, so that the
-states and moves trained are those a DQN's replay would hold, with exact targets.
+states and moves trained are those a DQN's replay would hold, with exact targets. ``--save``
+writes the fitted network as a model file at every evaluation (its config's ``loss.gamma`` and
+``loss.advantage_learning`` the fit's), for ``tools/value_errors.py`` and ``wh_rl.evaluate``.
 
     python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
     python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
@@ -25,17 +27,22 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
+from pathlib import Path
 
 import torch
 
 from hydra.errors import HydraException
+from omegaconf import OmegaConf
 
+from wh_rl.checkpoint import save_checkpoint
 from wh_rl.cli import at_least_one
 from wh_rl.config import ConfigError, compose_config
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import block_report
 from wh_rl.models import make_actor, make_exploration_policy, resolve_precision
+from wh_rl.oracle import advantage_learning_values
 from wh_rl.rollouts import play_blocks
 
 
@@ -46,16 +53,6 @@ def behaviour_actions(td, q_star: torch.Tensor, optimal: float, generator: torch
     random = torch.multinomial(weights, 1, generator=generator).squeeze(1)
     take_best = torch.rand(best.shape, generator=generator) < optimal
     return torch.where(take_best, best, random)
-
-
-def advantage_learning_targets(q_star: torch.Tensor, alpha: float) -> torch.Tensor:
-    """The fixed point of advantage learning (Bellemare et al., 2016) with coefficient ``alpha``:
-    the best move keeps V* = max Q*, every other move's gap to it grows by 1 / (1 - alpha).
-    With ``alpha`` 0 it is Q* itself, unrounded."""
-    if alpha == 0:
-        return q_star
-    best = q_star.max(1, keepdim=True).values
-    return best - (best - q_star) / (1 - alpha)
 
 
 def moves_in_loss(td, loss_moves: str) -> torch.Tensor:
@@ -101,10 +98,14 @@ def main() -> None:
     parser.add_argument("--eval-every", type=at_least_one, default=2_000, help="updates between greedy evaluations")
     parser.add_argument("--eval-replications", type=at_least_one, default=500)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save", type=Path, default=None, metavar="PATH",
+                        help="write the fitted network as a model file at every evaluation")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. task_count=2 model.precision=bf16")
     args = parser.parse_args()
     if args.minutes <= 0:
         parser.error(f"--minutes {args.minutes:g}: must be positive")
+    if args.eval_replications % 100:
+        parser.error(f"--eval-replications {args.eval_replications}: must be a multiple of 100 (blocks of 100)")
     try:  # the maps are read and checked against task_count when the envs are made
         cfg = compose_config([f"seed={args.seed}", *args.overrides])
         env = make_env(cfg, num_envs=args.envs)
@@ -143,7 +144,7 @@ def main() -> None:
         else:
             td["action"] = behaviour_actions(td, q_star, args.optimal, generator)
         states[slots], loss_moves[slots] = td["observation"], moves_in_loss(td, args.loss_moves)
-        targets[slots] = advantage_learning_targets(q_star, args.advantage_learning)
+        targets[slots] = advantage_learning_values(q_star, args.advantage_learning)
         stored += args.envs
         _, td = env.step_and_maybe_reset(td)
         if stored < 10 * args.batch:
@@ -163,6 +164,11 @@ def main() -> None:
                                   eval_env.base_env.cell_ft)
             print(f"| {updates:,} | {minutes:.1f} | {running_mse:.4f} | {report['0']['mean']:.1f}% | "
                   f"{report['15']['mean']:.1f}% | {report['no_selection']:.1f}% |", flush=True)
+            if args.save is not None:
+                fitted = replace(cfg, loss=replace(cfg.loss, gamma=args.gamma, advantage_learning=args.advantage_learning))
+                save_checkpoint(args.save, {"config": OmegaConf.to_container(OmegaConf.structured(fitted)),
+                                            "actor": actor.state_dict(), "progress": {"updates": updates},
+                                            "finished": True, "model_only": True})
         if last:
             break
 

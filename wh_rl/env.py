@@ -358,6 +358,14 @@ class WarehouseEnv(EnvBase):
         fresh = free & ~self._visited.gather(1, target)
         return free, torch.where(fresh.any(1, keepdim=True), fresh, free)
 
+    def nearest_task_distances(self) -> torch.Tensor:
+        """``[B, 5]`` exact path distance, in cells, from the nearest task after each of the
+        four moves (a blocked move stays where it is) and, last, from the vehicle's cell."""
+        neighbour, free = self._neighbours()
+        cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
+        nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
+        return nearest.min(2).values
+
     def optimal_action_values(self, gamma: float) -> torch.Tensor:
         """``[B, 4]`` Q*(s, a) of the current states from the exact distances, with every
         move priced at ``rewards.step`` (the revisit penalty left out): a move onto a task
@@ -365,10 +373,8 @@ class WarehouseEnv(EnvBase):
         ``rewards.step + gamma * V(d)`` with ``V(d) = rewards.step * (1 + ... + gamma**(d-2))
         + gamma**(d-1) * rewards.task``; a bump ``rewards.obstacle + gamma * V(here)``.
         The regression targets of ``tools/capacity_fit.py`` (the network's ceiling)."""
-        neighbour, free = self._neighbours()
-        cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
-        nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
-        nearest = nearest.min(2).values.double()  # [B, 5]: after each move, and here
+        _, free = self._neighbours()
+        nearest = self.nearest_task_distances().double()
         steps_cost = nearest - 1 if gamma == 1 else (1 - gamma ** (nearest - 1)) / (1 - gamma)
         value = self.rewards.step * steps_cost + gamma ** (nearest - 1) * self.rewards.task
         moved = torch.where(nearest[:, :4] == 0, self.rewards.task, self.rewards.step + gamma * value[:, :4])

@@ -140,3 +140,13 @@ def baseline_selection(
         batch, k = task_distances.shape
         return torch.randint(k, (batch,), generator=generator, device=task_distances.device)
     raise ValueError(f"unknown baseline rule {rule!r}; choose one of {', '.join(BASELINE_RULES)}")
+
+
+def advantage_learning_values(q_star: torch.Tensor, alpha: float) -> torch.Tensor:
+    """The fixed point of advantage learning (Bellemare et al., 2016) with coefficient ``alpha``
+    for exact action values ``q_star`` ``[B, A]``: the best move keeps V* = max Q*, every other
+    move's gap to it grows by 1 / (1 - alpha). With ``alpha`` 0 it is ``q_star`` itself."""
+    if alpha == 0:
+        return q_star
+    best = q_star.max(1, keepdim=True).values
+    return best - (best - q_star) / (1 - alpha)
