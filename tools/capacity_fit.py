@@ -35,9 +35,9 @@ import torch
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
-from wh_rl.checkpoint import save_checkpoint
 from wh_rl.cli import at_least_one
 from wh_rl.config import ConfigError, compose_config
+from wh_rl.decision import save_model
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import block_report
@@ -119,6 +119,8 @@ def main() -> None:
     explore, egreedy = make_exploration_policy(cfg, env, actor)
     network = actor.module[0].module  # the Q-network inside QValueActor
     optimizer = torch.optim.Adam(network.parameters(), lr=args.lr, fused=cfg.optim.fused)
+    fitted = replace(cfg, loss=replace(cfg.loss, gamma=args.gamma, advantage_learning=args.advantage_learning))
+    fitted_config = OmegaConf.to_container(OmegaConf.structured(fitted))  # what --save writes: the fit's targets
     obs_shape = env.observation_spec["observation"].shape[1:]
     states = torch.zeros(args.buffer, *obs_shape, dtype=torch.int8)
     targets = torch.zeros(args.buffer, 4)
@@ -165,10 +167,7 @@ def main() -> None:
             print(f"| {updates:,} | {minutes:.1f} | {running_mse:.4f} | {report['0']['mean']:.1f}% | "
                   f"{report['15']['mean']:.1f}% | {report['no_selection']:.1f}% |", flush=True)
             if args.save is not None:
-                fitted = replace(cfg, loss=replace(cfg.loss, gamma=args.gamma, advantage_learning=args.advantage_learning))
-                save_checkpoint(args.save, {"config": OmegaConf.to_container(OmegaConf.structured(fitted)),
-                                            "actor": actor.state_dict(), "progress": {"updates": updates},
-                                            "finished": True, "model_only": True})
+                save_model(args.save, fitted_config, actor, progress={"updates": updates})
         if last:
             break
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
-from wh_rl.cli import at_least_one
+from wh_rl.cli import at_least_one, checkpoints_or_exit
 from wh_rl.config import ConfigError
 from wh_rl.decision import greedy_on_own_map
 
@@ -44,10 +44,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=123)
     parser.add_argument("--window", type=at_least_one, default=20, help="last steps looked at")
     args = parser.parse_args()
-    try:
-        checkpoints = [resolve_checkpoint(run) for run in args.runs]  # every path checked before the first is played
-    except CheckpointError as err:
-        sys.exit(f"greedy_traps: {err}")
+    checkpoints = checkpoints_or_exit("greedy_traps", args.runs)
     torch.set_num_threads(1)
     print(f"{args.replications} greedy replications each (seed {args.seed}); failed = no task within env.max_steps; "
           f"cells visited in the last {args.window} steps")

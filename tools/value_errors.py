@@ -27,8 +27,7 @@ from pathlib import Path
 import torch
 from torchrl.envs.utils import step_mdp
 
-from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
-from wh_rl.cli import at_least_one
+from wh_rl.cli import at_least_one, checkpoints_or_exit
 from wh_rl.config import ConfigError
 from wh_rl.decision import greedy_on_own_map
 from wh_rl.oracle import advantage_learning_values
@@ -102,10 +101,7 @@ def main() -> None:
     parser.add_argument("--precision", choices=("fp32", "bf16"), default=None,
                         help="play in another precision than the model trained in (fp32 is fast on any CPU)")
     args = parser.parse_args()
-    try:
-        checkpoints = [resolve_checkpoint(run) for run in args.runs]  # every path checked before the first is played
-    except CheckpointError as err:
-        sys.exit(f"value_errors: {err}")
+    checkpoints = checkpoints_or_exit("value_errors", args.runs)
     torch.set_num_threads(1)
     print(f"{args.replications} greedy replications each (seed {args.seed}); every state a search visits, by its "
           f"distance in cells from the nearest task")

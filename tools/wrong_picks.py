@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from wh_rl.checkpoint import CheckpointError, resolve_checkpoint
-from wh_rl.cli import at_least_one
+from wh_rl.cli import at_least_one, checkpoints_or_exit
 from wh_rl.config import ConfigError
 from wh_rl.decision import greedy_on_own_map
 from wh_rl.metrics import regret_cells
@@ -69,10 +69,7 @@ def main() -> None:
     parser.add_argument("--precision", choices=("fp32", "bf16"), default=None,
                         help="play in another precision than the model trained in (fp32 is fast on any CPU)")
     args = parser.parse_args()
-    try:
-        checkpoints = [resolve_checkpoint(run) for run in args.runs]  # every path checked before the first is played
-    except CheckpointError as err:
-        sys.exit(f"wrong_picks: {err}")
+    checkpoints = checkpoints_or_exit("wrong_picks", args.runs)
     torch.set_num_threads(1)
     bins = [bin_label(low, high) for low, high in EXCESS_BINS]
     print(f"{args.replications} greedy replications each (seed {args.seed}); wrong = a task farther than the nearest; "

@@ -78,8 +78,14 @@ def export_model(checkpoint: str | Path, out: str | Path) -> Path:
     cfg = config_from_saved(saved["config"], source=str(checkpoint))
     cfg.device = "cpu"
     actor = load_actor(saved, cfg, make_env(cfg, num_envs=1))
-    model = {key: saved[key] for key in ("config", "progress", "last_eval") if key in saved}
-    return save_checkpoint(Path(out), {**model, "actor": actor.state_dict(), "finished": True, "model_only": True})
+    return save_model(out, saved["config"], actor, **{key: saved[key] for key in ("progress", "last_eval") if key in saved})
+
+
+def save_model(out: str | Path, config: dict, actor, **extra) -> Path:
+    """Write the model file format ``load_actor`` reads: ``config`` (a saved ``Config`` dict), the
+    greedy ``actor``'s state and ``extra`` entries (``progress``, ``last_eval``), atomically."""
+    return save_checkpoint(Path(out), {**extra, "config": config, "actor": actor.state_dict(), "finished": True,
+                                       "model_only": True})
 
 
 class TaskSelector:

@@ -361,10 +361,14 @@ class WarehouseEnv(EnvBase):
     def nearest_task_distances(self) -> torch.Tensor:
         """``[B, 5]`` exact path distance, in cells, from the nearest task after each of the
         four moves (a blocked move stays where it is) and, last, from the vehicle's cell."""
+        return self._nearest_after_moves()[0]
+
+    def _nearest_after_moves(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``nearest_task_distances`` and the ``[B, 4]`` free moves it was found from."""
         neighbour, free = self._neighbours()
         cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
         nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
-        return nearest.min(2).values
+        return nearest.min(2).values, free
 
     def optimal_action_values(self, gamma: float) -> torch.Tensor:
         """``[B, 4]`` Q*(s, a) of the current states from the exact distances, with every
@@ -373,8 +377,8 @@ class WarehouseEnv(EnvBase):
         ``rewards.step + gamma * V(d)`` with ``V(d) = rewards.step * (1 + ... + gamma**(d-2))
         + gamma**(d-1) * rewards.task``; a bump ``rewards.obstacle + gamma * V(here)``.
         The regression targets of ``tools/capacity_fit.py`` (the network's ceiling)."""
-        _, free = self._neighbours()
-        nearest = self.nearest_task_distances().double()
+        nearest, free = self._nearest_after_moves()
+        nearest = nearest.double()
         steps_cost = nearest - 1 if gamma == 1 else (1 - gamma ** (nearest - 1)) / (1 - gamma)
         value = self.rewards.step * steps_cost + gamma ** (nearest - 1) * self.rewards.task
         moved = torch.where(nearest[:, :4] == 0, self.rewards.task, self.rewards.step + gamma * value[:, :4])
