@@ -1,8 +1,10 @@
-"""Shared fixtures: tiny hand-built maps and configs."""
+"""Shared fixtures: tiny hand-built maps and configs, and command-line tools run in this process."""
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -28,3 +30,28 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 @pytest.fixture
 def tiny_layout():
     return parse_layout(TINY, name="tiny")
+
+
+@pytest.fixture
+def run_main(monkeypatch, capsys):
+    """Run a command-line tool's ``main()`` in this process with ``argv`` as its command line and return
+    what a subprocess would: a ``CompletedProcess`` with the exit status, stdout and stderr, the message of
+    ``sys.exit(message)`` included (the interpreter prints it on the way out, with status 1). Any other
+    exception propagates: the traceback a user would see fails the test. A subprocess pays a Python start
+    with torch and torchrl, about 6 s a case on this project's machines; keep one subprocess test per tool
+    for the real entry point."""
+    def run(main, *argv, cwd=None, check=False):
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        monkeypatch.setattr(sys, "argv", [str(arg) for arg in argv])
+        capsys.readouterr()
+        try:
+            main()
+            status, message = 0, ""
+        except SystemExit as stop:
+            status, message = (1, f"{stop.code}\n") if isinstance(stop.code, str) else (stop.code or 0, "")
+        out, err = capsys.readouterr()
+        if check and status != 0:
+            raise AssertionError(f"exit {status}\nstdout:\n{out}\nstderr:\n{err}{message}")
+        return subprocess.CompletedProcess(argv, status, out, err + message)
+    return run

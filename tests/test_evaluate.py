@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from wh_rl.evaluate import main as evaluate_main
+
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
@@ -22,11 +24,14 @@ def smoke_run(tmp_path_factory):
     return run
 
 
-def evaluate(*args):
-    return subprocess.run([sys.executable, "-m", "wh_rl.evaluate", *args], capture_output=True, text=True)
+@pytest.fixture
+def evaluate(run_main):
+    """``python -m wh_rl.evaluate *args``, in this process (``run_main``: no Python start per call); the
+    command line itself is the sweep test's."""
+    return lambda *args: run_main(evaluate_main, "wh_rl.evaluate", *args)
 
 
-def test_eval_json_table_and_baselines_on_the_same_scenarios(smoke_run, tmp_path):
+def test_eval_json_table_and_baselines_on_the_same_scenarios(smoke_run, tmp_path, evaluate):
     outputs = []
     for name in ("a", "b"):
         out = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=7", f"hydra.run.dir={tmp_path / name}")
@@ -46,7 +51,8 @@ def test_eval_json_table_and_baselines_on_the_same_scenarios(smoke_run, tmp_path
 
 
 def test_a_sweep_job_with_a_missing_checkpoint_does_not_stop_the_others(smoke_run, tmp_path):
-    out = evaluate("-m", f"checkpoint=/no/such/run,{smoke_run}", "replications=100", f"hydra.sweep.dir={tmp_path}")
+    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", "-m", f"checkpoint=/no/such/run,{smoke_run}",
+                          "replications=100", f"hydra.sweep.dir={tmp_path}"], capture_output=True, text=True)
     error = "wh_rl.evaluate: error: /no/such/run: checkpoint not found"
     assert out.returncode == 1
     assert out.stderr.count(error) == 1 and "Traceback" not in out.stderr, out.stderr  # when it failed
@@ -55,7 +61,7 @@ def test_a_sweep_job_with_a_missing_checkpoint_does_not_stop_the_others(smoke_ru
     assert json.loads((tmp_path / "1" / "eval.json").read_text())["2"]["replications"] == 100
 
 
-def test_other_task_count_and_errors(smoke_run, tmp_path):
+def test_other_task_count_and_errors(smoke_run, tmp_path, evaluate):
     out = evaluate(f"checkpoint={smoke_run}", "task_count=3", "replications=100", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stderr
     assert list(json.loads((tmp_path / "eval.json").read_text())) == ["3"]
@@ -72,7 +78,7 @@ def test_other_task_count_and_errors(smoke_run, tmp_path):
         assert "device='cuda': no CUDA device is available (use device=cpu or device=auto)" in no_gpu.stderr
 
 
-def test_trace_replications_records_the_first_batches_without_changing_results(smoke_run, tmp_path):
+def test_trace_replications_records_the_first_batches_without_changing_results(smoke_run, tmp_path, evaluate):
     from wh_rl.replay import check_trace, read_trace
 
     plain = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=3", f"hydra.run.dir={tmp_path / 'plain'}")
@@ -86,7 +92,7 @@ def test_trace_replications_records_the_first_batches_without_changing_results(s
     assert check_trace(trace) == []
 
 
-def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp_path):
+def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp_path, evaluate):
     runs = {name: evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=5", *extra,
                            f"hydra.run.dir={tmp_path / name}")
             for name, extra in (("greedy", ()), ("fallback", ("revisit_fallback=true",)))}
@@ -104,7 +110,7 @@ def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp
     assert "trace.replications=100: traces record the greedy policy; drop revisit_fallback=true" in traced.stderr
 
 
-def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, tmp_path):
+def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, tmp_path, evaluate):
     from wh_rl.checkpoint import load_checkpoint
 
     assert load_checkpoint(smoke_run / "checkpoint.pt")["config"]["model"]["precision"] == "fp32"
@@ -122,7 +128,7 @@ def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, 
 
 
 @pytest.mark.parametrize("task_count", [2, 3, 4])
-def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path):
+def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path, evaluate):
     """models/paper-<k>tasks.pt, evaluated as tools/reproduce_table1.py did for its check, gives
     exactly the committed numbers (docs/results/table1_check.json)."""
     root = Path(__file__).resolve().parents[1]

@@ -21,6 +21,8 @@ from wh_rl.models import resolve_precision
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
 sys.path.insert(0, str(ROOT / "tools"))
+import ablate_recipe  # noqa: E402
+import compare_runs  # noqa: E402
 import reproduce_table1  # noqa: E402
 
 
@@ -41,7 +43,7 @@ def toy_reproduction(tmp_path_factory) -> Path:
     return tmp_path
 
 
-def test_toy_reproduction_writes_the_report(toy_reproduction):
+def test_toy_reproduction_writes_the_report(toy_reproduction, run_main):
     tmp_path = toy_reproduction
     common = reproduction_args(tmp_path)
     runs = tmp_path / "runs"
@@ -82,16 +84,16 @@ def test_toy_reproduction_writes_the_report(toy_reproduction):
             f"--out {tmp_path / 'out'} layout=small train.replications=120 eval.interval_replications=50") in markdown
     assert (tmp_path / "out" / "curves_2tasks.png").read_bytes()[:4] == b"\x89PNG"
     before = (tmp_path / "out" / "table1.json").read_text()
-    subprocess.run([sys.executable, str(TOOL), *common, "--jobs", "2", "--report-only"], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *common, "--jobs", "2", "--report-only", check=True)
     assert (tmp_path / "out" / "table1.json").read_text() == before
 
 
-def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_reproduction):
+def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_reproduction, run_main):
     tmp_path = toy_reproduction
     args = [a if a != str(tmp_path / "out") else str(tmp_path / "partial") for a in reproduction_args(tmp_path)]
     seeds = args.index("--seeds") + 1
     args[seeds:seeds + 2] = ["2", "0", "1"]  # seed 2, named first, was never trained
-    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, "--no-train", "--no-ship", *TOY, check=True)
     assert not (tmp_path / "runs" / "2tasks" / "seed2").exists()
     table = json.loads((tmp_path / "partial" / "table1.json").read_text())
     full = json.loads((tmp_path / "out" / "table1.json").read_text())
@@ -107,7 +109,7 @@ def test_no_train_reports_the_finished_seeds_and_names_the_missing_one(toy_repro
     assert "the shipped" not in markdown
 
 
-def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, tmp_path):
+def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, tmp_path, run_main):
     args = reproduction_args(toy_reproduction)
     out, models = tmp_path / "out", tmp_path / "models"
     args[args.index("--out") + 1], args[args.index("--models") + 1] = str(out), str(models)
@@ -117,19 +119,17 @@ def test_keep_shipped_leaves_the_model_and_carries_its_check(toy_reproduction, t
     committed = json.loads((toy_reproduction / "out" / "table1_check.json").read_text())
     committed["eval"]["2"]["0"]["mean"] = 99.0  # a different model's check: carried as it is
     (out / "table1_check.json").write_text(json.dumps(committed))
-    subprocess.run([sys.executable, str(TOOL), *args, *TOY, "--no-train", "--keep-shipped", "2"], check=True,
-                   capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, *TOY, "--no-train", "--keep-shipped", "2", check=True)
     assert (models / "paper-2tasks.pt").read_bytes() == b"the better model"
     assert json.loads((out / "table1_check.json").read_text()) == committed
     assert "the best seed, except 2 tasks, kept from before" in (out / "table1.md").read_text()
     del committed["eval"]["2"]
     (out / "table1_check.json").write_text(json.dumps(committed))
-    failed = subprocess.run([sys.executable, str(TOOL), *args, "--report-only", "--keep-shipped", "2"],
-                            capture_output=True, text=True)
+    failed = run_main(reproduce_table1.main, TOOL, *args, "--report-only", "--keep-shipped", "2")
     assert failed.returncode == 1 and f"--keep-shipped 2: {out / 'table1_check.json'} has no check for 2 tasks" in failed.stderr
 
 
-def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
+def test_the_records_outlive_the_runs(toy_reproduction, tmp_path, run_main):
     """A new checkout has the committed records and no run directories: the report is remade from
     the records alone, nothing retrains, and the best seed ships from the model its record keeps."""
     records = toy_reproduction / "out" / "runs"
@@ -153,20 +153,19 @@ def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(records, out / "runs")
     args = reproduction_args(tmp_path)  # --runs names a directory that does not exist
-    subprocess.run([sys.executable, str(TOOL), *args, "--report-only"], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, "--report-only", check=True)
     assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
     elsewhere = tmp_path / "elsewhere"  # --records: the records apart from the report
-    subprocess.run([sys.executable, str(TOOL), *args, "--out", str(elsewhere), "--records", str(out / "runs"),
-                    "--report-only"], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, "--out", elsewhere, "--records", out / "runs", "--report-only", check=True)
     assert (elsewhere / "table1.json").read_text() == (out / "table1.json").read_text()
     # the command names every path that is not the default, or it would remake the project's own report
     assert (f"--paper-preset 2 --runs {tmp_path / 'runs'} --models {tmp_path / 'models'} --out {elsewhere} "
             f"--records {out / 'runs'}\n") in (elsewhere / "table1.md").read_text()
     (out / "table1.json").unlink()
-    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", "--no-ship", *TOY], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, "--no-train", "--no-ship", *TOY, check=True)
     assert not (tmp_path / "runs").exists()  # recorded runs count as finished and scored: nothing trains
     assert (out / "table1.json").read_text() == (toy_reproduction / "out" / "table1.json").read_text()
-    subprocess.run([sys.executable, str(TOOL), *args, "--no-train", *TOY], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, *args, "--no-train", *TOY, check=True)
     assert (tmp_path / "models" / "paper-2tasks.pt").read_bytes() == best_model  # shipped from the record
     shipped_record = out / "runs" / "2tasks" / f"seed{best}"  # remade with the new check: nothing else lost
     assert sorted(str(p.relative_to(shipped_record)) for p in shipped_record.rglob("*")) == sorted(
@@ -174,7 +173,7 @@ def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
 
     (out / "runs" / "2tasks" / f"seed{best}" / "model.pt").unlink()
     (tmp_path / "models" / "paper-2tasks.pt").unlink()
-    failed = subprocess.run([sys.executable, str(TOOL), *args, "--no-train", *TOY], capture_output=True, text=True)
+    failed = run_main(reproduce_table1.main, TOOL, *args, "--no-train", *TOY)
     assert failed.returncode == 1 and failed.stderr.strip().splitlines() == [
         f"reproduce_table1: the best 2-task seed, {best}, has no model.pt in {tmp_path / 'runs' / '2tasks' / f'seed{best}'} "
         f"or its record {out / 'runs' / '2tasks' / f'seed{best}'}: shipping it needs it retrained",
@@ -185,7 +184,7 @@ def test_the_records_outlive_the_runs(toy_reproduction, tmp_path):
     assert not (tmp_path / "models" / "paper-2tasks.pt").exists()
 
 
-def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproduction, tmp_path):
+def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproduction, tmp_path, run_main):
     """Seeds recorded by earlier invocations count: when the seed recorded first holds the model and a
     later invocation records another, only the better of the two keeps it."""
     best = json.loads((toy_reproduction / "out" / "table1.json").read_text())["2"]["best_seed"]
@@ -194,15 +193,14 @@ def test_a_later_seed_finds_the_best_model_among_earlier_records(toy_reproductio
     shutil.copytree(toy_reproduction / "out" / "runs", records)
     shutil.copytree(toy_reproduction / "runs", runs)
     (records / "2tasks" / f"seed{best}" / "model.pt").replace(records / "2tasks" / f"seed{other}" / "model.pt")
-    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", str(other), "--replications", "200",
-                    "--no-train", "--no-ship", "--runs", str(runs), "--records", str(records), "--out", str(tmp_path / "out"),
-                    *TOY], check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, "--tasks", "2", "--seeds", other, "--replications", "200", "--no-train",
+             "--no-ship", "--runs", runs, "--records", records, "--out", tmp_path / "out", *TOY, check=True)
     assert not (records / "2tasks" / f"seed{other}" / "model.pt").exists()
     assert (records / "2tasks" / f"seed{best}" / "model.pt").read_bytes() == (
         runs / "2tasks" / f"seed{best}" / "model.pt").read_bytes()
 
 
-def test_shipping_adds_its_check_to_the_record_and_keeps_the_records_training(toy_reproduction, tmp_path):
+def test_shipping_adds_its_check_to_the_record_and_keeps_the_records_training(toy_reproduction, tmp_path, run_main):
     """A run directory trained again after its record was made (the same model, other wall times):
     shipping from it adds the check evaluation to the record and leaves the record's timing alone."""
     best = json.loads((toy_reproduction / "out" / "table1.json").read_text())["2"]["best_seed"]
@@ -217,22 +215,20 @@ def test_shipping_adds_its_check_to_the_record_and_keeps_the_records_training(to
     (run_dir / "train_summary.json").write_text(json.dumps(summary))
     (run_dir / "logs" / "scalars" / "eval" / "wall_seconds.csv").write_text("1,1.0\n")
     shutil.rmtree(record / "evaluate_check")
-    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--replications", "200",
-                    "--check-replications", "100", "--no-train", "--runs", str(runs), "--records", str(records),
-                    "--models", str(tmp_path / "models"), "--out", str(tmp_path / "out"), *TOY],
-                   check=True, capture_output=True)
+    run_main(reproduce_table1.main, TOOL, "--tasks", "2", "--seeds", "0", "1", "--replications", "200",
+             "--check-replications", "100", "--no-train", "--runs", runs, "--records", records,
+             "--models", tmp_path / "models", "--out", tmp_path / "out", *TOY, check=True)
     assert (record / "evaluate_check" / "eval.json").read_bytes() == (run_dir / "evaluate_check" / "eval.json").read_bytes()
     assert {path: path.read_bytes() for path in training} == training
 
 
-def test_relative_paths_mean_the_callers_directory_for_the_jobs_too(toy_reproduction, tmp_path):
+def test_relative_paths_mean_the_callers_directory_for_the_jobs_too(toy_reproduction, tmp_path, run_main):
     """The evaluations run from the repository root; paths given relative to elsewhere still reach them."""
     work = tmp_path / "work"
     shutil.copytree(toy_reproduction / "runs", work / "runs")
     shutil.rmtree(work / "runs" / "2tasks" / "seed0" / "evaluate")  # evaluated again, by a job
-    subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "--replications", "200", "--no-train",
-                    "--no-ship", "--runs", "runs", "--records", "records", "--out", "out", *TOY],
-                   check=True, capture_output=True, cwd=work)
+    run_main(reproduce_table1.main, TOOL, "--tasks", "2", "--seeds", "0", "--replications", "200", "--no-train",
+             "--no-ship", "--runs", "runs", "--records", "records", "--out", "out", *TOY, cwd=work, check=True)
     assert (work / "runs" / "2tasks" / "seed0" / "evaluate" / "eval.json").is_file()
     assert json.loads((work / "out" / "table1.json").read_text())["2"]["seeds"]["0"]["0"]["mean"] == json.loads(
         (toy_reproduction / "out" / "table1.json").read_text())["2"]["seeds"]["0"]["0"]["mean"]
@@ -311,11 +307,10 @@ def test_a_lever_that_changes_nothing_on_this_host_is_the_recipes_own_run(monkey
     assert ablate_recipe.trained_config(["device=cpu"]).model.precision == ("bf16" if not same else "fp32")
 
 
-def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reproduction):
+def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reproduction, run_main):
     runs = toy_reproduction / "runs"
     seed0, preset = runs / "2tasks" / "seed0", runs / "paper_preset" / "2tasks"
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "compare_runs.py"), str(seed0), str(preset)],
-                          check=True, capture_output=True, text=True)
+    proc = run_main(compare_runs.main, "compare_runs.py", seed0, preset, check=True)
     header, rule, *rows = proc.stdout.splitlines()
     assert header.startswith("| run | overrides | threads | updates |") and len(rows) == 2
     for directory, row in zip((seed0, preset), rows):
@@ -330,10 +325,9 @@ def test_compare_runs_puts_each_run_beside_its_overrides_and_figures(toy_reprodu
     assert "`experiment=paper`" in rows[1] and "`seed=0`" in rows[0]
 
 
-def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printing(tmp_path):
+def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printing(tmp_path, run_main):
     record = ROOT / "docs" / "results" / "runs" / "4tasks" / "seed1"  # a committed record: no .hydra, no checkpoint
-    compare = [sys.executable, str(ROOT / "tools" / "compare_runs.py")]
-    proc = subprocess.run([*compare, str(record)], check=True, capture_output=True, text=True)
+    proc = run_main(compare_runs.main, "compare_runs.py", record, check=True)
     row = proc.stdout.splitlines()[2]
     figures = json.loads((record / "evaluate" / "eval.json").read_text())["4"]
     assert row.startswith(f"| {record} | (a record: not kept) | ") and f"| {format_stat(figures['0'])} |" in row
@@ -355,7 +349,7 @@ def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printin
         else:
             (copy / damaged).parent.mkdir(exist_ok=True)  # a record has no .hydra/: the copy becomes a run directory
             (copy / damaged).write_text(text)
-        proc = subprocess.run([*compare, str(record), str(copy)], capture_output=True, text=True)
+        proc = run_main(compare_runs.main, "compare_runs.py", record, copy)
         assert proc.returncode == 1 and proc.stdout == ""  # no half table before the message
         assert proc.stderr.startswith(f"compare_runs: {copy}/{why}") and proc.stderr.count("\n") == 1, proc.stderr
 
@@ -497,10 +491,9 @@ def test_a_bad_override_is_one_clear_error_before_anything_trains(override, mess
     assert str(stop.value).startswith(message)
 
 
-def test_a_report_without_any_evaluated_run_names_the_records_it_read(tmp_path):
-    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "3", "--seeds", "2", "--report-only", "--no-ship",
-                          "--records", str(tmp_path / "records"), "--out", str(tmp_path / "out")],
-                         capture_output=True, text=True)
+def test_a_report_without_any_evaluated_run_names_the_records_it_read(tmp_path, run_main):
+    out = run_main(reproduce_table1.main, TOOL, "--tasks", "3", "--seeds", "2", "--report-only", "--no-ship",
+                   "--records", tmp_path / "records", "--out", tmp_path / "out")
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (f"reproduce_table1: no evaluated run for --tasks [3] in the records, {tmp_path / 'records'}: "
                                   "train them first (or name their records with --records)")
@@ -516,11 +509,10 @@ def test_an_ablation_report_needs_the_recipes_own_run(tmp_path):
     assert not (tmp_path / "out" / "ablation.md").exists()
 
 
-def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tmp_path):
+def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tmp_path, run_main):
     runs = toy_reproduction / "runs"  # the recipe's run (2 tasks, seed 0) is scored; no lever has trained
-    out = subprocess.run([sys.executable, str(ROOT / "tools" / "ablate_recipe.py"), "--levers", "n_steps", "gamma_095",
-                          "--tasks", "2", "--report-only", "--runs", str(runs), "--records", str(toy_reproduction / "out" / "runs"),
-                          "--out", str(tmp_path)], capture_output=True, text=True)
+    out = run_main(ablate_recipe.main, "ablate_recipe.py", "--levers", "n_steps", "gamma_095", "--tasks", "2", "--report-only",
+                   "--runs", runs, "--records", toy_reproduction / "out" / "runs", "--out", tmp_path)
     assert out.returncode == 0, out.stderr
     assert (f"ablate_recipe: no evaluation yet for n_steps, gamma_095 (in {toy_reproduction / 'out' / 'runs' / 'ablation'}); "
             "their rows are left out") in out.stderr
@@ -532,9 +524,8 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
     assert "| none (the recipe) | `-` | 1 | " in markdown and "| n_steps |" not in markdown
     assert "- Not trained and scored yet: n_steps, gamma_095." in markdown
     assert "python tools/ablate_recipe.py --levers n_steps gamma_095 --tasks 2 " in markdown
-    every = subprocess.run([sys.executable, str(ROOT / "tools" / "ablate_recipe.py"), "--tasks", "2", "--report-only",
-                            "--runs", str(runs), "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
-                           capture_output=True, text=True)
+    every = run_main(ablate_recipe.main, "ablate_recipe.py", "--tasks", "2", "--report-only", "--runs", runs,
+                     "--records", toy_reproduction / "out" / "runs", "--out", tmp_path)
     assert every.returncode == 0, every.stderr  # no --levers: every lever, and the command says none
     assert "python tools/ablate_recipe.py --tasks 2 --seed 0 " in (tmp_path / "ablation.md").read_text()
 
@@ -548,37 +539,35 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
     (ROOT / "tools" / "ablate_recipe.py", ["--replications", "0"], "ablate_recipe: --replications 0: must be a positive multiple of 100"),
     (ROOT / "tools" / "ablate_recipe.py", ["--frames", "10", "optim.nosuchkey=1"], "ablate_recipe: Could not override 'optim.nosuchkey'."),
 ])
-def test_bad_options_are_refused_before_anything_trains_or_is_written(tmp_path, tool, flags, message):
-    out = subprocess.run([sys.executable, str(tool), *flags, "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")],
-                         capture_output=True, text=True)
+def test_bad_options_are_refused_before_anything_trains_or_is_written(tmp_path, run_main, tool, flags, message):
+    main = {"reproduce_table1.py": reproduce_table1.main, "ablate_recipe.py": ablate_recipe.main}[tool.name]
+    out = run_main(main, tool, *flags, "--runs", tmp_path / "runs", "--out", tmp_path / "out")
     assert out.returncode == 1 and out.stderr.startswith(message), out.stderr
     assert "Traceback" not in out.stderr and list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("tool", [TOOL, ROOT / "tools" / "ablate_recipe.py"])
-def test_jobs_below_one_is_a_usage_error(tmp_path, tool):
-    out = subprocess.run([sys.executable, str(tool), "--jobs", "0", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")],
-                         capture_output=True, text=True)
+def test_jobs_below_one_is_a_usage_error(tmp_path, run_main, tool):
+    main = {"reproduce_table1.py": reproduce_table1.main, "ablate_recipe.py": ablate_recipe.main}[tool.name]
+    out = run_main(main, tool, "--jobs", "0", "--runs", tmp_path / "runs", "--out", tmp_path / "out")
     assert out.returncode == 2 and out.stderr.splitlines()[-1] == f"{tool.name}: error: argument --jobs: 0: must be at least 1"
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_refused_keep_shipped_report_writes_nothing(toy_reproduction, tmp_path):
-    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
-                          "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
-                         capture_output=True, text=True)
+def test_a_refused_keep_shipped_report_writes_nothing(toy_reproduction, tmp_path, run_main):
+    out = run_main(reproduce_table1.main, TOOL, "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
+                   "--records", toy_reproduction / "out" / "runs", "--out", tmp_path)
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (f"reproduce_table1: --keep-shipped [2]: {tmp_path / 'table1_check.json'} must hold the check "
                                   "of 500 replications, seed 0, to carry it over")
     assert list(tmp_path.iterdir()) == []  # no table1.json or curves before the refusal
 
 
-def test_a_damaged_check_file_is_one_message_and_nothing_written(toy_reproduction, tmp_path):
+def test_a_damaged_check_file_is_one_message_and_nothing_written(toy_reproduction, tmp_path, run_main):
     check = tmp_path / "table1_check.json"
     check.write_text('{"eval": ')
-    out = subprocess.run([sys.executable, str(TOOL), "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
-                          "--records", str(toy_reproduction / "out" / "runs"), "--out", str(tmp_path)],
-                         capture_output=True, text=True)
+    out = run_main(reproduce_table1.main, TOOL, "--tasks", "2", "--seeds", "0", "1", "--report-only", "--keep-shipped", "2",
+                   "--records", toy_reproduction / "out" / "runs", "--out", tmp_path)
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert out.stderr.startswith(f"reproduce_table1: --keep-shipped [2]: {check}: not readable JSON (JSONDecodeError: ")
     assert list(tmp_path.iterdir()) == [check] and check.read_text() == '{"eval": '

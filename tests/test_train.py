@@ -17,6 +17,7 @@ from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import load_checkpoint
 from wh_rl.paths import config_dir
 from wh_rl.replay import check_trace, read_trace
+from wh_rl.train import main as train_main
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
 
@@ -286,10 +287,11 @@ def test_nan_loss_stops_with_a_message(tmp_path):
          "buffer.hindsight_goals=1: hindsight relabelling follows each sub-env's replication through in-process"),
     ],
 )
-def test_config_errors_name_the_key(tmp_path, override, message):
+def test_config_errors_name_the_key(tmp_path, run_main, override, message):
+    """In this process (``run_main``); the command line itself: the next test."""
     run_dir = tmp_path / "outputs" / "run"
-    out = run_train("experiment=smoke", *override.split(), f"hydra.run.dir={run_dir}", cwd=tmp_path, check=False)
-    assert out.returncode != 0
+    out = run_main(train_main, "wh_rl.train", "experiment=smoke", *override.split(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    assert out.returncode == 1
     assert message in out.stderr
     assert "Traceback" not in out.stderr
     assert list(tmp_path.iterdir()) == []  # nothing half-written: not even Hydra's record of the refused run
@@ -298,7 +300,9 @@ def test_config_errors_name_the_key(tmp_path, override, message):
 def test_a_refused_run_keeps_a_folder_that_holds_anything_else(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     out = run_train("experiment=smoke", "task_count=40", f"hydra.run.dir={tmp_path}", check=False)
-    assert out.returncode == 1
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip().splitlines() == [f"wh_rl.train: error: {config_dir() / 'layout' / 'small.yaml'}: task_count=40 "
+                                               "needs more than 40 task candidates, but layout 'small' has 32"]
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "notes.txt", "train.log"]
 
