@@ -35,19 +35,18 @@ def tiny_layout():
 @pytest.fixture
 def run_main(monkeypatch, capsys):
     """Run a command-line tool's ``main()`` in this process with ``argv`` as its command line and return
-    what a subprocess would: a ``CompletedProcess`` with the exit status, stdout and stderr, the message of
-    ``sys.exit(message)`` included (the interpreter prints it on the way out, with status 1). Any other
-    exception propagates: the traceback a user would see fails the test. A subprocess pays a Python start
-    with torch and torchrl, about 6 s a case on this project's machines; keep one subprocess test per tool
-    for the real entry point."""
+    what a subprocess would: a ``CompletedProcess`` with the exit status (``sys.exit``'s, or what ``main()``
+    returns), stdout and stderr, the message of ``sys.exit(message)`` included (the interpreter prints it on
+    the way out, with status 1). Any other exception propagates: the traceback a user would see fails the
+    test. A subprocess pays a Python start with torch and torchrl, about 6 s a case on this project's
+    machines; keep one subprocess test per tool for the real entry point."""
     def run(main, *argv, cwd=None, check=False):
         if cwd is not None:
             monkeypatch.chdir(cwd)
         monkeypatch.setattr(sys, "argv", [str(arg) for arg in argv])
         capsys.readouterr()
         try:
-            main()
-            status, message = 0, ""
+            status, message = main() or 0, ""  # a main() that returns its exit status, or None
         except SystemExit as stop:
             status, message = (1, f"{stop.code}\n") if isinstance(stop.code, str) else (stop.code or 0, "")
         out, err = capsys.readouterr()

@@ -13,9 +13,11 @@ from wh_rl.config import (HELDOUT_SEEDS, Config, ConfigError, EnvConfig, Evaluat
                           GeneratorConfig, LayoutConfig)
 from wh_rl.env import input_frame, make_env
 from wh_rl.evaluate import evaluate_checkpoint, evaluate_suite
+from wh_rl.evaluate import main as evaluate_main
 from wh_rl.generate import generate_layout
 from wh_rl.layout import LayoutError, load_layout
 from wh_rl.suite import heldout_layouts
+from wh_rl.train import main as train_main
 
 SUITE_NAMES = [f"generated-{seed}" for seed in range(1_000_000, 1_000_008)] + ["small", "crossdock"]
 SUITE_SHA256 = "cc7c97e3e62e7df17bf7a66ae88ac072ba4c018b0b2599698a82a3f1d052013c"
@@ -54,7 +56,7 @@ def test_heldout_suite_is_fixed_and_valid():
     assert hashlib.sha256(maps.encode()).hexdigest() == SUITE_SHA256
 
 
-def test_training_refuses_heldout_seeds():
+def test_training_refuses_heldout_seeds(tmp_path, run_main):
     def cfg(seed, count):
         return Config(layout=LayoutConfig(name="generated", generator=GeneratorConfig(seed=seed, count=count)))
 
@@ -63,9 +65,10 @@ def test_training_refuses_heldout_seeds():
     with pytest.raises(ConfigError, match=r"layout.generator.seed=999995: seeds 999995..1000004 overlap the "
                                           r"held-out suite's seeds 1000000..1000007"):
         cfg(HELDOUT_SEEDS.start - 5, 10)
-    out = subprocess.run([sys.executable, "-m", "wh_rl.train", "layout=generated", "layout.generator.seed=1000003",
-                          "hydra.run.dir=/nonexistent/never"], capture_output=True, text=True)
+    out = run_main(train_main, "wh_rl.train", "layout=generated", "layout.generator.seed=1000003",
+                   f"hydra.run.dir={tmp_path / 'never'}", cwd=tmp_path)
     assert out.returncode == 1 and "overlap the held-out suite" in out.stderr and "Traceback" not in out.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_env_frame_pads_every_map_and_refuses_a_smaller_one():
@@ -82,10 +85,9 @@ def test_env_frame_pads_every_map_and_refuses_a_smaller_one():
         EnvConfig(frame=[16])
 
 
-def test_trained_smoke_model_evaluates_on_the_heldout_suite(fcn_run, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={fcn_run}", "suite=heldout",
-                          "replications=100", "num_envs=10", "block_size=10", f"hydra.run.dir={tmp_path}"],
-                         capture_output=True, text=True)
+def test_trained_smoke_model_evaluates_on_the_heldout_suite(fcn_run, tmp_path, run_main):
+    out = run_main(evaluate_main, "wh_rl.evaluate", f"checkpoint={fcn_run}", "suite=heldout", "replications=100",
+                   "num_envs=10", "block_size=10", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stderr
     saved = json.loads((tmp_path / "suite.json").read_text())
     assert (saved["suite"], saved["task_count"]) == ("heldout", 2)
@@ -127,14 +129,12 @@ def test_suite_argument_errors(cnn_run):
         evaluate_suite(EvaluateConfig(checkpoint=str(cnn_run), suite="heldout", replications=500, device="cpu"))
 
 
-def test_evaluate_on_a_users_map_file(cnn_run, tmp_path):
+def test_evaluate_on_a_users_map_file(cnn_run, tmp_path, run_main):
     site = tmp_path / "site.txt"
     site.write_text("#######\n#.....#\n#.SSS.#\n#.....#\n#######\n")
-    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file",
-                          f"layout.path={site}", "replications=100", f"hydra.run.dir={tmp_path / 'a'}"],
-                         capture_output=True, text=True)
+    out = run_main(evaluate_main, "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file", f"layout.path={site}",
+                   "replications=100", f"hydra.run.dir={tmp_path / 'a'}")
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "a" / "baselines.json").read_text())["shortest_path"]["2"]["0"]["mean"] == 100.0
-    out = subprocess.run([sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file",
-                          f"hydra.run.dir={tmp_path / 'b'}"], capture_output=True, text=True)
+    out = run_main(evaluate_main, "wh_rl.evaluate", f"checkpoint={cnn_run}", "layout=file", f"hydra.run.dir={tmp_path / 'b'}")
     assert out.returncode == 1 and out.stderr.strip() == "wh_rl.evaluate: error: layout=file: give the map file as layout.path=<file>"

@@ -10,9 +10,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "generalization.py"
+sys.path.insert(0, str(ROOT / "tools"))
+import generalization  # noqa: E402
 
 
-def test_toy_generalization_writes_the_report(tmp_path):
+def test_toy_generalization_writes_the_report(tmp_path, run_main):
     common = ["--tasks", "2", "--models", "fcn", "--jobs", "1", "--suite-replications", "1000",
               "--paper-replications", "100", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
     toy = ["train.replications=60", "env.max_steps=30", "model.channels=[8,8]", "model.kernels=[3,3]",
@@ -32,8 +34,7 @@ def test_toy_generalization_writes_the_report(tmp_path):
     assert "## 2 tasks" in markdown and "| crossdock |" in markdown and "zero-shot on the paper layout" in markdown
     assert "env.max_steps=30" in markdown and "Evaluation: 3 `wh_rl.evaluate` runs in" in markdown
     before = (tmp_path / "out" / "generalization.json").read_text()
-    subprocess.run([sys.executable, str(TOOL), *common, "--minutes", "5", "--report-only"], check=True,
-                   capture_output=True)
+    run_main(generalization.main, TOOL, *common, "--minutes", "5", "--report-only", check=True)
     assert (tmp_path / "out" / "generalization.json").read_text() == before
     # a second network whose suite evaluation scored other scenarios is refused
     other = tmp_path / "runs" / "paper_cnn-2tasks"
@@ -41,15 +42,14 @@ def test_toy_generalization_writes_the_report(tmp_path):
     suite = json.loads((other / "suite" / "suite.json").read_text())
     suite["maps"]["small"]["random"]["0"]["mean"] += 1.0
     (other / "suite" / "suite.json").write_text(json.dumps(suite))
-    out = subprocess.run([sys.executable, str(TOOL), *common, "--models", "paper_cnn", "fcn", "--report-only"],
-                         capture_output=True, text=True)
+    out = run_main(generalization.main, TOOL, *common, "--models", "paper_cnn", "fcn", "--report-only")
     assert out.returncode == 1 and "the 2-task suite evaluations of paper_cnn, fcn scored different scenarios" in out.stderr
 
 
-def test_errors_name_the_argument(tmp_path):
-    out = subprocess.run([sys.executable, str(TOOL), "--jobs", "0"], capture_output=True, text=True)
+def test_errors_name_the_argument(tmp_path, run_main):
+    out = run_main(generalization.main, TOOL, "--jobs", "0")
     assert out.returncode == 2 and out.stderr.splitlines()[-1].endswith("error: argument --jobs: 0: must be at least 1")
-    out = subprocess.run([sys.executable, str(TOOL), "--models-dir", str(tmp_path)], capture_output=True, text=True)
+    out = run_main(generalization.main, TOOL, "--models-dir", tmp_path)
     assert out.returncode == 1 and "no " in out.stderr and "paper-<k>tasks.pt for --tasks [2, 3, 4]" in out.stderr
 
 

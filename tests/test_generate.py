@@ -89,17 +89,17 @@ def test_bad_parameters_name_the_key(override, message):
         GeneratorConfig(**override)
 
 
-def test_train_and_errors_from_the_command_line(tmp_path):
+def test_train_and_errors_from_the_command_line(tmp_path, run_main):
     import subprocess
     import sys
 
     from wh_rl.checkpoint import load_checkpoint
+    from wh_rl.train import main as train_main
 
-    common = [sys.executable, "-m", "wh_rl.train", "experiment=smoke", "layout=generated", "train.progress=false"]
-    subprocess.run([*common, "layout.generator.seed=2", "layout.generator.height=[12,14]", "layout.generator.width=[12,14]",
-                    "train.replications=10", "eval.at_end=false", f"hydra.run.dir={tmp_path / 'ok'}"],
-                   check=True, capture_output=True)
+    common = ["experiment=smoke", "layout=generated", "train.progress=false"]
+    subprocess.run([sys.executable, "-m", "wh_rl.train", *common, "layout.generator.seed=2", "layout.generator.height=[12,14]",
+                    "layout.generator.width=[12,14]", "train.replications=10", "eval.at_end=false",
+                    f"hydra.run.dir={tmp_path / 'ok'}"], check=True, capture_output=True)
     assert load_checkpoint(tmp_path / "ok")["config"]["layout"]["generator"]["seed"] == 2
-    bad = subprocess.run([*common, "layout.generator.orientation=diag", f"hydra.run.dir={tmp_path / 'bad'}"],
-                         capture_output=True, text=True)
+    bad = run_main(train_main, "wh_rl.train", *common, "layout.generator.orientation=diag", f"hydra.run.dir={tmp_path / 'bad'}")
     assert bad.returncode == 1 and "layout.generator.orientation='diag'" in bad.stderr and "Traceback" not in bad.stderr

@@ -19,7 +19,7 @@ import plot_curves  # noqa: E402
 def smoke_runs(tmp_path_factory):
     runs = tmp_path_factory.mktemp("runs")
     subprocess.run([sys.executable, "-m", "wh_rl.train", "-m", "experiment=smoke", "train.progress=false",
-                    "train.replications=200", "eval.interval_replications=100", "task_count=2,3",
+                    "train.replications=100", "eval.interval_replications=50", "env.max_steps=50", "task_count=2,3",
                     f"hydra.sweep.dir={runs}"], check=True, capture_output=True)
     return [runs / "0", runs / "1"]
 

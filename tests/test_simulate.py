@@ -19,6 +19,7 @@ from wh_rl.shift_config import ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.shift_metrics import replication_metrics
 from wh_rl.shift_site import build_site
 from wh_rl.shift_tasks import Task, read_tasks_csv
+from wh_rl.simulate import main as simulate_main
 from wh_rl.simulate import prepare, run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,6 +54,12 @@ def scripted_config(script, **shift) -> SimulateConfig:
 
 def simulate(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "wh_rl.simulate", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.fixture
+def simulate_here(run_main):
+    """``simulate`` in this process (``run_main``: no Python start per call), for a run refused before it starts."""
+    return lambda *args: run_main(simulate_main, "wh_rl.simulate", *args, cwd=ROOT)
 
 
 def cli_args(script, out: Path, *extra: str) -> list[str]:
@@ -270,14 +277,14 @@ BAD_INPUTS = {  # the bad inputs the issue names: overrides, and the one line th
 
 
 @pytest.mark.parametrize("case", BAD_INPUTS)
-def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path):
+def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path, simulate_here):
     overrides, message = BAD_INPUTS[case]
     d = script[1].parent
     (d / "bad.csv").write_text(HEADER + "0,1,2,3,1,,\n")
     (d / "wall.csv").write_text(HEADER + "0,1,1,0,3,,\n")
     (d / "order.csv").write_text(HEADER + "9,1,1,3,1,,\n5,1,5,3,1,,\n")
     run_dir = tmp_path / "run"
-    out = simulate(*cli_args(script, run_dir, *(o.format(dir=d) for o in overrides)))
+    out = simulate_here(*cli_args(script, run_dir, *(o.format(dir=d) for o in overrides)))
     assert out.returncode == 1
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"wh_rl.simulate: error: {message.format(dir=d)}"), out.stderr
@@ -296,9 +303,9 @@ def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path)
     assert json.loads((sweep / "1" / "shift.json").read_text())["config"]["shift"]["rule"] == "nearest"
 
 
-def test_dqn_model_whose_map_does_not_fit(tmp_path):
+def test_dqn_model_whose_map_does_not_fit(tmp_path, simulate_here):
     run_dir = tmp_path / "run"
-    out = simulate("shift=crossdock", "shift.rule=dqn", f"shift.model={ROOT / 'models' / 'paper-2tasks.pt'}",
+    out = simulate_here("shift=crossdock", "shift.rule=dqn", f"shift.model={ROOT / 'models' / 'paper-2tasks.pt'}",
                    f"hydra.run.dir={run_dir}")
     assert out.returncode == 1 and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert out.stderr.startswith(f"wh_rl.simulate: error: shift.model={ROOT / 'models' / 'paper-2tasks.pt'}: ")
