@@ -27,6 +27,15 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 
+@pytest.fixture(autouse=True)
+def denormals_kept():
+    """``train()`` flushes denormals to zero for its whole process (``train.flush_denormal``, the recipe's);
+    put torch's default back after each test, so no test sees another's setting (hypothesis refuses to
+    draw floats when they flush)."""
+    yield
+    torch.set_flush_denormal(False)
+
+
 @pytest.fixture
 def tiny_layout():
     return parse_layout(TINY, name="tiny")

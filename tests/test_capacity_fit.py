@@ -84,8 +84,7 @@ def test_optimal_walks_and_dqn_walks_are_one_choice(monkeypatch, capsys):
 def test_the_saved_fit_is_a_model_file_with_the_fits_gamma_and_alpha(monkeypatch, tmp_path, capsys):
     path = tmp_path / "fit.pt"
     run(monkeypatch, "--minutes", "0.02", "--eval-replications", "100", "--gamma", "0.9", "--advantage-learning",
-        "0.5", "--loss-moves", "taken", "--dqn-walks", "--save", str(path), "layout=small", "task_count=2",
-        "train.flush_denormal=false")  # the fit sets it for the process: on, it would break hypothesis's subnormals
+        "0.5", "--loss-moves", "taken", "--dqn-walks", "--save", str(path), "layout=small", "task_count=2")
     cfg, _, actor = greedy_on_own_map(path, 1, 0)
     saved = load_checkpoint(path)
     assert (cfg.layout.name, cfg.task_count, cfg.loss.gamma, cfg.loss.advantage_learning) == ("small", 2, 0.9, 0.5)
