@@ -56,3 +56,13 @@ def test_a_missing_model_is_named_before_any_is_played(tmp_path, monkeypatch, ca
     with pytest.raises(SystemExit, match=f"^value_errors: {tmp_path / 'gone'}: checkpoint not found$"):
         value_errors.main()
     assert capsys.readouterr().out == ""
+
+
+def test_the_table_has_a_row_for_each_band_a_search_visited(tmp_path, run_main):
+    path = save_checkpoint(tmp_path / "down.pt", always_down_checkpoint())
+    out = run_main(value_errors.main, "value_errors.py", path, "--replications", "100", check=True).stdout
+    rows = [line.split(" | ")[2] for line in out.splitlines()[3:]]
+    cfg, env, actor = greedy_on_own_map(path, 100, 777)  # the tool's default seed: the same searches
+    bands = value_errors.value_errors(*value_errors.visited_states(env, actor, cfg.loss.gamma, cfg.loss.advantage_learning))
+    assert rows == [band for band, row in bands.items() if row["states"] > 0] and "31+" not in rows
+    assert "nan" not in out

@@ -114,6 +114,8 @@ def main() -> None:
             sys.exit(f"value_errors: {checkpoint}: {err}")
         gamma, alpha = cfg.loss.gamma, cfg.loss.advantage_learning
         for band, row in value_errors(*visited_states(env, actor, gamma, alpha)).items():
+            if row["states"] == 0:
+                continue  # no search came this far from a task: no row of nans
             print(f"| {run} | {gamma:g}, {alpha:g} | {band} | {row['states']:,} | {row['wrong moves']:.1%} | "
                   f"{row['best-value error']:+.3f} | {row['rms error']:.3f} | {row['gap kept']:.0%} |", flush=True)
 
