@@ -531,26 +531,25 @@ def test_an_ablation_report_covers_the_levers_scored_so_far(toy_reproduction, tm
 
 
 @pytest.mark.parametrize("tool, flags, message", [
-    (TOOL, ["--replications", "150"], "reproduce_table1: --replications 150: must be a positive multiple of 100"),
-    (TOOL, ["--check-replications", "50"], "reproduce_table1: --check-replications 50: must be a positive multiple of 100"),
-    (TOOL, ["--paper-preset", "5"], "reproduce_table1: --paper-preset [5]: the paper's Table 1 has 2, 3 and 4 tasks only"),
-    (TOOL, ["--frames", "100", "optim.nosuchkey=1"], "reproduce_table1: Could not override 'optim.nosuchkey'."),
-    (ROOT / "tools" / "ablate_recipe.py", ["--tasks", "7"], "ablate_recipe: --tasks [7]: the paper's Table 1 has 2, 3 and 4 tasks only"),
-    (ROOT / "tools" / "ablate_recipe.py", ["--replications", "0"], "ablate_recipe: --replications 0: must be a positive multiple of 100"),
-    (ROOT / "tools" / "ablate_recipe.py", ["--frames", "10", "optim.nosuchkey=1"], "ablate_recipe: Could not override 'optim.nosuchkey'."),
+    (reproduce_table1, ["--replications", "150"], "reproduce_table1: --replications 150: must be a positive multiple of 100"),
+    (reproduce_table1, ["--check-replications", "50"], "reproduce_table1: --check-replications 50: must be a positive multiple of 100"),
+    (reproduce_table1, ["--paper-preset", "5"], "reproduce_table1: --paper-preset [5]: the paper's Table 1 has 2, 3 and 4 tasks only"),
+    (reproduce_table1, ["--frames", "100", "optim.nosuchkey=1"], "reproduce_table1: Could not override 'optim.nosuchkey'."),
+    (ablate_recipe, ["--tasks", "7"], "ablate_recipe: --tasks [7]: the paper's Table 1 has 2, 3 and 4 tasks only"),
+    (ablate_recipe, ["--replications", "0"], "ablate_recipe: --replications 0: must be a positive multiple of 100"),
+    (ablate_recipe, ["--frames", "10", "optim.nosuchkey=1"], "ablate_recipe: Could not override 'optim.nosuchkey'."),
 ])
 def test_bad_options_are_refused_before_anything_trains_or_is_written(tmp_path, run_main, tool, flags, message):
-    main = {"reproduce_table1.py": reproduce_table1.main, "ablate_recipe.py": ablate_recipe.main}[tool.name]
-    out = run_main(main, tool, *flags, "--runs", tmp_path / "runs", "--out", tmp_path / "out")
+    out = run_main(tool.main, tool.__file__, *flags, "--runs", tmp_path / "runs", "--out", tmp_path / "out")
     assert out.returncode == 1 and out.stderr.startswith(message), out.stderr
     assert "Traceback" not in out.stderr and list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("tool", [TOOL, ROOT / "tools" / "ablate_recipe.py"])
+@pytest.mark.parametrize("tool", [reproduce_table1, ablate_recipe])
 def test_jobs_below_one_is_a_usage_error(tmp_path, run_main, tool):
-    main = {"reproduce_table1.py": reproduce_table1.main, "ablate_recipe.py": ablate_recipe.main}[tool.name]
-    out = run_main(main, tool, "--jobs", "0", "--runs", tmp_path / "runs", "--out", tmp_path / "out")
-    assert out.returncode == 2 and out.stderr.splitlines()[-1] == f"{tool.name}: error: argument --jobs: 0: must be at least 1"
+    out = run_main(tool.main, tool.__file__, "--jobs", "0", "--runs", tmp_path / "runs", "--out", tmp_path / "out")
+    assert out.returncode == 2 and out.stderr.splitlines()[-1] == (
+        f"{Path(tool.__file__).name}: error: argument --jobs: 0: must be at least 1")
     assert list(tmp_path.iterdir()) == []
 
 
