@@ -20,6 +20,8 @@ from wh_rl.paths import config_dir
 SCHEMA_NAME = "wh_rl_schema"
 PRECISIONS = ("fp32", "bf16", "auto")
 """``model.precision`` (and ``wh_rl.evaluate``'s ``precision``): ``wh_rl.models.resolve_precision``."""
+WEIGHTS = ("average", "online")
+"""A training checkpoint's two greedy networks where it trained with ``optim.ema_decay``."""
 EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
 
 HELDOUT_SEEDS = range(1_000_000, 1_000_008)
@@ -235,7 +237,11 @@ class OptimConfig:
     the run first, as the progress bar shows it: minutes, action steps or replications).
     ``fused`` runs each Adam step as one fused kernel: the same update (within float
     rounding) in a fraction of the per-tensor step's time, 1.19 times the updates per
-    second of the recipe's loop on this CPU (``docs/benchmarks.md``)."""
+    second of the recipe's loop on this CPU (``docs/benchmarks.md``). With ``ema_decay`` = d
+    above 0 the greedy policy (evaluations, checkpoints' played weights, the exported model)
+    is an exponential moving average of the online network's weights, w̄ ← d·w̄ + (1 − d)·w
+    after every Adam step (``wh_rl.train.make_weight_average``); the online network and its
+    target learn as without it."""
 
     lr: float = 2.5e-4
     lr_end: Optional[float] = None
@@ -244,9 +250,11 @@ class OptimConfig:
     updates_per_batch: int = 1
     max_grad_norm: float = 10.0
     fused: bool = True
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         _require(self.lr > 0, "optim.lr", self.lr, "must be positive")
+        _require(0 <= self.ema_decay < 1, "optim.ema_decay", self.ema_decay, "must lie in [0, 1) (0: off)")
         _require(self.lr_end is None or 0 <= self.lr_end <= self.lr, "optim.lr_end", self.lr_end,
                  f"must lie in [0, optim.lr={self.lr}] (or null: a constant rate)")
         _require(0 <= self.lr_decay_from < 1, "optim.lr_decay_from", self.lr_decay_from, "must lie in [0, 1)")
@@ -432,7 +440,9 @@ class EvaluateConfig:
     stack the next-best move (``wh_rl.rollouts.next_best_move``); its own row, never the
     greedy figure. ``precision`` (``fp32``, ``bf16``, ``auto``) runs the network in another
     precision than it trained in (None: its own, the figures a report pins): fp32 scores a
-    bf16-trained model many times faster on a CPU that emulates bf16; marked in ``eval.json``."""
+    bf16-trained model many times faster on a CPU that emulates bf16; marked in ``eval.json``.
+    ``weights`` (``average``, ``online``) plays one of a training checkpoint's two networks where it
+    trained with ``optim.ema_decay`` (None: the average it plays); marked in ``eval.json``."""
 
     checkpoint: str = MISSING
     task_count: Optional[int] = None
@@ -447,9 +457,12 @@ class EvaluateConfig:
     trace: EvaluateTraceConfig = field(default_factory=EvaluateTraceConfig)
     revisit_fallback: bool = False
     precision: Optional[str] = None
+    weights: Optional[str] = None
 
     def __post_init__(self) -> None:
         _require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
+        _require(self.weights in (None, *WEIGHTS), "weights", self.weights,
+                 f"must be {_one_of(WEIGHTS)} (or left out: the policy the checkpoint plays)")
         _require(self.precision in (None, *PRECISIONS), "precision", self.precision,
                  f"must be {_one_of(PRECISIONS)} (or left out: the model's own)")
         _require(self.replications >= 1, "replications", self.replications, "must be at least 1")

@@ -22,7 +22,7 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.checkpoint import load_checkpoint, save_checkpoint
-from wh_rl.config import Config, config_from_saved
+from wh_rl.config import Config, ConfigError, config_from_saved
 from wh_rl.env import input_frame, make_env
 from wh_rl.layout import Layout
 from wh_rl.models import make_actor
@@ -30,15 +30,24 @@ from wh_rl.trace import play_steps
 from wh_rl.train import make_loss
 
 
-def load_actor(checkpoint: dict, cfg: Config, env):
-    """The trained online Q-network as a greedy ``QValueActor``: from a model file's
-    ``actor`` state, or from a training checkpoint's loss module state (online and
-    target parameters) loaded into a fresh loss module, whose online parameters are
-    the actor's own."""
+def load_actor(checkpoint: dict, cfg: Config, env, weights: str | None = None):
+    """The trained policy as a greedy ``QValueActor``: from a model file's ``actor`` state; from
+    a training checkpoint, the weight average it plays (``optim.ema_decay``) where it keeps one,
+    else its loss module's online parameters (loaded into a fresh loss module, whose online
+    parameters are the actor's own). ``weights`` (``average``, ``online``) picks one of a
+    checkpoint's two; a ``ConfigError`` names what the checkpoint lacks."""
+    if weights is not None and "actor" in checkpoint:
+        raise ConfigError(f"weights={weights}: a model file keeps only the policy it plays; give a training "
+                         "run's checkpoint.pt")
+    if weights == "average" and "weight_average" not in checkpoint:
+        raise ConfigError("weights=average: the checkpoint keeps no weight average (it trained with "
+                         "optim.ema_decay=0)")
     actor = make_actor(cfg, env)
     try:
         if "actor" in checkpoint:  # a model file from export_model
             actor.load_state_dict(checkpoint["actor"])
+        elif "weight_average" in checkpoint and weights != "online":
+            actor.load_state_dict(checkpoint["weight_average"]["actor"])
         else:
             loss_module, _ = make_loss(cfg, actor)
             loss_module.load_state_dict(checkpoint["loss_module"])

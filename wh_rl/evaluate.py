@@ -6,6 +6,7 @@
                              [suite=heldout]          # each held-out map (wh_rl.suite), pooled
                              [revisit_fallback=true]  # leave loops by the next-best move (own row)
                              [precision=fp32]         # another precision than the model trained in (marked)
+                             [weights=online]         # a checkpoint's online network, not its weight average (marked)
 
 Greedy replications (epsilon = 0) in blocks of 100 on seeded scenarios; the
 dispatching baselines (exact shortest path, rectilinear distance, random choice) are
@@ -116,7 +117,7 @@ def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | N
         raise ConfigError(f"replications={replications}{' on each map' if run.suite else ''}: "
                           f"must be a multiple of num_envs={run.num_envs}")
     env = make_env(cfg, num_envs=run.num_envs, seed=run.seed, layout=layout)
-    actor = load_actor(checkpoint, cfg, env)
+    actor = load_actor(checkpoint, cfg, env, run.weights)
     batches = replications // run.num_envs
     traced = min(batches, -(-run.trace.replications // run.num_envs))
     played = []
@@ -204,6 +205,9 @@ def main(dict_cfg: DictConfig) -> None:
     if run.precision is not None:  # marked too: the figures of a model in another precision than it trained in
         reports["dqn"]["precision"] = resolve_precision(run.precision, resolve_device(run.device))
         ours += f" in {reports['dqn']['precision']}"
+    if run.weights is not None:
+        reports["dqn"]["weights"] = run.weights
+        ours += f", {run.weights} weights"
     table = table1_markdown(task_count, reports, with_paper=run.suite is None and run.layout is None, ours=ours)
     if run.suite:
         (out / "suite.json").write_text(json.dumps(

@@ -28,6 +28,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import MultiStepTransform
@@ -257,6 +258,17 @@ def one_update(cfg: Config, loss_module: DQNLoss, optimizer: torch.optim.Optimiz
     return loss.item()
 
 
+def make_weight_average(cfg: Config, actor) -> AveragedModel | None:
+    """The policy the run plays, an exponential moving average of the online ``actor``'s weights
+    (``optim.ema_decay``; None when 0: off): ``update_parameters(actor)`` after each Adam step
+    copies the weights the first time and then moves the average (1 − decay) of the way toward
+    them. Its ``module`` is a greedy actor of its own; the online actor and its target learn as
+    without it."""
+    if not cfg.optim.ema_decay:
+        return None
+    return AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(cfg.optim.ema_decay))
+
+
 def make_n_step(cfg: Config) -> NStepTransitions | None:
     """An n-step window of ``loss.n_steps`` (None for one-step targets). Each stream of batches needs
     its own: the window holds the last steps it was given."""
@@ -332,12 +344,17 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     n_step = make_n_step(cfg)
     hindsight = make_hindsight(cfg, env)
     advantage = make_advantage_learning(cfg, loss_module)
+    average = make_weight_average(cfg, actor)
+    played = actor if average is None else average.module  # the greedy policy evaluated and exported
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
         loss_module.load_state_dict(resume_from["loss_module"])
         egreedy.load_state_dict(resume_from["egreedy"])
         target_updater.counter = resume_from["target_updater_counter"]
+        if average is not None and "weight_average" in resume_from:  # else it starts at the next update
+            average.module.load_state_dict(resume_from["weight_average"]["actor"])
+            average.n_averaged.fill_(resume_from["weight_average"]["updates"])
         progress = Progress(**resume_from["progress"])
         torch.set_rng_state(resume_from["rng"]["torch"])
         env.base_env._generator.set_state(resume_from["rng"]["env"])
@@ -368,6 +385,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 },
                 "last_eval": last_eval,
                 "finished": finished,
+                **({} if average is None else
+                   {"weight_average": {"actor": average.module.state_dict(), "updates": int(average.n_averaged)}}),
             },
         )
 
@@ -426,6 +445,8 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                                 f"{err} at frame {progress.frames} (update {progress.updates}); stopped. "
                                 f"The last good checkpoint is {checkpoint_path if checkpoint_path.exists() else 'none'}"
                             ) from None
+                        if average is not None:
+                            average.update_parameters(actor)
                         progress.updates += 1
                         updated = True
                 target_updater.step()
@@ -437,8 +458,13 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 finished = budget_used(cfg, progress)[3] >= 1
                 due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
                 if due or (finished and cfg.eval.at_end):
-                    last_eval = evaluate_greedy(cfg, eval_env, actor, cell_ft)
+                    scenarios = eval_env.base_env._generator.get_state()
+                    last_eval = evaluate_greedy(cfg, eval_env, played, cell_ft)
                     log_report(logger, "eval", last_eval, progress.replications)
+                    if average is not None:  # the online network on the same scenarios, for the average's gain
+                        eval_env.base_env._generator.set_state(scenarios)
+                        log_report(logger, "eval_online", evaluate_greedy(cfg, eval_env, actor, cell_ft),
+                                   progress.replications)
                     if logger is not None:  # for time-to-accuracy: when (wall, action steps) it was reached
                         logger.log_scalar("eval/frames", progress.frames, step=progress.replications)
                         logger.log_scalar("eval/wall_seconds", time.monotonic() - started, step=progress.replications)
