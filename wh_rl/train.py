@@ -345,7 +345,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     hindsight = make_hindsight(cfg, env)
     advantage = make_advantage_learning(cfg, loss_module)
     average = make_weight_average(cfg, actor)
-    played = actor if average is None else average.module  # the greedy policy evaluated and exported
+    played = actor if average is None else average.module  # the greedy policy evaluated (and saved as weight_average)
     eval_env = make_env(cfg, num_envs=cfg.eval.block_size, seed=cfg.seed + EVAL_SEED_OFFSET)
     progress = Progress(next_eval=cfg.eval.interval_replications, next_checkpoint=cfg.checkpoint.interval_replications)
     if resume_from is not None:
