@@ -354,6 +354,28 @@ def test_compare_runs_reads_a_record_and_names_an_unreadable_file_before_printin
         assert proc.stderr.startswith(f"compare_runs: {copy}/{why}") and proc.stderr.count("\n") == 1, proc.stderr
 
 
+def test_compare_runs_curve_averages_each_runs_evaluations_per_stretch_of_action_steps(tmp_path, run_main):
+    """``--curve``: a stretch takes the evaluations after its start up to and including its end; the
+    stretches run to the longest run's last evaluation; a stretch a run made none in is ``-``."""
+    record = ROOT / "docs" / "results" / "runs" / "4tasks" / "seed1"
+    runs = []
+    for name, frames, within in (("a", [50_000, 100_000, 150_000, 250_000], [10, 20, 30, 40]),
+                                 ("b", [40_000, 260_000], [5, 6])):
+        run = tmp_path / name
+        shutil.copytree(record, run)
+        scalars = run / "logs" / "scalars" / "eval"
+        for file, values in (("frames", frames), ("within_0ft", within), ("wall_seconds", frames)):
+            (scalars / f"{file}.csv").write_text("".join(f"{1000 * (i + 1)},{v}\n" for i, v in enumerate(values)))
+        runs.append(run)
+    proc = run_main(compare_runs.main, "compare_runs.py", *runs, "--curve", "100000", check=True)
+    assert proc.stdout.splitlines()[-6:] == [
+        "Training evaluations within 0 ft (%), mean per 100,000 action steps:", "",
+        "| run | 0–100k | 100k–200k | 200k–300k |", "|---|---:|---:|---:|",
+        f"| {runs[0]} | 15.0 | 30.0 | 40.0 |", f"| {runs[1]} | 5.0 | - | 6.0 |"]
+    proc = run_main(compare_runs.main, "compare_runs.py", *runs, "--curve", "0")
+    assert proc.returncode == 2 and proc.stderr.endswith("argument --curve: 0: must be at least 1\n")
+
+
 @pytest.mark.parametrize("damaged, text, why", [
     ("evaluate/eval.json", "{not json", "evaluate/eval.json: not readable JSON (JSONDecodeError: "),
     ("evaluate/eval.json", '{"4": {"0": {"mean": 90.0, "std": 1.0}}}', "evaluate/eval.json: no 4-task figures\n"),

@@ -3,13 +3,16 @@ its Table 1 figures, for probes of a recipe change against the recipe's own run.
 
     python tools/compare_runs.py runs/table1/4tasks/seed0 runs/probes/*_4tasks_seed0
     python tools/compare_runs.py --evaluate runs/probes/*    # score the runs not yet scored first
+    python tools/compare_runs.py --curve 100000 runs/table1/4tasks/seed0 runs/probes/*_4tasks_seed0
 
 A run directory is a finished ``wh_rl.train`` run, or its record (``docs/results/runs/...``: its
 overrides are not kept there, the column says so). Its greedy figures come from
 ``<run>/evaluate/eval.json``, the Table 1 protocol of ``tools/reproduce_table1.py``;
 ``--evaluate`` writes it where it is missing (``--replications``, ``--eval-seed``: the table's
 scenarios by default). The "best" and "time to paper" columns read the evaluations made during
-training (``logs/scalars/eval``).
+training (``logs/scalars/eval``); ``--curve STEPS`` adds a second table of them: each run's mean
+within 0 ft over the evaluations in each stretch of STEPS action steps (after its start, up to and
+including its end), so two runs' learning curves can be read side by side.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from reproduce_table1 import Run, checked_config, evaluate_runs, evaluation, paper_timing, scored, train_summary  # noqa: E402
+from reproduce_table1 import (Run, checked_config, evaluate_runs, evaluation, paper_timing, scored,  # noqa: E402
+                              train_summary, training_evaluations)
 
+from wh_rl.cli import at_least_one  # noqa: E402
 from wh_rl.evaluate import format_stat  # noqa: E402
 
 COMMON = {"train.progress=false"}
@@ -65,12 +70,33 @@ def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
             f"{best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
 
 
+def curve_table(runs: list[Run], steps: int) -> list[str]:
+    """The ``--curve`` table: a row per run, a column per stretch of ``steps`` action steps up to
+    the longest run's last evaluation, each cell the mean within 0 ft of the run's evaluations in
+    that stretch (``-`` where it made none); a clear exit naming the file if a curve cannot be read."""
+    curves = [training_evaluations(r.directory, "compare_runs") for r in runs]
+    stretches = -(-max(e["frames"] for curve in curves for e in curve) // steps)
+
+    def label(i: int) -> str:
+        return "–".join(f"{n // 1000:,}k" if n % 1000 == 0 and n else f"{n:,}" for n in (i * steps, (i + 1) * steps))
+
+    def cell(curve: list[dict], i: int) -> str:
+        values = [e["within_0ft"] for e in curve if i * steps < e["frames"] <= (i + 1) * steps]
+        return f"{sum(values) / len(values):.1f}" if values else "-"
+
+    return ([f"| run | {' | '.join(label(i) for i in range(stretches))} |", "|---|" + "---:|" * stretches]
+            + [f"| {r.directory} | {' | '.join(cell(curve, i) for i in range(stretches))} |"
+               for r, curve in zip(runs, curves)])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="finished wh_rl.train run directories or their records")
     parser.add_argument("--evaluate", action="store_true", help="score the runs without evaluate/eval.json first")
     parser.add_argument("--replications", type=int, default=10_000)
     parser.add_argument("--eval-seed", type=int, default=0)
+    parser.add_argument("--curve", type=at_least_one, metavar="STEPS",
+                        help="also print the training evaluations' mean within 0 ft per STEPS action steps")
     args = parser.parse_args()
     loaded = [load_run(d) for d in args.runs]
     if args.evaluate:
@@ -79,10 +105,14 @@ def main() -> None:
     if unscored:
         sys.exit(f"compare_runs: no evaluate/eval.json in {', '.join(unscored)} (rerun with --evaluate)")
     rows = [table_row(*each) for each in loaded]  # every row read before the table is printed: never half a table
+    curve = [] if args.curve is None else curve_table([r for r, _, _ in loaded], args.curve)
     print("| run | overrides | threads | updates | action steps | greedy within 0 ft | no selection | "
           "best evaluation during training | time to the paper's figure |")
     print("|---|---|---:|---:|---:|---:|---:|---|---|")
     print("\n".join(rows))
+    if curve:
+        print(f"\nTraining evaluations within 0 ft (%), mean per {args.curve:,} action steps:\n")
+        print("\n".join(curve))
 
 
 if __name__ == "__main__":

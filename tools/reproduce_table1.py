@@ -422,7 +422,7 @@ class RunTiming:
     before it recorded them: one thread when it shared the machine's 2 cores with a second run
     (``--jobs 2``), two alone), the budget it
     trained to, and its first (``reached``, None if never) and best greedy evaluations during
-    training against the paper's within-0-ft figure (``time_to_accuracy``)."""
+    training against the paper's within-0-ft figure (``paper_timing``)."""
 
     progress: dict
     reached: dict | None
@@ -457,19 +457,24 @@ def best_run(runs: list[Run], figures=evaluation) -> Run:
     return max(runs, key=lambda r: (figures(r)["0"]["mean"], -r.seed))
 
 
-def time_to_accuracy(run_dir: Path, target: float) -> tuple[dict | None, dict]:
-    """The first greedy evaluation during training at or above ``target`` % within 0 ft
-    (None if none), and the best one."""
+def training_evaluations(run_dir: Path, tool: str) -> list[dict]:
+    """The greedy evaluations made during training (``logs/scalars/eval``), in order: each one's
+    ``within_0ft``, ``replications``, action steps (``frames``) and ``wall_minutes``; a one-line exit
+    naming ``tool`` and the curve file at fault, or that the run made none."""
     scalars = run_dir / "logs" / "scalars" / "eval"
-    steps, accuracy = read_scalar(scalars / "within_0ft.csv")
-    _, frames = read_scalar(scalars / "frames.csv")
-    _, wall = read_scalar(scalars / "wall_seconds.csv")
+    try:
+        steps, accuracy = read_scalar(scalars / "within_0ft.csv")
+        _, frames = read_scalar(scalars / "frames.csv")
+        _, wall = read_scalar(scalars / "wall_seconds.csv")
+    except CurveError as err:
+        sys.exit(f"{tool}: {err}")
+    except OSError as err:
+        sys.exit(f"{tool}: {err.filename}: {err.strerror}")
     evaluations = [{"within_0ft": value, "replications": replications, "frames": int(frame), "wall_minutes": seconds / 60}
                    for replications, value, frame, seconds in zip(steps, accuracy, frames, wall)]
     if not evaluations:
-        raise CurveError(f"{scalars / 'within_0ft.csv'}: no greedy evaluation during training")
-    reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
-    return reached, max(evaluations, key=lambda e: e["within_0ft"])
+        sys.exit(f"{tool}: {scalars / 'within_0ft.csv'}: no greedy evaluation during training")
+    return evaluations
 
 
 def checked_config(run_dir: Path, tool: str) -> dict:
@@ -481,18 +486,16 @@ def checked_config(run_dir: Path, tool: str) -> dict:
 
 
 def paper_timing(run_dir: Path, task_count: int, tool: str) -> tuple[dict | None, dict]:
-    """``time_to_accuracy`` against the paper's within-0-ft figure for ``task_count``; a one-line
-    exit naming ``tool`` and the curve file at fault."""
-    try:
-        return time_to_accuracy(run_dir, PAPER_TABLE1[str(task_count)]["0"][0])
-    except CurveError as err:
-        sys.exit(f"{tool}: {err}")
-    except OSError as err:
-        sys.exit(f"{tool}: {err.filename}: {err.strerror}")
+    """The first greedy evaluation during training at or above the paper's within-0-ft figure for
+    ``task_count`` (None if none), and the best one (``training_evaluations``)."""
+    evaluations = training_evaluations(run_dir, tool)
+    target = PAPER_TABLE1[str(task_count)]["0"][0]
+    reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
+    return reached, max(evaluations, key=lambda e: e["within_0ft"])
 
 
 def minutes_to_paper(reached: dict | None) -> float | None:
-    """The wall minutes of ``time_to_accuracy``'s first evaluation at the paper's figure."""
+    """The wall minutes of ``paper_timing``'s first evaluation at the paper's figure."""
     return round(reached["wall_minutes"], 2) if reached else None
 
 
