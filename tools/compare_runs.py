@@ -58,10 +58,11 @@ def load_run(directory: Path) -> tuple[Run, list[str] | None, dict]:
     return run, None if overrides is None else [o for o in overrides if o not in COMMON], summary
 
 
-def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
-    """One run's row; a clear exit naming the file if its evaluation or training curves cannot be read."""
+def table_row(r: Run, overrides: list[str] | None, summary: dict, curve: list[dict]) -> str:
+    """One run's row (``curve``: its ``training_evaluations``); a clear exit naming the file if its
+    evaluation cannot be read."""
     figures = evaluation(r, "compare_runs")
-    reached, best = paper_timing(r.directory, r.task_count, "compare_runs")
+    reached, best = paper_timing(curve, r.task_count)
     changed = "(a record: not kept)" if overrides is None else " ".join(f"`{o}`" for o in overrides)
     when = f"{reached['wall_minutes']:.1f} min" if reached else "not reached"
     progress = summary["progress"]
@@ -70,11 +71,10 @@ def table_row(r: Run, overrides: list[str] | None, summary: dict) -> str:
             f"{best['within_0ft']:.0f}% at {best['wall_minutes']:.1f} min | {when} |")
 
 
-def curve_table(runs: list[Run], steps: int) -> list[str]:
-    """The ``--curve`` table: a row per run, a column per stretch of ``steps`` action steps up to
-    the longest run's last evaluation, each cell the mean within 0 ft of the run's evaluations in
-    that stretch (``-`` where it made none); a clear exit naming the file if a curve cannot be read."""
-    curves = [training_evaluations(r.directory, "compare_runs") for r in runs]
+def curve_table(runs: list[Run], curves: list[list[dict]], steps: int) -> list[str]:
+    """The ``--curve`` table of ``runs`` and their ``training_evaluations``: a row per run, a column
+    per stretch of ``steps`` action steps up to the longest run's last evaluation, each cell the mean
+    within 0 ft of the run's evaluations in that stretch (``-`` where it made none)."""
     stretches = -(-max(e["frames"] for curve in curves for e in curve) // steps)
 
     def label(i: int) -> str:
@@ -104,8 +104,10 @@ def main() -> None:
     unscored = [str(r.directory) for r, _, _ in loaded if not scored(r)]
     if unscored:
         sys.exit(f"compare_runs: no evaluate/eval.json in {', '.join(unscored)} (rerun with --evaluate)")
-    rows = [table_row(*each) for each in loaded]  # every row read before the table is printed: never half a table
-    curve = [] if args.curve is None else curve_table([r for r, _, _ in loaded], args.curve)
+    runs = [r for r, _, _ in loaded]
+    curves = [training_evaluations(r.directory, "compare_runs") for r in runs]  # a damaged curve: one clear exit
+    rows = [table_row(*each, curve) for each, curve in zip(loaded, curves)]  # all read before printing: never half a table
+    curve = [] if args.curve is None else curve_table(runs, curves, args.curve)
     print("| run | overrides | threads | updates | action steps | greedy within 0 ft | no selection | "
           "best evaluation during training | time to the paper's figure |")
     print("|---|---|---:|---:|---:|---:|---:|---|---|")

@@ -437,7 +437,7 @@ class RunTiming:
 def run_timing(r: Run, tool: str = "reproduce_table1") -> RunTiming:
     """From the run's record; a one-line exit naming ``tool`` and the file of it at fault."""
     summary = train_summary(r.record, tool)
-    reached, best = paper_timing(r.record, r.task_count, tool)
+    reached, best = paper_timing(training_evaluations(r.record, tool), r.task_count)
     train = checked_config(r.record, tool)["train"]  # the budget it trained to, after any resume
     return RunTiming(summary["progress"], reached, best, summary.get("threads"), summary.get("precision"),
                      summary.get("commit"), summary.get("cpu"), budget_text(train["max_frames"], train["max_minutes"]))
@@ -485,10 +485,9 @@ def checked_config(run_dir: Path, tool: str) -> dict:
         sys.exit(f"{tool}: {err}")
 
 
-def paper_timing(run_dir: Path, task_count: int, tool: str) -> tuple[dict | None, dict]:
-    """The first greedy evaluation during training at or above the paper's within-0-ft figure for
-    ``task_count`` (None if none), and the best one (``training_evaluations``)."""
-    evaluations = training_evaluations(run_dir, tool)
+def paper_timing(evaluations: list[dict], task_count: int) -> tuple[dict | None, dict]:
+    """Of a run's ``training_evaluations``, the first at or above the paper's within-0-ft figure for
+    ``task_count`` (None if none), and the best one."""
     target = PAPER_TABLE1[str(task_count)]["0"][0]
     reached = next((e for e in evaluations if e["within_0ft"] >= target), None)
     return reached, max(evaluations, key=lambda e: e["within_0ft"])
