@@ -79,7 +79,7 @@ def test_layout_generated_config_builds_the_env():
 
 
 @pytest.mark.parametrize("override, message", [
-    (dict(height=[40, 20]), "layout.generator.height=[40, 20]: must be [min, max] with 7 <= min <= max <= 64"),
+    (dict(height=[40, 20]), "layout.generator.height=[40, 20]: must be [min, max] with 7 <= min <= max <= 256"),
     (dict(width=[5, 10]), "layout.generator.width=[5, 10]: must be [min, max]"),
     (dict(orientation="diagonal"), "layout.generator.orientation='diagonal': must be horizontal, vertical or random"),
     (dict(blocked_fraction=0.9), "layout.generator.blocked_fraction=0.9: must lie in [0, 0.3]"),

@@ -140,7 +140,7 @@ def test_fully_convolutional_q_runs_on_any_map_size_and_reads_the_vehicle_cell()
 def test_model_config_errors_name_the_key():
     from wh_rl.config import ConfigError, ModelConfig
 
-    with pytest.raises(ConfigError, match="model.name='resnet': must be paper_cnn or fcn"):
+    with pytest.raises(ConfigError, match="model.name='resnet': must be paper_cnn, fcn or planner"):
         ModelConfig(name="resnet")
     with pytest.raises(ConfigError, match="model.strides=\\[1, 2, 1\\]: fcn needs strides of 1 and odd kernels"):
         ModelConfig(name="fcn", kernels=[3, 3, 3])

@@ -18,11 +18,16 @@ from omegaconf.errors import OmegaConfBaseException
 from wh_rl.paths import config_dir
 
 SCHEMA_NAME = "wh_rl_schema"
+MODEL_NAMES = ("paper_cnn", "fcn", "planner")
 PRECISIONS = ("fp32", "bf16", "auto")
 """``model.precision`` (and ``wh_rl.evaluate``'s ``precision``): ``wh_rl.models.resolve_precision``."""
 WEIGHTS = ("average", "online")
 """A training checkpoint's two greedy networks where it trained with ``optim.ema_decay``."""
 EVALUATE_SCHEMA_NAME = "wh_rl_evaluate_schema"
+
+MAX_SIDE = 256
+"""Largest height or width of a map, in cells (``wh_rl.layout``): a 63x161 warehouse, the size of the
+public multi-agent path-finding benchmarks' warehouse maps, fits with room to spare."""
 
 HELDOUT_SEEDS = range(1_000_000, 1_000_008)
 """Generator seeds of the held-out suite (``wh_rl.suite``); training refuses them."""
@@ -77,15 +82,20 @@ class GeneratorConfig:
     cross_aisle_width: list[int] = field(default_factory=lambda: [1, 2])
     blocked_fraction: float = 0.03
     internal_walls: list[int] = field(default_factory=lambda: [0, 1])
+    dock_depth: list[int] = field(default_factory=lambda: [0, 0])
+    diagonal_aisles: list[int] = field(default_factory=lambda: [0, 0])
     count: int = 1
 
     def __post_init__(self) -> None:
-        _range("layout.generator.height", self.height, 7, 64)
-        _range("layout.generator.width", self.width, 7, 64)
+        _range("layout.generator.height", self.height, 7, MAX_SIDE)
+        _range("layout.generator.width", self.width, 7, MAX_SIDE)
         _choice("layout.generator.orientation", self.orientation, ("horizontal", "vertical", "random"))
-        for key in ("rack_depth", "rack_length", "aisle_width", "cross_aisle_width"):
+        for key in ("rack_depth", "aisle_width", "cross_aisle_width"):
             _range(f"layout.generator.{key}", getattr(self, key), 1, 16)
+        _range("layout.generator.rack_length", self.rack_length, 1, MAX_SIDE)
         _range("layout.generator.internal_walls", self.internal_walls, 0, 8)
+        _range("layout.generator.dock_depth", self.dock_depth, 0, 16)
+        _range("layout.generator.diagonal_aisles", self.diagonal_aisles, 0, 4)
         _require(self.count >= 1, "layout.generator.count", self.count, "must be at least 1")
         _require(0.0 <= self.blocked_fraction <= 0.3, "layout.generator.blocked_fraction", self.blocked_fraction,
                  "must lie in [0, 0.3]")
@@ -129,12 +139,15 @@ class EnvConfig:
     """``layout_sampling`` (several maps): ``fixed`` (sub-env i keeps map i % M) or
     ``random`` (a map drawn at every reset). ``frame`` ``[height, width]`` pads every map
     with walls to that size (default: a generated set's largest allowed size, else the
-    map's own): the paper's CNN then takes any map that fits the frame."""
+    map's own): the paper's CNN then takes any map that fits the frame. ``min_task_count``
+    (null: always ``task_count``) draws each replication's number of tasks uniformly from
+    [``min_task_count``, ``task_count``] (``wh_rl.env.WarehouseEnv``)."""
 
     num_envs: int = 40
     max_steps: int = 250
     frame_stack: int = 4
     layout_sampling: str = "fixed"
+    min_task_count: Optional[int] = None
     frame: Optional[list[int]] = None
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
     codes: CodesConfig = field(default_factory=CodesConfig)
@@ -153,7 +166,11 @@ class ModelConfig:
     """The Q-network. ``paper_cnn``: conv layers (channels, kernel, stride), then FC
     ``hidden``, for one input size. ``fcn``: "same"-padded conv layers (channels, kernel,
     ``dilations``; strides 1), a 1x1 conv of ``hidden`` channels and one Q-value map per
-    action, read at the vehicle's cell: any map size. ``precision`` ``bf16``: every layer
+    action, read at the vehicle's cell: any map size. ``planner`` (``wh_rl.planner``): an
+    encoder of "same"-padded conv layers (channels, kernel; strides and dilations unused)
+    giving a goal map and a gate, ``iterations`` steps of max-propagation (null: until the
+    values settle), a head MLP of ``hidden`` units shared by the four moves: any map size,
+    always fp32 (``auto`` means fp32 for it). ``precision`` ``bf16``: every layer
     but the last runs under bfloat16 autocast with channels-last memory (weights stay
     float32); the Q-values come out of a float32 last layer. ``auto``: ``bf16`` where the
     device computes bfloat16 natively, ``fp32`` elsewhere (``wh_rl.models.resolve_precision``)."""
@@ -166,10 +183,17 @@ class ModelConfig:
     hidden: int = 512
     obs_scale: float = 0.1
     precision: str = "fp32"
+    iterations: Optional[int] = None
 
     def __post_init__(self) -> None:
-        _choice("model.name", self.name, ("paper_cnn", "fcn"))
+        _choice("model.name", self.name, MODEL_NAMES)
         _choice("model.precision", self.precision, PRECISIONS)
+        _require(self.iterations is None or self.iterations >= 1, "model.iterations", self.iterations,
+                 "must be at least 1 (or null: until the values settle)")
+        _require(self.name != "planner" or self.precision != "bf16", "model.precision", self.precision,
+                 "the planner runs in fp32 (its values are products of many gates; bf16 keeps 8 bits of them)")
+        _require(self.name != "planner" or all(k % 2 for k in self.kernels), "model.kernels", self.kernels,
+                 "the planner's encoder needs odd kernels (its maps keep the input size)")
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",
                  self.channels, "model.channels, model.kernels, model.strides and model.dilations need the same length")
         _require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
@@ -390,6 +414,11 @@ class Config:
 
     def __post_init__(self) -> None:
         _require(self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
+        _require(self.env.min_task_count is None or 1 <= self.env.min_task_count <= self.task_count,
+                 "env.min_task_count", self.env.min_task_count,
+                 f"must lie in [1, task_count={self.task_count}] (or null: always task_count tasks)")
+        _require(not (self.trace.every and self.env.min_task_count is not None), "trace.every", self.trace.every,
+                 "training traces record a fixed number of tasks (env.min_task_count=null)")
         _device("device", self.device)
         _require(self.collector.frames_per_batch % self.env.num_envs == 0, "collector.frames_per_batch",
                  self.collector.frames_per_batch, f"must be a multiple of env.num_envs={self.env.num_envs}")

@@ -28,7 +28,7 @@ from torchrl.envs import (
 from wh_rl.config import CodesConfig, Config, ConfigError, RewardsConfig
 from wh_rl.layout import WALL, Layout, LayoutError, layout_from_config, parse_layout
 from wh_rl.generate import generate_layouts
-from wh_rl.oracle import distance_table
+from wh_rl.oracle import distance_fields
 
 ACTIONS = ("up", "down", "left", "right")
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -64,6 +64,10 @@ class WarehouseEnv(EnvBase):
     candidates. The automatic partial resets of rollouts and collectors strip
     those keys (TorchRL's ``select_reset_only``), so they always draw afresh.
 
+    ``min_task_count`` (below ``task_count``) draws each replication's number of tasks ``k``
+    uniformly from [``min_task_count``, ``task_count``]; ``task_positions`` keeps ``task_count``
+    slots, the last ``task_count - k`` repeating the first task.
+
     With a sequence of layouts, every sub-env has its own map: the maps are padded
     to a common ``frame`` (default: the largest height and width) with wall cells at
     the bottom and right, so positions keep their map coordinates. ``layout_sampling``
@@ -83,6 +87,7 @@ class WarehouseEnv(EnvBase):
         *,
         batch_size: int = 1,
         layout_sampling: str = "fixed",
+        min_task_count: int | None = None,
         frame: tuple[int, int] | None = None,
         device: str | torch.device = "cpu",
         rewards: RewardsConfig | None = None,
@@ -91,6 +96,8 @@ class WarehouseEnv(EnvBase):
     ):
         if batch_size < 1:
             raise ValueError(f"batch_size={batch_size} must be at least 1")
+        if min_task_count is not None and not 1 <= min_task_count <= task_count:
+            raise ValueError(f"min_task_count={min_task_count} must lie in [1, task_count={task_count}]")
         if layout_sampling not in ("fixed", "random"):
             raise ValueError(f"layout_sampling={layout_sampling!r}: must be 'fixed' or 'random'")
         layouts = (layout,) if isinstance(layout, Layout) else tuple(layout)
@@ -108,6 +115,7 @@ class WarehouseEnv(EnvBase):
         self.cell_ft = layouts[0].cell_ft
         self.layout_sampling = layout_sampling
         self.task_count = task_count
+        self.min_task_count = task_count if min_task_count is None else min_task_count
         self.rewards = rewards or RewardsConfig()
         self.codes = codes or CodesConfig()
         self._obs_dtype = _smallest_int_dtype(asdict(self.codes).values())
@@ -133,7 +141,8 @@ class WarehouseEnv(EnvBase):
         base = torch.full((len(layouts), height * width), self.codes.free, dtype=self._obs_dtype)
         base[torch.stack([each.obstacle.flatten() for each in layouts])] = self.codes.obstacle
         self._base_planes = base.to(dev)
-        self._pathway_flat = torch.stack([each.pathway.flatten() for each in layouts]).to(dev)
+        self._pathway_grids = torch.stack([each.pathway for each in layouts]).to(dev)
+        self._pathway_flat = self._pathway_grids.flatten(1)
         self._candidate_flat = torch.stack([each.task_candidate.flatten() for each in layouts]).to(dev)
         # One map draws from index lists (the RNG stream every seed has always given).
         self._pathway_cells = layouts[0].pathway.flatten().nonzero().squeeze(1).to(dev)
@@ -142,7 +151,6 @@ class WarehouseEnv(EnvBase):
         walkable = torch.stack([torch.nn.functional.pad(each.pathway, (1, 1, 1, 1), value=False) for each in layouts])
         self._walkable_padded = walkable.flatten(1).to(dev)
         self._moves = torch.tensor(MOVES, dtype=torch.long, device=dev)
-        self._distances = torch.stack([distance_table(each) for each in layouts]).to(dev)
         self._reward_table = torch.tensor(
             [self.rewards.step, self.rewards.revisit, self.rewards.obstacle, self.rewards.task],
             dtype=torch.float32,
@@ -199,6 +207,7 @@ class WarehouseEnv(EnvBase):
         self._tasks = torch.zeros(batch, k, dtype=torch.long, device=dev)  # flat cell indices
         self._selected = torch.full((batch,), NO_TASK, dtype=torch.long, device=dev)
         self._task_distances = torch.zeros(batch, k, dtype=torch.long, device=dev)
+        self._task_fields = torch.zeros(batch, k, cells, dtype=torch.int32, device=dev)  # steps from each task to every cell
         self._visited = torch.zeros(batch, cells, dtype=torch.bool, device=dev)
         self._plane = self._base_planes[self._map].clone()
 
@@ -225,11 +234,17 @@ class WarehouseEnv(EnvBase):
             vehicle, tasks = self._scenario_cells(tensordict, env_ids, maps)
         else:
             vehicle, tasks = self._draw_scenarios(maps)
+            if self.min_task_count < self.task_count:
+                tasks = self._fewer_tasks(tasks)
         self._vehicle[env_ids] = vehicle
         self._tasks[env_ids] = tasks
         self._selected[env_ids] = NO_TASK
+        # Exact steps from each new task to every cell (one batched BFS wavefront; the grid is undirected).
+        fields = distance_fields(self._pathway_grids[maps.repeat_interleave(self.task_count)],
+                                 self._positions(tasks.reshape(-1))).view(env_ids.numel(), self.task_count, -1)
+        self._task_fields[env_ids] = fields
         distances = self._task_distances.clone()
-        distances[env_ids] = self._distances[maps.unsqueeze(1), vehicle.unsqueeze(1), tasks].long()
+        distances[env_ids] = fields.gather(2, vehicle.view(-1, 1, 1).expand(-1, self.task_count, 1)).squeeze(2).long()
         self._task_distances = distances
         visited = torch.zeros(env_ids.numel(), self._visited.shape[1], dtype=torch.bool, device=self.device)
         visited.scatter_(1, vehicle.unsqueeze(1), True)
@@ -273,6 +288,15 @@ class WarehouseEnv(EnvBase):
         scores = torch.rand(count, cells, generator=gen, device=dev).masked_fill_(~self._candidate_flat[maps], 2.0)
         scores.scatter_(1, vehicle.unsqueeze(1), 2.0)
         return vehicle, scores.topk(self.task_count, dim=1, largest=False).indices
+
+    def _fewer_tasks(self, tasks: torch.Tensor) -> torch.Tensor:
+        """Each drawn scenario keeps ``k`` of its tasks, ``k`` uniform in [``min_task_count``,
+        ``task_count``]; the other slots repeat its first task (same cell, same distance), so the
+        batch keeps one shape and a search that reaches that cell selects slot 0."""
+        keep = torch.randint(self.min_task_count, self.task_count + 1, (tasks.shape[0], 1), generator=self._generator,
+                             device=self.device)
+        slots = torch.arange(self.task_count, device=self.device)
+        return torch.where(slots < keep, tasks, tasks[:, :1])
 
     def _scenario_cells(self, tensordict: TensorDictBase, env_ids: torch.Tensor,
                         maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -367,8 +391,8 @@ class WarehouseEnv(EnvBase):
         """``nearest_task_distances`` and the ``[B, 4]`` free moves it was found from."""
         neighbour, free = self._neighbours()
         cells = torch.cat((torch.where(free, neighbour, self._vehicle.unsqueeze(1)), self._vehicle.unsqueeze(1)), 1)
-        nearest = self._distances[self._map.view(-1, 1, 1), cells.unsqueeze(2), self._tasks.unsqueeze(1)]
-        return nearest.min(2).values, free
+        nearest = self._task_fields.gather(2, cells.unsqueeze(1).expand(-1, self.task_count, -1))
+        return nearest.min(1).values.long(), free
 
     def optimal_action_values(self, gamma: float) -> torch.Tensor:
         """``[B, 4]`` Q*(s, a) of the current states from the exact distances, with every
@@ -452,7 +476,7 @@ def env_layouts(cfg: Config) -> tuple[Layout | list[Layout], tuple[int, int] | N
     """The configured map(s) and the frame they are padded to (``configured_frame``)."""
     generator = cfg.layout.generator
     if generator is not None and generator.count > 1:
-        return generate_layouts(generator, cell_ft=cfg.layout.cell_ft), configured_frame(cfg)
+        return generate_layouts(generator, cell_ft=cfg.layout.cell_ft, task_count=cfg.task_count), configured_frame(cfg)
     return layout_from_config(cfg.layout), configured_frame(cfg)
 
 
@@ -498,6 +522,7 @@ def make_env(cfg: Config, *, num_envs: int | None = None, seed: int | None = Non
         cfg.task_count,
         batch_size=num_envs or cfg.env.num_envs,
         layout_sampling=cfg.env.layout_sampling,
+        min_task_count=cfg.env.min_task_count,
         frame=frame,
         device=resolve_device(cfg.device),
         rewards=cfg.env.rewards,

@@ -17,14 +17,11 @@ from pathlib import Path
 import torch
 import yaml
 
-from wh_rl.config import ConfigError, GeneratorConfig
+from wh_rl.config import MAX_SIDE, ConfigError, GeneratorConfig
 from wh_rl.paths import config_dir
 
 WALL, STORAGE, PATHWAY, TASK = "#", "S", ".", "T"
 LEGEND = {WALL, STORAGE, PATHWAY, TASK}
-MAX_SIDE = 64
-"""Largest height or width accepted, in cells (the oracle's wavefront and the
-network input grow with the area)."""
 DEFAULT_CELL_FT = 5.0
 MAP_SUFFIXES = (".yaml", ".yml", ".txt", ".map")
 

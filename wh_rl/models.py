@@ -12,6 +12,7 @@ from torchrl.modules import EGreedyModule, QValueActor
 
 from wh_rl.build_info import cpuinfo_value
 from wh_rl.config import RANDOM_MOVE_MASKS, Config, ModelConfig
+from wh_rl.planner import ValuePropagationQ
 
 
 CPU_BF16_FLAGS = frozenset({"amx_bf16", "avx512_bf16"})
@@ -37,6 +38,8 @@ def resolve_precision(name: str, device: torch.device) -> str:
 def with_resolved_precision(cfg: Config, device: torch.device | str) -> Config:
     """``cfg`` as it trains on ``device``: ``model.precision=auto`` replaced by what it means there
     (``resolve_precision``), as kept in checkpoints and compared between runs."""
+    if cfg.model.name == "planner":
+        return replace(cfg, model=replace(cfg.model, precision="fp32"))
     return replace(cfg, model=replace(cfg.model, precision=resolve_precision(cfg.model.precision, torch.device(device))))
 
 
@@ -145,6 +148,8 @@ def make_q_network(cfg: Config, env) -> nn.Module:
     frames, height, width = env.observation_spec["observation"].shape[-3:]
     actions, codes = env.action_spec.space.n, cfg.env.codes
     model = with_resolved_precision(cfg, env.device).model
+    if model.name == "planner":
+        return ValuePropagationQ(model, codes)
     if model.name == "fcn":
         return FullyConvolutionalQ(model, frames, actions, codes.obstacle, codes.vehicle)
     return PaperCNN(model, frames, height, width, actions, codes.obstacle)
@@ -154,7 +159,7 @@ def make_actor(cfg: Config, env) -> QValueActor:
     """Greedy policy: ``observation`` -> ``action_value`` -> argmax ``action`` (over the
     moves of ``action_mask`` with ``policy.mask_obstacles``)."""
     network = make_q_network(cfg, env).to(env.device)
-    if network.precision.bf16:
+    if isinstance(network, (PaperCNN, FullyConvolutionalQ)) and network.precision.bf16:
         network = network.to(memory_format=torch.channels_last)
     return QValueActor(network, in_keys=["observation"], spec=env.full_action_spec_unbatched["action"],
                        action_mask_key="action_mask" if cfg.policy.mask_obstacles else None)
