@@ -141,13 +141,16 @@ class EnvConfig:
     with walls to that size (default: a generated set's largest allowed size, else the
     map's own): the paper's CNN then takes any map that fits the frame. ``min_task_count``
     (null: always ``task_count``) draws each replication's number of tasks uniformly from
-    [``min_task_count``, ``task_count``] (``wh_rl.env.WarehouseEnv``)."""
+    [``min_task_count``, ``task_count``] (``wh_rl.env.WarehouseEnv``). ``curriculum_frames`` > 0
+    (a generated set drawn at random) orders the maps by pathway cells and draws from the smallest tenth at
+    first, all of them after that many action steps (``wh_rl.env.curriculum_share``)."""
 
     num_envs: int = 40
     max_steps: int = 250
     frame_stack: int = 4
     layout_sampling: str = "fixed"
     min_task_count: Optional[int] = None
+    curriculum_frames: int = 0
     frame: Optional[list[int]] = None
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
     codes: CodesConfig = field(default_factory=CodesConfig)
@@ -157,6 +160,9 @@ class EnvConfig:
         _require(self.max_steps >= 1, "env.max_steps", self.max_steps, "must be at least 1")
         _require(self.frame_stack >= 1, "env.frame_stack", self.frame_stack, "must be at least 1")
         _choice("env.layout_sampling", self.layout_sampling, ("fixed", "random"))
+        _require(self.curriculum_frames >= 0, "env.curriculum_frames", self.curriculum_frames, "must be >= 0 (0: off)")
+        _require(not self.curriculum_frames or self.layout_sampling == "random", "env.curriculum_frames",
+                 self.curriculum_frames, "a curriculum draws maps at every reset (env.layout_sampling=random)")
         _require(self.frame is None or len(self.frame) == 2 and min(self.frame) >= 1, "env.frame", self.frame,
                  "must be [height, width] with both at least 1")
 
@@ -291,11 +297,14 @@ class OptimConfig:
 class BufferConfig:
     """Uniform replay over ``size`` transitions, updates from ``warmup_frames`` on; each training
     replication that selects no task is stored ``hindsight_goals`` more times, relabelled with a
-    task on a cell it reached (``wh_rl.hindsight``; 0: off)."""
+    task on a cell it reached (``wh_rl.hindsight``; 0: off). ``augment`` turns each sampled
+    batch by one of the 8 rotations and reflections of the map, its moves permuted alike
+    (``wh_rl.symmetry``)."""
 
     size: int = 100_000
     warmup_frames: int = 5_000
     hindsight_goals: int = 0
+    augment: bool = False
 
     def __post_init__(self) -> None:
         _require(self.size >= 1, "buffer.size", self.size, "must be at least 1")
@@ -330,6 +339,7 @@ class TrainConfig:
     max_minutes: Optional[float] = None
     progress: bool = True
     flush_denormal: bool = True
+    warm_start_updates: int = 0
 
     def __post_init__(self) -> None:
         _require(self.replications >= 1, "train.replications", self.replications, "must be at least 1")
@@ -337,6 +347,8 @@ class TrainConfig:
                  "must be at least 1 (or null)")
         _require(self.max_minutes is None or self.max_minutes > 0, "train.max_minutes", self.max_minutes,
                  "must be positive (or null)")
+        _require(self.warm_start_updates >= 0, "train.warm_start_updates", self.warm_start_updates,
+                 "must be >= 0 (0: no supervised warm start)")
 
 
 @dataclass
@@ -442,6 +454,9 @@ class Config:
         _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
                  "training traces need in-process collection (collector.num_collectors=0): worker "
                  "processes interleave their batches")
+        _require(not (self.env.curriculum_frames and self.collector.num_collectors), "env.curriculum_frames",
+                 self.env.curriculum_frames, "a curriculum narrows the maps of the in-process training env "
+                 "(collector.num_collectors=0)")
         _require(not (self.buffer.hindsight_goals and self.collector.num_collectors), "buffer.hindsight_goals",
                  self.buffer.hindsight_goals, "hindsight relabelling follows each sub-env's replication through "
                  "in-process collection (collector.num_collectors=0): worker processes interleave their batches")

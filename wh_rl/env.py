@@ -114,6 +114,7 @@ class WarehouseEnv(EnvBase):
         self.layouts = tuple(pad_layout(each, frame) for each in layouts)
         self.cell_ft = layouts[0].cell_ft
         self.layout_sampling = layout_sampling
+        self.sampled_layouts = len(self.layouts)  # random draws come from the first this many (a curriculum's share)
         self.task_count = task_count
         self.min_task_count = task_count if min_task_count is None else min_task_count
         self.rewards = rewards or RewardsConfig()
@@ -266,7 +267,7 @@ class WarehouseEnv(EnvBase):
             _raise_for_first((maps < 0) | (maps >= count), env_ids, f"layout_index is not in [0, {count})", maps)
             return maps
         if self.layout_sampling == "random" and count > 1:
-            return torch.randint(count, (env_ids.numel(),), generator=self._generator, device=self.device)
+            return torch.randint(self.sampled_layouts, (env_ids.numel(),), generator=self._generator, device=self.device)
         return env_ids % count
 
     def _draw_scenarios(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -473,11 +474,28 @@ def resolve_device(name: str) -> torch.device:
 
 
 def env_layouts(cfg: Config) -> tuple[Layout | list[Layout], tuple[int, int] | None]:
-    """The configured map(s) and the frame they are padded to (``configured_frame``)."""
+    """The configured map(s) and the frame they are padded to (``configured_frame``); a
+    curriculum's maps ordered by their pathway cells, smallest first."""
     generator = cfg.layout.generator
     if generator is not None and generator.count > 1:
-        return generate_layouts(generator, cell_ft=cfg.layout.cell_ft, task_count=cfg.task_count), configured_frame(cfg)
+        layouts = generate_layouts(generator, cell_ft=cfg.layout.cell_ft, task_count=cfg.task_count)
+        if cfg.env.curriculum_frames:
+            layouts.sort(key=lambda each: each.num_pathway_cells)
+        return layouts, configured_frame(cfg)
     return layout_from_config(cfg.layout), configured_frame(cfg)
+
+
+CURRICULUM_START = 0.1
+"""The share of a curriculum's maps (the smallest) drawn from at the first action step."""
+
+
+def curriculum_share(cfg: Config, frames: int) -> float:
+    """The share of the maps, smallest first, that resets draw from after ``frames`` action steps:
+    ``CURRICULUM_START`` at first, rising linearly to all of them at ``env.curriculum_frames``
+    (1 throughout without a curriculum)."""
+    if not cfg.env.curriculum_frames:
+        return 1.0
+    return min(1.0, CURRICULUM_START + (1 - CURRICULUM_START) * frames / cfg.env.curriculum_frames)
 
 
 def configured_frame(cfg: Config) -> tuple[int, int] | None:

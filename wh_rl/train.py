@@ -41,14 +41,16 @@ from wh_rl.build_info import code_commit, cpu_name
 from wh_rl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
 from wh_rl.cli import fail, move_job_log_to
 from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
-from wh_rl.env import make_env
+from wh_rl.env import curriculum_share, make_env
 from wh_rl.hindsight import HindsightRelabelling
 from wh_rl.layout import LayoutError
 from wh_rl.metrics import FT_THRESHOLDS, block_report
 from wh_rl.models import make_actor, make_exploration_policy, with_resolved_precision
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_blocks
+from wh_rl.symmetry import augment
 from wh_rl.trace import TraceWriter
+from wh_rl.warm_start import WALK_SEED_OFFSET, warm_start
 
 EVAL_SEED_OFFSET = 1_000_003
 """The greedy-evaluation env is seeded with ``seed + EVAL_SEED_OFFSET``: its scenarios
@@ -302,6 +304,14 @@ def make_train_trace(cfg: Config, run_dir: Path, env, progress: Progress):
     return writer
 
 
+def set_curriculum(cfg: Config, env, frames: int) -> None:
+    """Let the training env's resets draw from the share of its maps (smallest first) that
+    ``env.curriculum_frames`` allows after ``frames`` action steps (``wh_rl.env.curriculum_share``)."""
+    if cfg.env.curriculum_frames:
+        base = env.base_env
+        base.sampled_layouts = max(1, math.ceil(curriculum_share(cfg, frames) * len(base.layouts)))
+
+
 def finished_replications(data: TensorDict) -> TensorDict:
     """The replications that ended in a collected batch (flat ``[F]`` data)."""
     done = data["next", "done"].squeeze(-1)
@@ -394,6 +404,11 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     if cfg.logger.backend != "none":
         extra = {"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}
         logger = get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name="logs", **extra)
+    if resume_from is None and cfg.train.warm_start_updates:
+        error = warm_start(cfg, make_env(cfg, seed=cfg.seed + WALK_SEED_OFFSET), actor, optimizer, target_updater)
+        print(f"wh_rl.train: warm start, {cfg.train.warm_start_updates:,} updates on exact Q*: squared error "
+              f"{error:.5f}", file=sys.stderr)
+    set_curriculum(cfg, env, progress.frames)
     collector = make_collector(cfg, env, policy)
     pending: list[TensorDict] = []
     last_eval: dict | None = resume_from.get("last_eval") if resume_from else None
@@ -416,6 +431,7 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 data = data.reshape(-1)
                 progress.frames += data.shape[0]
                 egreedy.step(data.shape[0])
+                set_curriculum(cfg, env, progress.frames)
                 ended = finished_replications(data)
                 progress.replications += ended.shape[0]
                 pending.append(ended)
@@ -438,8 +454,10 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                     for group in optimizer.param_groups:
                         group["lr"] = lr
                     for _ in range(cfg.optim.updates_per_batch):
+                        batch = buffer.sample()
                         try:
-                            loss_value = one_update(cfg, loss_module, optimizer, advantage, buffer.sample())
+                            loss_value = one_update(cfg, loss_module, optimizer, advantage,
+                                                    augment(batch) if cfg.buffer.augment else batch)
                         except TrainingDiverged as err:
                             raise TrainingDiverged(
                                 f"{err} at frame {progress.frames} (update {progress.updates}); stopped. "
