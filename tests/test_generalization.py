@@ -63,7 +63,7 @@ def test_training_refuses_heldout_seeds(tmp_path, run_main):
     cfg(HELDOUT_SEEDS.start - 5, 5)  # seeds up to 999,999: fine
     cfg(HELDOUT_SEEDS.stop, 3)
     with pytest.raises(ConfigError, match=r"layout.generator.seed=999995: seeds 999995..1000004 overlap the "
-                                          r"held-out suite's seeds 1000000..1000007"):
+                                          r"held-out suites' seeds 1000000..1000010"):
         cfg(HELDOUT_SEEDS.start - 5, 10)
     out = run_main(train_main, "wh_rl.train", "layout=generated", "layout.generator.seed=1000003",
                    f"hydra.run.dir={tmp_path / 'never'}", cwd=tmp_path)

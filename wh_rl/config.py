@@ -31,6 +31,12 @@ public multi-agent path-finding benchmarks' warehouse maps, fits with room to sp
 
 HELDOUT_SEEDS = range(1_000_000, 1_000_008)
 """Generator seeds of the held-out suite (``wh_rl.suite``); training refuses them."""
+LARGE_SEEDS = range(1_000_008, 1_000_011)
+"""Generator seeds of the maps larger than any in training (``suite=large``: 48x48, 64x64 and the
+63x161 ``conf/layout/warehouse.yaml``); training refuses them too."""
+RESERVED_SEEDS = range(HELDOUT_SEEDS.start, LARGE_SEEDS.stop)
+SUITES = ("heldout", "large")
+"""``suite=`` of ``wh_rl.evaluate`` (``wh_rl.suite``)."""
 
 
 RANDOM_MOVE_MASKS = {"uniform": None, "free": "action_mask", "unvisited": "exploration_mask"}
@@ -445,10 +451,10 @@ class Config:
         generator = self.layout.generator
         if generator is not None:
             seeds = range(generator.seed, generator.seed + generator.count)
-            apart = seeds.stop <= HELDOUT_SEEDS.start or seeds.start >= HELDOUT_SEEDS.stop
+            apart = seeds.stop <= RESERVED_SEEDS.start or seeds.start >= RESERVED_SEEDS.stop
             _require(apart, "layout.generator.seed", generator.seed,
-                     f"seeds {seeds.start}..{seeds.stop - 1} overlap the held-out suite's seeds "
-                     f"{HELDOUT_SEEDS.start}..{HELDOUT_SEEDS.stop - 1} (wh_rl.suite), which no run may train on")
+                     f"seeds {seeds.start}..{seeds.stop - 1} overlap the held-out suites' seeds "
+                     f"{RESERVED_SEEDS.start}..{RESERVED_SEEDS.stop - 1} (wh_rl.suite), which no run may train on")
         _require(not (self.trace.every and generator is not None and generator.count > 1), "trace.every",
                  self.trace.every, "training traces record one layout (layout.generator.count=1)")
         _require(not (self.trace.every and self.collector.num_collectors), "trace.every", self.trace.every,
@@ -513,7 +519,7 @@ class EvaluateConfig:
         _require(self.num_envs >= 1, "num_envs", self.num_envs, "must be at least 1")
         _require(self.replications % self.block_size == 0, "replications", self.replications,
                  f"must be a multiple of block_size={self.block_size}")
-        _require(self.suite in (None, "heldout"), "suite", self.suite, "the suites are: heldout")
+        _require(self.suite in (None, *SUITES), "suite", self.suite, f"the suites are: {', '.join(SUITES)}")
         _require(not (self.suite and self.layout), "suite", self.suite, "give a suite or a layout, not both")
         _require(not (self.suite and self.trace.replications), "trace.replications", self.trace.replications,
                  "traces record one layout; drop suite= to trace")

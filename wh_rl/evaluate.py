@@ -4,6 +4,7 @@
                              [trace.replications=N]   # record the first N to traces/eval.mcap
                              [layout=crossdock]       # another map than the checkpoint's
                              [suite=heldout]          # each held-out map (wh_rl.suite), pooled
+                             [suite=large]            # maps larger than any in training (48x48 to 63x161)
                              [revisit_fallback=true]  # leave loops by the next-best move (own row)
                              [precision=fp32]         # another precision than the model trained in (marked)
                              [weights=online]         # a checkpoint's online network, not its weight average (marked)
@@ -39,7 +40,7 @@ from wh_rl.models import resolve_precision
 from wh_rl.oracle import baseline_selection
 from wh_rl.paths import config_dir
 from wh_rl.rollouts import play_replications
-from wh_rl.suite import heldout_layouts
+from wh_rl.suite import suite_layouts
 from wh_rl.trace import record_replications
 
 PAPER_TABLE1 = {
@@ -73,7 +74,7 @@ def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
     Returns the task count, the reports pooled over the suite's blocks and
     ``{map name: reports}``.
     """
-    layouts = heldout_layouts()
+    layouts = suite_layouts(run.suite)
     share = run.replications // len(layouts)
     if run.replications % len(layouts) or share % run.block_size:
         raise ConfigError(f"replications={run.replications}: suite={run.suite} has {len(layouts)} maps; give a "
@@ -99,6 +100,7 @@ def _policy_config(run: EvaluateConfig):
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
     if run.task_count is not None:
         cfg.task_count = run.task_count
+    cfg.env = replace(cfg.env, min_task_count=None)  # every replication has task_count tasks, as Table 1 counts them
     cfg.device = run.device
     if run.precision is not None:  # auto is resolved where the network is built (wh_rl.models.make_q_network)
         cfg.model = replace(cfg.model, precision=run.precision)

@@ -49,7 +49,7 @@ loss:
   gamma: 0.99
 train:
   replications: 1000000
-  max_frames: 600000
+  max_frames: 200000
 eval:
   interval_replications: 1000
   blocks: 1
