@@ -1,35 +1,26 @@
-"""Generalisation to layouts never seen in training: train, evaluate, write the report.
+"""One selector for every layout: the shipped model scored on maps it never saw, beside the rules.
 
-For each network (``--models``) and task count (``--tasks``):
+For each map (the held-out suite, the paper layout zero-shot, the maps larger than any in
+training: ``wh_rl.suite``) and each task count (``--tasks``), ``--replications`` greedy
+replications of ``--model`` (by default ``models/general.pt``) in blocks of 100, and the exact,
+rectilinear and random rules on the same scenarios; on the paper layout also the paper's network
+trained on that very map (``models/paper-<k>tasks.pt``, 2-4 tasks), on the same scenarios (checked).
+Writes ``<out>/generalization.json``, one shape throughout::
 
-1. ``python -m wh_rl.train experiment=generalize model=<m> task_count=<k> seed=<s> train.max_minutes=<min>``
-   into ``<runs>/<m>-<k>tasks`` (200 small generated maps, a new one at every reset; see
-   ``conf/experiment/generalize.yaml``). A run stopped by a smaller budget is extended to
-   ``--minutes``; an interrupted one is resumed. ``--jobs`` runs go at once, each with
-   ``cores / jobs`` torch threads;
-2. ``python -m wh_rl.evaluate checkpoint=<run> suite=heldout replications=<n>``: the held-out
-   suite (``wh_rl.suite``: 8 generated maps of seeds never trained on, ``small``, ``crossdock``),
-   the baselines on the same scenarios;
-3. ``python -m wh_rl.evaluate checkpoint=<run> layout=paper replications=<n>``: the paper layout,
-   zero-shot, beside the policy trained on it (``models/paper-<k>tasks.pt``, same scenarios).
+    {"<model or rule>": {"<map>": {"<k>": {"<ft>": {"mean", "std"}, "no_selection", "mean_steps", ...}}}}
 
-Then ``<out>/generalization.json`` and ``<out>/generalization.md``.
+(the shipped model under ``general``, the paper layout as ``paper``) and ``<out>/generalization.md``.
 
-    python tools/generalization.py                          # paper_cnn and fcn, 2, 3, 4 tasks, 15 minutes
-    python tools/generalization.py --tasks 4 --models fcn --minutes 30
-    python tools/generalization.py --report-only            # rebuild the report from the runs
+    python tools/generalization.py                                   # 2, 3, 4, 6 tasks, 1,000 a map
+    python tools/generalization.py --model runs/general/dqn --tasks 4 --replications 200 --out /tmp/g
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,238 +29,152 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path, at_least_one, read_json  # noqa: E402
-from wh_rl.config import HELDOUT_SEEDS  # noqa: E402
-from wh_rl.evaluate import format_stat  # noqa: E402
+from wh_rl.checkpoint import CheckpointError  # noqa: E402
+from wh_rl.cli import absolute_path, at_least_one  # noqa: E402
+from wh_rl.config import ConfigError, EvaluateConfig  # noqa: E402
+from wh_rl.evaluate import evaluate_on, format_stat, policy_config  # noqa: E402
+from wh_rl.layout import LayoutError, load_layout  # noqa: E402
 from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
-from wh_rl.suite import HANDMADE, ZERO_SHOT  # noqa: E402
+from wh_rl.suite import ZERO_SHOT, heldout_layouts, large_layouts  # noqa: E402
 
-MODELS = {
-    "paper_cnn": [],
-    # A slimmer FCN (a quarter of conf/model/fcn.yaml's width) at the maps' own size: the
-    # paper's CNN and it then cost about the same per step on this CPU.
-    "fcn": ["env.frame=null", "model.channels=[16,16,32,32,32]", "model.hidden=32"],
-}
 RULES = ("shortest_path", "rectilinear", "random")
+GENERAL = "general"
+TRAINED_ON_PAPER = "paper_cnn on paper"
+"""The paper's network trained on the paper layout for each task count (Table 1's models)."""
+GROUPS = ("held-out suite", "paper layout (zero-shot)", "larger than any in training")
 
 
-def run_all(commands: list[tuple[list[str], Path]], jobs: int) -> float:
-    """Run ``(command, log)`` pairs, ``jobs`` at a time, each with its share of the cores;
-    stop after them if any failed. Returns the wall seconds they took."""
-    threads = str(max(1, (os.cpu_count() or 1) // jobs))
-    started = time.monotonic()
-
-    def call(item: tuple[list[str], Path]) -> int:
-        command, log = item
-        print("+", shlex.join(command), flush=True)
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with open(log, "a") as stream:
-            return subprocess.call(command, stdout=stream, stderr=subprocess.STDOUT, cwd=ROOT,
-                                   env={**os.environ, "OMP_NUM_THREADS": threads})
-
-    with ThreadPoolExecutor(jobs) as pool:
-        failed = [log for code, (_, log) in zip(pool.map(call, commands), commands) if code]
-    if failed:
-        sys.exit(f"generalization: {len(failed)} command(s) failed; see {', '.join(map(str, failed))}")
-    return time.monotonic() - started
+def map_groups() -> dict[str, list]:
+    return {GROUPS[0]: heldout_layouts(), GROUPS[1]: [load_layout(ZERO_SHOT)], GROUPS[2]: large_layouts()}
 
 
-def train_command(args, model: str, task_count: int, run_dir: Path) -> list[str] | None:
-    """The command that trains (or extends) a run to ``args.minutes``; None when it is done."""
-    budget = [f"train.max_minutes={args.minutes}", "train.progress=false"]
-    saved = run_dir / "checkpoint.pt"
-    if saved.is_file():
-        checkpoint = load_checkpoint(saved)
-        if checkpoint.get("finished") and checkpoint["progress"]["wall_seconds"] >= 60 * args.minutes - 60:
-            return None
-        return [sys.executable, "-m", "wh_rl.train", f"resume={run_dir}", *budget]
-    return [sys.executable, "-m", "wh_rl.train", "experiment=generalize", f"model={model}",
-            *MODELS[model], f"task_count={task_count}", f"seed={args.seed}", *budget, f"hydra.run.dir={run_dir}",
-            *args.overrides]
-
-
-def evaluate_command(checkpoint: Path, where: str, replications: int, seed: int, out: Path) -> list[str]:
-    return [sys.executable, "-m", "wh_rl.evaluate", f"checkpoint={checkpoint}", where,
-            f"replications={replications}", f"seed={seed}", f"hydra.run.dir={out}"]
-
-
-def run_dir(args, model: str, task_count: int) -> Path:
-    return args.runs / f"{model}-{task_count}tasks"
-
-
-def train_and_evaluate(args) -> None:
-    trainings = []
-    for task_count in args.tasks:
-        for model in args.models:
-            directory = run_dir(args, model, task_count)
-            command = train_command(args, model, task_count, directory)
-            if command:
-                trainings.append((command, directory / "generalization.log"))
-    run_all(trainings, args.jobs)
-    evaluations = []
-    for task_count in args.tasks:
-        for model in args.models:
-            directory = run_dir(args, model, task_count)
-            log = directory / "generalization.log"
-            evaluations += [
-                (evaluate_command(directory, "suite=heldout", args.suite_replications, args.seed, directory / "suite"), log),
-                (evaluate_command(directory, f"layout={ZERO_SHOT}", args.paper_replications, args.seed, directory / "paper"), log),
-            ]
-        reference = args.models_dir / f"paper-{task_count}tasks.pt"
-        evaluations.append((evaluate_command(reference, f"layout={ZERO_SHOT}", args.paper_replications, args.seed,
-                                             args.runs / f"trained-on-paper-{task_count}tasks"),
-                            args.runs / "generalization.log"))
-    seconds = run_all(evaluations, args.jobs)
-    (args.runs / "evaluation.json").write_text(json.dumps(
-        {"evaluations": len(evaluations), "jobs": args.jobs, "wall_seconds": seconds}, indent=2) + "\n")
-
-
-def rule_reports(suite: dict) -> dict:
-    """A suite evaluation's baseline reports on each map (equal for equal scenarios)."""
-    return {name: {rule: reports[rule] for rule in RULES} for name, reports in suite["maps"].items()}
-
-
-def read_evaluation(path: Path):
-    """A saved evaluation; a clear exit naming the file when it is missing or damaged."""
-    return read_json(path, "generalization", "train and evaluate first (without --report-only)")
+def score(model: Path, task_count: int, layout, args) -> dict:
+    """``{"dqn": report, "<rule>": report}`` of ``model`` on ``layout`` with ``task_count`` tasks."""
+    run = EvaluateConfig(checkpoint=str(model), task_count=task_count, replications=args.replications,
+                         seed=args.seed, device="cpu")
+    checkpoint, cfg = policy_config(run)
+    return evaluate_on(checkpoint, cfg, run, layout, args.replications)[1]
 
 
 def collect(args) -> dict:
-    """Every figure of the report, as saved by the evaluations: the networks' columns first,
-    then the rules' (the same scenarios for every network: checked)."""
-    results = {}
-    for task_count in args.tasks:
-        entry = {"heldout": {}, "paper": {}, "per_map": {}, "training": {}}
-        suites = {}
-        for model in args.models:
-            directory = run_dir(args, model, task_count)
-            suites[model] = read_evaluation(directory / "suite" / "suite.json")
-            entry["heldout"][model] = suites[model]["pooled"]["dqn"]
-            entry["per_map"][model] = {name: reports["dqn"] for name, reports in suites[model]["maps"].items()}
-            entry["paper"][model] = read_evaluation(directory / "paper" / "eval.json")[str(task_count)]
-            try:
-                entry["training"][model] = load_checkpoint(directory / "checkpoint.pt")["progress"]
-            except CheckpointError as err:
-                sys.exit(f"generalization: {err}")
-        reference = args.runs / f"trained-on-paper-{task_count}tasks"
-        entry["paper"]["trained on paper"] = read_evaluation(reference / "eval.json")[str(task_count)]
-        suite = suites[args.models[0]]
-        if any(rule_reports(other) != rule_reports(suite) for other in suites.values()):
-            sys.exit(f"generalization: the {task_count}-task suite evaluations of {', '.join(args.models)} scored "
-                     "different scenarios (their baselines differ); rerun them with one seed")
-        entry["heldout"].update({rule: suite["pooled"][rule] for rule in RULES})
-        entry["per_map"].update({rule: {name: reports[rule] for name, reports in suite["maps"].items()}
-                                 for rule in RULES})
-        baselines = read_evaluation(reference / "baselines.json")
-        entry["paper"].update({rule: baselines[rule][str(task_count)] for rule in RULES})
-        results[str(task_count)] = entry
-    timing = args.runs / "evaluation.json"
-    return {"tasks": results, "evaluation": read_evaluation(timing) if timing.is_file() else None}
+    """Every figure of the report, as ``{model or rule: {map: {k: report}}}``."""
+    results: dict = {GENERAL: {}, TRAINED_ON_PAPER: {}, **{rule: {} for rule in RULES}}
+    for group, layouts in map_groups().items():
+        for layout in layouts:
+            name = ZERO_SHOT if group == GROUPS[1] else layout.name
+            for task_count in args.tasks:
+                started = time.monotonic()
+                reports = score(args.model, task_count, layout, args)
+                for key, report in reports.items():
+                    results.setdefault(GENERAL if key == "dqn" else key, {}).setdefault(name, {})[str(task_count)] = report
+                reference = args.models_dir / f"paper-{task_count}tasks.pt"
+                if name == ZERO_SHOT and reference.is_file():
+                    theirs = score(reference, task_count, layout, args)
+                    if any(theirs[rule] != reports[rule] for rule in RULES):
+                        sys.exit(f"generalization: {reference} was scored on other scenarios than {args.model}")
+                    results[TRAINED_ON_PAPER].setdefault(name, {})[str(task_count)] = theirs["dqn"]
+                print(f"generalization: {name}, {task_count} tasks: {reports['dqn']['0']['mean']:.2f}% within 0 ft "
+                      f"(rectilinear {reports['rectilinear']['0']['mean']:.2f}%), {time.monotonic() - started:.0f} s",
+                      file=sys.stderr, flush=True)
+    return results
 
 
-def stat_table(reports: dict, title: str) -> list[str]:
-    columns = list(reports)
-    lines = [f"| {title} | " + " | ".join(columns) + " |", "|---" + "|---:" * len(columns) + "|"]
-    for ft in FT_THRESHOLDS:
-        lines.append(f"| {ft} ft | " + " | ".join(format_stat(reports[c][str(ft)]) for c in columns) + " |")
-    lines.append("| no selection | " + " | ".join(f"{reports[c]['no_selection']:.2f}%" for c in columns) + " |")
-    return lines
+def cell(report: dict | None) -> str:
+    return "–" if report is None else format_stat(report["0"])
 
 
-def markdown(args, collected: dict) -> str:
-    results = collected["tasks"]
-    suite_maps = f"{len(HELDOUT_SEEDS)} generated maps (seeds {HELDOUT_SEEDS.start:,}–{HELDOUT_SEEDS.stop - 1:,}) + " \
-                 + ", ".join(f"`{name}`" for name in HANDMADE)
-    lines = ["# Generalisation to layouts never seen in training", "",
-             f"Each network trained with `experiment=generalize` (seed {args.seed}) on 200 generated maps of 10–16",
-             "cells a side (seeds 0–199, a new map at every reset), then scored greedily on maps it never saw:",
-             f"the held-out suite ({suite_maps}; `wh_rl.suite`, {args.suite_replications:,} replications split",
-             f"evenly, blocks of 100 on each map) and the paper layout zero-shot ({args.paper_replications:,}",
-             "replications), beside the exact-path and rectilinear rules on the same scenarios. Figures: % of",
-             "replications whose selected task is within X ft of the closest task, mean over blocks (std).", ""]
-    for task_count, entry in results.items():
-        lines += [f"## {task_count} tasks", "", *stat_table(entry["heldout"], f"held-out suite ({task_count} tasks)"), "",
-                  *stat_table(entry["paper"], f"paper layout ({task_count} tasks)"), ""]
-    lines += ["`trained on paper`: `models/paper-<k>tasks.pt`, the paper's network trained on the paper layout",
-              "itself (`docs/results/table1.md`), scored on the same scenarios as the zero-shot rows.", "",
-              "## Goals", "", "| goal | reached? |", "|---|---|"]
-    four = results.get("4")
-    if four:
-        for model in args.models:
-            held = four["heldout"][model]["0"]["mean"]
-            lines.append(f"| ≥ 90% within 0 ft, 4 tasks, held-out maps ({model}) | "
-                         f"{'yes' if held >= 90 else 'no'}: {held:.2f}% |")
-    for task_count, entry in results.items():
-        trained = entry["paper"]["trained on paper"]["0"]["mean"]
-        for model in args.models:
-            zero = entry["paper"][model]["0"]["mean"]
-            lines.append(f"| zero-shot on the paper layout within 3 points of the policy trained on it, "
-                         f"{task_count} tasks ({model}) | {'yes' if zero >= trained - 3 else 'no'}: "
-                         f"{zero:.2f}% vs {trained:.2f}% |")
-    lines += ["", "## Each held-out map (within 0 ft)", ""]
-    for task_count, entry in results.items():
-        columns = list(entry["per_map"])
-        lines += [f"| map ({task_count} tasks) | " + " | ".join(columns) + " |", "|---" + "|---:" * len(columns) + "|"]
-        for name in entry["per_map"][columns[0]]:
-            lines.append(f"| {name} | " + " | ".join(f"{entry['per_map'][c][name]['0']['mean']:.2f}"
-                                                    for c in columns) + " |")
-        lines.append("")
-    lines += ["## Training budget", "", "| network | tasks | trained for | action steps | replications |",
-              "|---|---:|---:|---:|---:|"]
-    for task_count, entry in results.items():
-        for model, progress in entry["training"].items():
-            lines.append(f"| {model} | {task_count} | {progress['wall_seconds'] / 60:.1f} min | {progress['frames']:,} | "
-                         f"{progress['replications']:,} |")
-    timing = collected["evaluation"]
-    if timing:
-        lines += ["", f"Evaluation: {timing['evaluations']} `wh_rl.evaluate` runs in {timing['wall_seconds'] / 60:.1f} "
-                      f"minutes, {timing['jobs']} at a time."]
-    overrides = " ".join(args.overrides)
-    lines += ["", "## How this was made", "", "```bash",
-              f"python tools/generalization.py --tasks {' '.join(results)} --models {' '.join(args.models)} "
-              f"--seed {args.seed} --minutes {args.minutes} --jobs {args.jobs} "
-              f"--suite-replications {args.suite_replications} --paper-replications {args.paper_replications}"
-              + (f" {overrides}" if overrides else ""),
-              "# one run by hand:",
-              f"python -m wh_rl.train experiment=generalize model=fcn {' '.join(MODELS['fcn'])} task_count=4",
-              f"python -m wh_rl.evaluate checkpoint=<run dir> suite=heldout replications={args.suite_replications}",
-              "```", "",
-              f"- {provenance()}; {args.jobs} runs at a time.",
-              "- Recipe, probes and why the greedy searches fail: `docs/recipe.md` (training across layouts).",
-              "- Model overrides: " + "; ".join(f"`{m}`: {' '.join(MODELS[m]) or 'none'}" for m in args.models) + ".",
-              f"- Runs (not in the repository): `{shown(args.runs)}"
-              "/<network>-<k>tasks` (training logs, checkpoints, `suite/` and `paper/` evaluations).", ""]
+def markdown(args, results: dict, seconds: float) -> str:
+    general = results[GENERAL]
+    lines = ["# One selector for every layout", "",
+             f"`{shown(args.model)}` (`model=planner`, trained by `experiment=generalize`: `docs/recipe.md`) scored",
+             "greedily on maps it never saw, beside the exact-path, rectilinear and random rules on the same",
+             f"scenarios: {args.replications:,} replications a map and task count in blocks of 100; % within X ft of the",
+             "closest task, mean over blocks (std). On the paper layout also the paper's network trained on it",
+             "(`models/paper-<k>tasks.pt`, Table 1's models), on the same scenarios.", ""]
+    for group, layouts in map_groups().items():
+        names = [ZERO_SHOT if group == GROUPS[1] else layout.name for layout in layouts]
+        sizes = {name: f"{layout.height}x{layout.width}" for name, layout in zip(names, layouts)}
+        lines += [f"## {group[0].upper()}{group[1:]}", ""]
+        for task_count in map(str, args.tasks):
+            columns = [GENERAL] + ([TRAINED_ON_PAPER] if group == GROUPS[1] else []) + list(RULES)
+            lines += [f"| {task_count} tasks, within 0 ft | size | " + " | ".join(columns)
+                      + " | general no selection | general mean steps |",
+                      "|---|---|" + "---:|" * (len(columns) + 2)]
+            for name in names:
+                cells = [cell(results[c].get(name, {}).get(task_count)) for c in columns]
+                report = general[name][task_count]
+                lines.append(f"| {name} | {sizes[name]} | " + " | ".join(cells)
+                             + f" | {report['no_selection']:.2f}% | {report['mean_steps']:.2f} |")
+            lines.append("")
+    lines += ["## Every threshold (the general model)", "",
+              "| map | tasks | " + " | ".join(f"{ft} ft" for ft in FT_THRESHOLDS) + " |",
+              "|---|---:|" + "---:|" * len(FT_THRESHOLDS)]
+    for name, by_k in general.items():
+        for task_count, report in by_k.items():
+            lines.append(f"| {name} | {task_count} | " + " | ".join(format_stat(report[str(ft)]) for ft in FT_THRESHOLDS)
+                         + " |")
+    lines += ["", *goals(args, results), "", "## How this was made", "", "```bash",
+              f"python tools/generalization.py --model {shown(args.model)} --tasks {' '.join(map(str, args.tasks))} "
+              f"--replications {args.replications} --seed {args.seed}",
+              "```", "", f"- {provenance()}; {seconds / 60:.1f} minutes, one process.", ""]
     return "\n".join(lines)
 
 
-def main() -> None:
+def goals(args, results: dict) -> list[str]:
+    """The issue's goals at 4 tasks, each with the figure that meets or misses it."""
+    four = "4"
+    if int(four) not in args.tasks:
+        return []
+    general, rect = results[GENERAL], results["rectilinear"]
+    held = [layout.name for layout in heldout_layouts()]
+    large = [layout.name for layout in large_layouts() if layout.height * layout.width > 60 * 60]
+    held_figures = [general[name][four]["0"]["mean"] for name in held]
+    mean = sum(held_figures) / len(held_figures)
+    lines = ["## Goals (4 tasks, within 0 ft)", "", "| goal | reached? |", "|---|---|"]
+
+    def row(text: str, ok: bool, figure: str) -> None:
+        lines.append(f"| {text} | {'yes' if ok else 'no'}: {figure} |")
+
+    row("held-out suite mean >= 98%", mean >= 98, f"{mean:.2f}%")
+    row("every held-out map >= 95%", min(held_figures) >= 95, f"lowest {min(held_figures):.2f}%")
+    above = [general[n][four]["0"]["mean"] > rect[n][four]["0"]["mean"] for n in held]
+    row("every held-out map above the rectilinear rule", all(above), f"{sum(above)} of {len(above)} maps")
+    worst = max(general[n][four]["no_selection"] for n in held)
+    row("no selection < 0.5% on the held-out suite", worst < 0.5, f"at most {worst:.2f}% on a map")
+    paper = general[ZERO_SHOT][four]["0"]["mean"]
+    row("paper layout zero-shot >= 95%", paper >= 95, f"{paper:.2f}%")
+    for name in large:
+        figure = general[name][four]["0"]["mean"]
+        row(f"{name} (larger than any in training) >= 95%", figure >= 95, f"{figure:.2f}%")
+    every = min(general[n][k]["0"]["mean"] for n in general for k in general[n])
+    row("moonshot: >= 99.5% on every map and task count", every >= 99.5, f"lowest {every:.2f}%")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", type=int, nargs="+", default=[2, 3, 4])
-    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument("--model", type=absolute_path, default=ROOT / "models" / "general.pt",
+                        help="model file or training run of the layout-general selector")
+    parser.add_argument("--tasks", type=int, nargs="+", default=[2, 3, 4, 6])
+    parser.add_argument("--replications", type=at_least_one, default=1000, help="a map and task count (blocks of 100)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--minutes", type=float, default=15.0, help="training wall-time budget per run")
-    parser.add_argument("--jobs", type=at_least_one, default=2, help="runs at a time (each gets cores / jobs threads)")
-    parser.add_argument("--suite-replications", type=int, default=1000, help="held-out suite, over its 10 maps")
-    parser.add_argument("--paper-replications", type=int, default=1000, help="paper layout, zero-shot")
-    parser.add_argument("--runs", type=absolute_path, default=ROOT / "runs" / "generalization")
     parser.add_argument("--models-dir", type=absolute_path, default=ROOT / "models",
-                        help="where paper-<k>tasks.pt, the policies trained on the paper layout, are")
+                        help="where paper-<k>tasks.pt, the paper network trained on the paper layout, are")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
-    parser.add_argument("--report-only", action="store_true", help="skip training and evaluation")
-    parser.add_argument("overrides", nargs="*", help="Hydra overrides for training, e.g. optim.lr=1e-3")
-    args = parser.parse_args()
-    missing = [k for k in args.tasks if not (args.models_dir / f"paper-{k}tasks.pt").is_file()]
-    if missing:
-        sys.exit(f"generalization: no {args.models_dir}/paper-<k>tasks.pt for --tasks {missing} "
-                 "(tools/reproduce_table1.py makes them)")
-    if not args.report_only:
-        train_and_evaluate(args)
-    collected = collect(args)
-    write_text(args.out / "generalization.json", json.dumps(collected, indent=2) + "\n")
-    write_text(args.out / "generalization.md", markdown(args, collected))
+    args = parser.parse_args(argv)
+    if args.replications % 100:
+        parser.error(f"--replications {args.replications}: give whole blocks of 100")
+    started = time.monotonic()
+    try:
+        results = collect(args)
+    except (ConfigError, LayoutError, CheckpointError) as err:
+        print(f"generalization: error: {err}", file=sys.stderr)
+        return 2
+    write_text(args.out / "generalization.json", json.dumps(results, indent=2) + "\n")
+    write_text(args.out / "generalization.md", markdown(args, results, time.monotonic() - started))
     print(f"generalization: wrote {args.out / 'generalization.md'} and generalization.json")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -60,7 +60,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tup
     ``wh_rl.metrics.block_report``. With ``run.trace.replications`` > 0 the first
     batches are recorded to ``<out_dir>/traces/eval.mcap`` (same scenarios, same results).
     """
-    checkpoint, cfg = _policy_config(run)
+    checkpoint, cfg = policy_config(run)
     layout = None if run.layout is None else layout_from_config(run.layout)
     trace_path = (out_dir or Path.cwd()) / "traces" / "eval.mcap"
     played, cell_ft = _play(checkpoint, cfg, run, layout, run.replications, trace_path)
@@ -81,20 +81,30 @@ def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
                           f"multiple of {len(layouts) * run.block_size} (whole blocks of {run.block_size} on each map)")
     if len({layout.cell_ft for layout in layouts}) > 1:
         raise ConfigError(f"suite={run.suite}: its maps' cell sizes differ, so their distances cannot be pooled")
-    checkpoint, cfg = _policy_config(run)
+    checkpoint, cfg = policy_config(run)
     cell_ft = layouts[0].cell_ft
     played, selections, per_map = [], [], {}
     for i, layout in enumerate(layouts, 1):  # a map at a time, with a line each (minutes for a large suite)
-        played.append(_play(checkpoint, cfg, run, layout, share)[0])
-        selections.append(_select(played[-1], run))
-        per_map[layout.name] = _score(played[-1], selections[-1], cell_ft, run.block_size)
+        rows, reports = evaluate_on(checkpoint, cfg, run, layout, share)
+        played.append(rows["played"])
+        selections.append(rows["selections"])
+        per_map[layout.name] = reports
         print(f"wh_rl.evaluate: {layout.name} ({i}/{len(layouts)}): "
               f"{per_map[layout.name]['dqn']['0']['mean']:.2f}% within 0 ft", file=sys.stderr, flush=True)
     pooled = _score(torch.cat(played), torch.cat(selections), cell_ft, run.block_size)
     return cfg.task_count, pooled, per_map
 
 
-def _policy_config(run: EvaluateConfig):
+def evaluate_on(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout,
+                replications: int) -> tuple[dict, dict]:
+    """``replications`` greedy replications of a loaded checkpoint (``policy_config``) on ``layout``
+    and the baselines on the same scenarios: ``({"played", "selections"}, reports)``."""
+    played = _play(checkpoint, cfg, run, layout, replications)[0]
+    selections = _select(played, run)
+    return {"played": played, "selections": selections}, _score(played, selections, layout.cell_ft, run.block_size)
+
+
+def policy_config(run: EvaluateConfig):
     """The checkpoint and its config, with the evaluation's task count, device and precision."""
     checkpoint = load_checkpoint(run.checkpoint)
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
