@@ -63,3 +63,22 @@ def run_main(monkeypatch, capsys):
             raise AssertionError(f"exit {status}\nstdout:\n{out}\nstderr:\n{err}{message}")
         return subprocess.CompletedProcess(argv, status, out, err + message)
     return run
+
+
+@pytest.fixture(scope="session")
+def exact_planner_model(tmp_path_factory):
+    """A model file of ``experiment=generalize``'s planner with its weights set by hand to value
+    iteration (``wh_rl.planner.set_value_iteration``): an exact selector on any map, in no time."""
+    from omegaconf import OmegaConf
+
+    from wh_rl.config import compose_config
+    from wh_rl.decision import save_model
+    from wh_rl.env import make_env
+    from wh_rl.models import make_actor
+    from wh_rl.planner import set_value_iteration
+
+    cfg = compose_config(["experiment=generalize", "layout.generator.count=2", "device=cpu"])
+    actor = make_actor(cfg, make_env(cfg, num_envs=1))
+    set_value_iteration(actor.module[0].module)
+    return save_model(tmp_path_factory.mktemp("models") / "exact.pt", OmegaConf.to_container(OmegaConf.structured(cfg)),
+                      actor)

@@ -3,8 +3,6 @@ what K means, its exact gradient, its symmetry, and its value-map cache."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 
@@ -15,7 +13,7 @@ from wh_rl.config import GeneratorConfig
 from wh_rl.layout import load_layout
 from wh_rl.models import make_actor
 from wh_rl.oracle import UNREACHABLE, distance_fields
-from wh_rl.planner import LOGIT_SCALE, ValuePropagationQ, _neighbours, propagate
+from wh_rl.planner import ValuePropagationQ, _neighbours, propagate, set_value_iteration
 from wh_rl.symmetry import COUNT, action_permutation, transform_grid
 
 CODES = CodesConfig()
@@ -24,17 +22,6 @@ CODES = CodesConfig()
 def planner(iterations=None) -> ValuePropagationQ:
     return ValuePropagationQ(ModelConfig(name="planner", channels=[], kernels=[], strides=[], dilations=[],
                                          hidden=16, iterations=iterations), CODES)
-
-
-def set_to_value_iteration(net: ValuePropagationQ, step_cost: float) -> None:
-    """Gates of ``exp(-step_cost)`` on walkable cells and ``exp(-1000)`` on obstacles: the log value map
-    is then ``-step_cost * d`` at ``d`` steps from the nearest task."""
-    last = net.encoder[-1]
-    walk = math.log(math.expm1(step_cost)) * -1  # logsigmoid(x) = -step_cost
-    with torch.no_grad():
-        last.weight.zero_()
-        last.weight[0, :, 0, 0] = torch.tensor([walk, -1000.0, walk]) / LOGIT_SCALE
-        last.bias.zero_()
 
 
 def frames_of(env, td) -> torch.Tensor:
@@ -78,7 +65,7 @@ def test_hand_set_weights_give_bfs_distances_exactly_as_far_as_k_reaches(iterati
     env = make_env(cfg, num_envs=6, seed=1, layout=layout)
     td = env.reset()
     net = planner(iterations)
-    set_to_value_iteration(net, step_cost=0.25)
+    set_value_iteration(net, step_cost=0.25)
     with torch.no_grad():
         values = net.value_map(frames_of(env, td))[:, 1:-1, 1:-1]
     distance = nearest_task_distance(env)

@@ -36,6 +36,8 @@ over the states.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -211,6 +213,32 @@ class ValuePropagationQ(nn.Module):
                                            (u_here - best).clamp_min(-RATIO_CLIP).expand(-1, 4),
                                            best.clamp_min(-VALUE_CLIP).expand(-1, 4) / VALUE_CLIP), -1), kinds), -1)
         return self.head(features).squeeze(-1).reshape(*batch_shape, len(NEIGHBOURS))
+
+
+@torch.no_grad()
+def set_value_iteration(net: ValuePropagationQ, step_cost: float = 0.25) -> ValuePropagationQ:
+    """Set ``net``'s weights by hand to exact value iteration (a 1x1 encoder): gates of
+    ``exp(-step_cost)`` on walkable and task cells and ``exp(-1000)`` on obstacles, so that the log
+    value map is ``-step_cost * d`` at ``d`` steps from the nearest task wherever K reaches; and a
+    head whose Q-value of a move is its cell's log value relative to the cross's best, so that the
+    greedy move steps to a neighbour nearer a task. The reference the trained weights are read
+    against, and the tests' exact planner."""
+    walk = -math.log(math.expm1(step_cost)) / LOGIT_SCALE  # logsigmoid(LOGIT_SCALE * walk) = -step_cost
+    last = net.encoder[-1]
+    if len(net.encoder) != 1:
+        raise ValueError("set_value_iteration needs a 1x1 encoder of one layer (model.channels=[])")
+    last.weight.zero_()
+    last.weight[0, :, 0, 0] = torch.tensor([walk, -1000.0 / LOGIT_SCALE, walk])
+    last.bias.zero_()
+    first, out = net.head[0], net.head[2]
+    first.weight.zero_()
+    first.bias.zero_()
+    first.weight[0, 0] = 1.0  # u(next) - best, >= -RATIO_CLIP
+    first.bias[0] = RATIO_CLIP
+    out.weight.zero_()
+    out.weight[0, 0] = 1.0
+    out.bias.zero_()
+    return net
 
 
 def _static_keys(static: torch.Tensor) -> torch.Tensor:
