@@ -115,6 +115,34 @@ def distance_table(layout: Layout) -> torch.Tensor:
     return table
 
 
+class DistanceRows:
+    """Exact path lengths between flat cells of ``layout``, one BFS row per source cell, computed
+    when first asked for and kept: ``rows[a]`` (``[H*W]`` int32), ``rows[a, b]`` (an int) and
+    ``rows[:, b]`` (the same as ``rows[b]``: the grid is undirected), ``UNREACHABLE`` off the
+    pathway. A shift asks for the rows of the few hundred cells its vehicles and tasks stand on,
+    so a 63x161 site pays for those, not for the 10,143 x 10,143 table ``distance_table`` holds."""
+
+    def __init__(self, layout: Layout):
+        self.layout = layout
+        self._rows: dict[int, "numpy.ndarray"] = {}
+
+    def row(self, cell: int):
+        cell = int(cell)
+        found = self._rows.get(cell)
+        if found is None:
+            source = torch.tensor([divmod(cell, self.layout.width)])
+            found = self._rows[cell] = distance_fields(self.layout.pathway, source).flatten().numpy()
+        return found
+
+    def __getitem__(self, index):
+        if isinstance(index, tuple):
+            first, second = index
+            if isinstance(first, slice) and first == slice(None):
+                return self.row(second)
+            return int(self.row(first)[int(second)])
+        return self.row(index)
+
+
 BASELINE_RULES = ("shortest_path", "rectilinear", "random")
 
 

@@ -1,8 +1,9 @@
 """The warehouse as a shift sees it: the map, its stations, the vehicles' start cells
 and the exact path length between any two cells.
 
-Cells are flat row-major indices (``row * width + col``) inside the simulation, so a
-distance is one lookup in the all-pairs table of ``wh_rl.oracle.distance_table``.
+Cells are flat row-major indices (``row * width + col``) inside the simulation, and a
+distance is one lookup in the BFS rows of ``wh_rl.oracle.DistanceRows`` (computed per source
+cell when first needed, so that a 63x161 site costs only the rows its shift uses).
 """
 
 from __future__ import annotations
@@ -10,11 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from wh_rl.layout import Layout
-from wh_rl.oracle import distance_table
+from wh_rl.oracle import DistanceRows
 from wh_rl.shift_config import ShiftConfig, ShiftError
 
 
@@ -25,8 +25,8 @@ class Site:
     layout: Layout
     stations: tuple[int, ...]
     start_cells: tuple[int, ...]
-    distance: np.ndarray
-    """``[H*W, H*W]`` exact path lengths in cells (-1 off the pathway)."""
+    distance: DistanceRows
+    """Exact path lengths in cells between flat cells: ``distance[a, b]``, ``distance[a]`` (-1 off the pathway)."""
 
     @property
     def width(self) -> int:
@@ -85,4 +85,4 @@ def build_site(layout: Layout, shift: ShiftConfig, *, layout_path: str | None = 
                              "(give at least one per vehicle)")
         starts = tuple(check_cell(layout, *cell, f"shift.start_cells[{i}]")
                        for i, cell in enumerate(shift.start_cells[:shift.vehicles]))
-    return Site(layout, station_cells, starts, distance_table(layout).numpy())
+    return Site(layout, station_cells, starts, DistanceRows(layout))
