@@ -10,12 +10,14 @@ answers the same question for the same scenarios (which task is closest?):
 - ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
   each task in turn, one scenario at a time: what a dispatcher with a path planner runs;
 - ``table lookup``: a precomputed all-pairs table (``wh_rl.oracle.distance_table``;
-  its one-off build time is printed separately).
+  its one-off build time is printed separately; not built above ``TABLE_MAX_CELLS`` cells,
+  where it would hold hundreds of MB).
 
 "batched" answers ``--batch`` decisions per call, "unbatched" one per call. Times are per
 decision, CPU, ``torch.get_num_threads()`` threads.
 
     python tools/bench_decision.py --checkpoint models/paper-4tasks.pt
+    python tools/bench_decision.py --checkpoint models/general.pt --layout warehouse --task-count 4
     python tools/bench_decision.py --checkpoint outputs/.../checkpoint.pt --batch 1000 --decisions 2000
 """
 
@@ -35,8 +37,11 @@ from wh_rl.cli import at_least_one
 from wh_rl.config import ConfigError
 from wh_rl.decision import TaskSelector
 from wh_rl.env import make_env
-from wh_rl.layout import LayoutError, parse_layout
+from wh_rl.layout import LayoutError, load_layout, parse_layout
 from wh_rl.oracle import distance_table, shortest_distances
+
+TABLE_MAX_CELLS = 64 * 64
+"""The largest map whose all-pairs table is built (4,096 cells: 32 MiB of int16)."""
 
 
 def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> int:
@@ -76,22 +81,25 @@ def main() -> None:
     parser.add_argument("--batch", type=at_least_one, default=100, help="decisions per batched call")
     parser.add_argument("--decisions", type=at_least_one, default=500, help="scenarios timed per method (a multiple of --batch)")
     parser.add_argument("--unbatched", type=at_least_one, default=100, help="scenarios timed one at a time")
+    parser.add_argument("--layout", default=None, help="a map name or file to decide on (default: the checkpoint's own)")
     args = parser.parse_args()
     if args.decisions % args.batch:
         parser.error(f"--decisions {args.decisions} is not a multiple of --batch {args.batch}")
     try:
-        selector = TaskSelector.from_checkpoint(args.checkpoint)
+        other = None if args.layout is None else load_layout(args.layout)
+        selector = TaskSelector.from_checkpoint(args.checkpoint, layout=other)
         task_count = args.task_count or selector.cfg.task_count
         layout = selector.env(1, task_count).base_env.layout
     except (CheckpointError, ConfigError, LayoutError) as err:
         sys.exit(f"bench_decision: {err}")
-    scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=args.decisions, seed=12345).reset()
+    scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=args.decisions, seed=12345,
+                         layout=other).reset()
     vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
     batches = [(vehicles[i:i + args.batch], tasks[i:i + args.batch]) for i in range(0, args.decisions, args.batch)]
     pathway = layout.pathway.tolist()
-    fresh = parse_layout("\n".join(layout.rows), name=layout.name)  # not in the cache the env filled
+    fresh = parse_layout("\n".join(layout.rows), name=layout.name)  # not in distance_table's cache
     build = time.perf_counter()
-    table = distance_table(fresh)
+    table = distance_table(fresh) if layout.height * layout.width <= TABLE_MAX_CELLS else None
     build_ms = 1e3 * (time.perf_counter() - build)
 
     def flat(positions: torch.Tensor) -> torch.Tensor:
@@ -115,6 +123,8 @@ def main() -> None:
          lambda i: table[flat(batches[i][0]).unsqueeze(1), flat(batches[i][1])].argmin(1),
          lambda i: table[flat(vehicles[i]), flat(tasks[i])].argmin()),
     ]:
+        if name == "table lookup" and table is None:
+            continue
         ms_batched = per_decision(batched, len(batches), args.batch) if batched else None
         ms_single = per_decision(unbatched, args.unbatched, 1)
         rows.append((name, ms_batched, ms_single))
@@ -124,7 +134,8 @@ def main() -> None:
           f"{args.decisions} scenarios ({args.unbatched} unbatched), torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
     print(f"dqn search: mean {float(choice['steps'].float().mean()):.1f} steps, a task reached in "
-          f"{found}/{args.decisions}; table build (once per layout): {build_ms:.0f} ms")
+          f"{found}/{args.decisions}; " + (f"table build (once per layout): {build_ms:.0f} ms" if table is not None
+                                           else f"no table (over {TABLE_MAX_CELLS:,} cells)"))
     print(f"| method | ms/decision batched ({args.batch}) | vs dqn | ms/decision unbatched | vs dqn |")
     print("|---|---:|---:|---:|---:|")
     for name, ms_batched, ms_single in rows:

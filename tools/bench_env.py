@@ -1,6 +1,7 @@
 """Environment throughput: env steps per second with random actions, from one run.
 
-Three ways of stepping the paper layout (4 tasks) side by side, for each batch size:
+Three ways of stepping a layout (the paper's by default, ``--layout``; 4 tasks) side by side, for each
+batch size:
 
 * ``make_env``: the training env, ``WarehouseEnv`` with all transforms (frame stack,
   step counter, return), driven by ``step_and_maybe_reset`` as a Collector does;
@@ -11,6 +12,7 @@ Three ways of stepping the paper layout (4 tasks) side by side, for each batch s
 
     python tools/bench_env.py               # B = 1, 64, 1024, 4096
     python tools/bench_env.py --batch 4096 --seconds 5 --profile
+    python tools/bench_env.py --layout warehouse --batch 1 64 256    # the 63x161 warehouse
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import time
 import torch
 from torchrl.envs import SerialEnv
 
-from wh_rl.config import Config
+from wh_rl.config import Config, LayoutConfig
 from wh_rl.env import MOVES, make_env
 from wh_rl.layout import load_layout
 
@@ -38,9 +40,17 @@ def timed(step, seconds: float, min_steps: int = 3) -> float:
     return count / (time.perf_counter() - start)
 
 
+LAYOUT = "paper"
+"""The layout benchmarked (``--layout``)."""
+
+
+def config() -> Config:
+    return Config(layout=LayoutConfig(name=LAYOUT))
+
+
 def make_env_stepper(batch: int):
     """One ``step_and_maybe_reset`` of the training env with random actions, per call."""
-    env = make_env(Config(), num_envs=batch)
+    env = make_env(config(), num_envs=batch)
     state = {"td": env.reset()}
 
     def step():
@@ -56,7 +66,7 @@ def bench_make_env(batch: int, seconds: float) -> float:
 
 
 def bench_serial(batch: int, seconds: float) -> float:
-    cfg = Config()
+    cfg = config()
     env = SerialEnv(batch, lambda: make_env(cfg, num_envs=1))
     state = {"td": env.reset()}
 
@@ -74,7 +84,7 @@ class RawEnv:
     """The env's step, frame stack, step limit and automatic reset in plain torch."""
 
     def __init__(self, batch: int, task_count: int = 4, max_steps: int = 250, frames: int = 4):
-        layout = load_layout("paper")
+        layout = load_layout(LAYOUT)
         self.batch, self.k, self.max_steps = batch, task_count, max_steps
         self.h, self.w = layout.height, layout.width
         base = torch.zeros(self.h * self.w, dtype=torch.int8)
@@ -151,8 +161,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
     parser.add_argument("--profile", action="store_true", help="also profile 50 make_env steps at the largest batch")
     parser.add_argument("--profile-only", action="store_true", help="only the profile, no table")
+    parser.add_argument("--layout", default="paper", help="a conf/layout name or a map file")
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; paper layout, 4 tasks, random actions")
+    global LAYOUT
+    LAYOUT = args.layout
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; layout {args.layout}, 4 tasks, random actions")
     if not args.profile_only:
         print("| B | make_env (steps/s) | raw tensors (steps/s) | SerialEnv (steps/s) | make_env / raw | make_env / serial |")
         print("|---:|---:|---:|---:|---:|---:|")
