@@ -285,6 +285,17 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("buffer.hindsight_goals=-1", "buffer.hindsight_goals=-1: must be >= 0 (0: off)"),
         ("buffer.hindsight_goals=1 collector.num_collectors=2",
          "buffer.hindsight_goals=1: hindsight relabelling follows each sub-env's replication through in-process"),
+        ("env.min_task_count=3", "env.min_task_count=3: must lie in [1, task_count=2]"),
+        ("env.curriculum_frames=100", "env.curriculum_frames=100: a curriculum draws maps at every reset"),
+        ("train.warm_start_updates=-1", "train.warm_start_updates=-1: must be >= 0"),
+        ("model=planner model.iterations=0", "model.iterations=0: must be at least 1"),
+        ("model=planner model.precision=bf16", "model.precision='bf16': the planner runs in fp32"),
+        ("layout=generated layout.generator.dock_depth=[0,20]",
+         "layout.generator.dock_depth=[0, 20]: must be [min, max] with 0 <= min <= max <= 16"),
+        ("layout=generated layout.generator.diagonal_aisles=[3,1]",
+         "layout.generator.diagonal_aisles=[3, 1]: must be [min, max] with 0 <= min <= max <= 4"),
+        ("layout=generated layout.generator.seed=1000008",
+         "layout.generator.seed=1000008: seeds 1000008..1000008 overlap the held-out suites' seeds"),
     ],
 )
 def test_config_errors_name_the_key(tmp_path, run_main, override, message):

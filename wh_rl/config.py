@@ -182,7 +182,8 @@ class ModelConfig:
     encoder of "same"-padded conv layers (channels, kernel; strides and dilations unused)
     giving a goal map and a gate, ``iterations`` steps of max-propagation (null: until the
     values settle), a head MLP of ``hidden`` units shared by the four moves: any map size,
-    always fp32 (``auto`` means fp32 for it). ``precision`` ``bf16``: every layer
+    always fp32 (``auto`` means fp32 for it); ``gated=false`` (an ablation) gives every cell the
+    same learned gate, whatever its code. ``precision`` ``bf16``: every layer
     but the last runs under bfloat16 autocast with channels-last memory (weights stay
     float32); the Q-values come out of a float32 last layer. ``auto``: ``bf16`` where the
     device computes bfloat16 natively, ``fp32`` elsewhere (``wh_rl.models.resolve_precision``)."""
@@ -196,6 +197,7 @@ class ModelConfig:
     obs_scale: float = 0.1
     precision: str = "fp32"
     iterations: Optional[int] = None
+    gated: bool = True
 
     def __post_init__(self) -> None:
         _choice("model.name", self.name, MODEL_NAMES)

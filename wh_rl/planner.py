@@ -144,6 +144,7 @@ class ValuePropagationQ(nn.Module):
         super().__init__()
         self.codes = codes
         self.iterations = cfg.iterations
+        self.gated = cfg.gated
         layers: list[nn.Module] = []
         channels = 3  # walkable, obstacle, task
         for out_channels, kernel in zip(cfg.channels, cfg.kernels):
@@ -168,7 +169,8 @@ class ValuePropagationQ(nn.Module):
     def goal_and_gate(self, static: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The log goal map (0 on tasks, -inf elsewhere) and the log gate map ``[N, H, W]``."""
         goal = torch.where(static[:, 2] > 0, 0.0, -torch.inf)
-        return goal, nn.functional.logsigmoid(LOGIT_SCALE * self.encoder(static))[:, 0]
+        seen = static if self.gated else torch.zeros_like(static)  # ungated: one gate (the bias) for every cell
+        return goal, nn.functional.logsigmoid(LOGIT_SCALE * self.encoder(seen))[:, 0]
 
     def value_map(self, frame: torch.Tensor) -> torch.Tensor:
         """``[N, H, W]`` propagated log values of frames ``[N, H, W]``. The maps of the last call are
