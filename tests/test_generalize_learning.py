@@ -10,7 +10,8 @@ from wh_rl.train import train
 
 TOY = ["experiment=generalize", "train.progress=false", "layout.generator.count=60", "layout.generator.height=[10,16]",
        "layout.generator.width=[10,16]", "env.frame=[16,16]", "train.max_frames=15000", "eval.interval_replications=0",
-       "checkpoint.interval_replications=100000", "seed=0"]
+       "checkpoint.interval_replications=100000", "buffer.warmup_frames=2000", "optim.updates_per_batch=4",
+       "exploration.anneal_frames=10000", "loss.target_update_frames=2000", "seed=0"]
 
 
 def test_a_short_run_on_small_maps_beats_the_rectilinear_rule_on_held_out_maps(tmp_path):

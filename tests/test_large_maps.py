@@ -85,3 +85,17 @@ def test_the_exact_planner_selects_and_traces_on_the_warehouse(tmp_path, exact_p
     assert torch.equal(played["selected_task"] >= 0, torch.ones(2, dtype=torch.bool))
     trace = read_trace(path)
     assert check_trace(trace) == []
+
+
+def test_the_planner_trains_on_the_warehouse(tmp_path):
+    from wh_rl.config import compose_config as compose
+    from wh_rl.train import train
+
+    cfg = compose(["experiment=generalize", "layout=warehouse", "layout.generator=null", "env.frame=null",
+                   "env.num_envs=8", "collector.frames_per_batch=8", "loss.target_update_frames=800",
+                   "optim.batch_size=8", "buffer.warmup_frames=80", "train.max_frames=96", "train.progress=false",
+                   "eval.at_end=false",
+                   "eval.interval_replications=0", "logger.backend=none"])
+    summary = train(cfg, tmp_path)
+    assert summary["progress"]["frames"] == 96 and summary["progress"]["updates"] == 6  # 2 a batch from 80 steps on
+    assert (tmp_path / "checkpoint.pt").is_file()

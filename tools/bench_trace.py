@@ -1,6 +1,7 @@
 """Cost of recording traces: greedy replications with and without ``wh_rl.trace``, in one run.
 
-The paper layout (4 tasks), a randomly initialised paper CNN actor, ``--envs``
+The paper layout (``--layout`` another), 4 tasks, a randomly initialised actor of the paper's
+CNN (``--model planner``: the layout-general planner, which takes any map size), ``--envs``
 replications at a time. Each round plays the same scenarios twice (the env is
 reseeded): ``wh_rl.rollouts.play_blocks`` (an evaluation as the trainer runs it), then
 ``wh_rl.trace.record_replications`` into a temporary file. Prints both times (the
@@ -10,6 +11,7 @@ cost recording adds) and the trace's bytes per action step.
 
     python tools/bench_trace.py                      # 1,000 replications, 100 envs, 1 round
     python tools/bench_trace.py --rounds 2 --threads 2
+    python tools/bench_trace.py --layout warehouse --model planner --replications 200   # 63x161
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from wh_rl.config import Config
+from wh_rl.config import Config, LayoutConfig, ModelConfig
 from wh_rl.env import make_env
 from wh_rl.models import make_actor
 from wh_rl.rollouts import play_blocks
@@ -55,10 +57,14 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=1)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: steady on a shared machine)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--layout", default="paper", help="a conf/layout name or a map file")
+    parser.add_argument("--model", default="paper_cnn", choices=["paper_cnn", "planner"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    cfg = Config(device="cpu")
+    model = ModelConfig() if args.model == "paper_cnn" else ModelConfig(name="planner", channels=[], kernels=[],
+                                                                          strides=[], dilations=[], hidden=32)
+    cfg = Config(device="cpu", layout=LayoutConfig(name=args.layout), model=model)
     env = make_env(cfg, num_envs=args.envs, seed=args.seed)
     actor = make_actor(cfg, env)
     clock = WriterClock()
@@ -82,7 +88,8 @@ def main() -> None:
     steps = int(played["steps"].sum())
     base, rec, inside = min(plain), min(traced), min(writer)
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, torch threads {args.threads}, torch {torch.__version__}")
-    print(f"{args.replications} greedy replications, paper layout, 4 tasks, {args.envs} envs: {steps} action steps; "
+    print(f"{args.replications} greedy replications, layout {args.layout}, {args.model}, 4 tasks, {args.envs} envs: "
+          f"{steps} action steps; "
           f"best of {args.rounds} round(s)")
     print(f"play_blocks          {base:8.2f} s  ({steps / base:,.0f} steps/s)")
     print(f"record_replications  {rec:8.2f} s  ({steps / rec:,.0f} steps/s)")
