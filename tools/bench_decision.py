@@ -38,10 +38,7 @@ from wh_rl.config import ConfigError
 from wh_rl.decision import TaskSelector
 from wh_rl.env import make_env
 from wh_rl.layout import LayoutError, load_layout, parse_layout
-from wh_rl.oracle import distance_table, shortest_distances
-
-TABLE_MAX_CELLS = 64 * 64
-"""The largest map whose all-pairs table is built (4,096 cells: 32 MiB of int16)."""
+from wh_rl.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances
 
 
 def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> int:

@@ -28,7 +28,7 @@ from torchrl.envs import (
 from wh_rl.config import CodesConfig, Config, ConfigError, RewardsConfig
 from wh_rl.layout import WALL, Layout, LayoutError, layout_from_config, parse_layout
 from wh_rl.generate import generate_layouts
-from wh_rl.oracle import distance_fields
+from wh_rl.oracle import TABLE_MAX_CELLS, distance_fields, distance_table
 
 ACTIONS = ("up", "down", "left", "right")
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -152,6 +152,9 @@ class WarehouseEnv(EnvBase):
         walkable = torch.stack([torch.nn.functional.pad(each.pathway, (1, 1, 1, 1), value=False) for each in layouts])
         self._walkable_padded = walkable.flatten(1).to(dev)
         self._moves = torch.tensor(MOVES, dtype=torch.long, device=dev)
+        # One small map (the paper's): its all-pairs table, so a reset reads its tasks' rows instead of a BFS.
+        small = len(layouts) == 1 and height * width <= TABLE_MAX_CELLS
+        self._table = distance_table(layouts[0]).to(dev) if small else None
         self._reward_table = torch.tensor(
             [self.rewards.step, self.rewards.revisit, self.rewards.obstacle, self.rewards.task],
             dtype=torch.float32,
@@ -240,9 +243,7 @@ class WarehouseEnv(EnvBase):
         self._vehicle[env_ids] = vehicle
         self._tasks[env_ids] = tasks
         self._selected[env_ids] = NO_TASK
-        # Exact steps from each new task to every cell (one batched BFS wavefront; the grid is undirected).
-        fields = distance_fields(self._pathway_grids[maps.repeat_interleave(self.task_count)],
-                                 self._positions(tasks.reshape(-1))).view(env_ids.numel(), self.task_count, -1)
+        fields = self._fields_from(maps, tasks)
         self._task_fields[env_ids] = fields
         distances = self._task_distances.clone()
         distances[env_ids] = fields.gather(2, vehicle.view(-1, 1, 1).expand(-1, self.task_count, 1)).squeeze(2).long()
@@ -256,6 +257,15 @@ class WarehouseEnv(EnvBase):
         self._plane = plane
         done = torch.zeros(self.batch_size[0], 1, dtype=torch.bool, device=self.device)
         return self._output(done=done, terminated=done.clone(), truncated=done.clone())
+
+    def _fields_from(self, maps: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
+        """``[n, K, H*W]`` exact steps from each of the tasks to every cell (the grid is undirected): rows of
+        the all-pairs table of a single small map, else one batched BFS wavefront from all the tasks."""
+        if self._table is not None:
+            return self._table[tasks].int()
+        sources = self._positions(tasks.reshape(-1))
+        fields = distance_fields(self._pathway_grids[maps.repeat_interleave(self.task_count)], sources)
+        return fields.view(tasks.shape[0], self.task_count, -1)
 
     def _reset_maps(self, given: TensorDictBase | None, env_ids: torch.Tensor) -> torch.Tensor:
         """The layout index of each resetting sub-env: a given scenario's

@@ -97,12 +97,14 @@ def closest_mask(distances: torch.Tensor) -> torch.Tensor:
 
 
 _TABLES: dict[int, tuple[Layout, torch.Tensor]] = {}
+TABLE_MAX_CELLS = 64 * 64
+"""The largest map (4,096 cells) whose all-pairs table the env and the benchmarks build: 32 MiB of int16."""
 
 
 def distance_table(layout: Layout) -> torch.Tensor:
     """``[H*W, H*W]`` int16 all-pairs path lengths between cells (flat row-major
     indices; ``UNREACHABLE`` off the pathway), computed once per layout so that
-    the env can score a replication with one gather. At most 64x64 cells: 32 MiB."""
+    the env can score a replication with one gather. Meant for maps of at most ``TABLE_MAX_CELLS``."""
     cached = _TABLES.get(id(layout))
     if cached is not None and cached[0] is layout:
         return cached[1]
