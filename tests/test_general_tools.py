@@ -50,11 +50,11 @@ def test_table1_rows_of_the_exact_planner(tmp_path, run_main, exact_planner_mode
     run_main(table1_planner.main, "table1_planner.py", "--models", f"exact={exact_planner_model}", "--replications",
              "100", "--out", str(tmp_path), check=True)
     results = json.loads((tmp_path / "table1_planner.json").read_text())
-    assert list(results) == ["exact", "rectilinear", "paper network (ours, table1.md)", "Li et al. (2018)"]
+    assert list(results) == ["exact", "paper network (ours, table1.md)", "Li et al. (2018)", "rectilinear"]
     assert all(results["exact"][k]["0"] == {"mean": 100.0, "std": 0.0} for k in ("2", "3", "4"))
     assert results["Li et al. (2018)"]["4"]["0"] == {"mean": 82.82, "std": 2.16}
     assert results["paper network (ours, table1.md)"]["4"]["0"] == {"mean": 85.8333, "std": 4.0373}
     markdown = (tmp_path / "table1_planner.md").read_text()
-    assert "| 4 tasks | exact | rectilinear |" in markdown
+    assert "| 4 tasks | exact | paper network (ours, table1.md) | Li et al. (2018) | rectilinear |" in markdown
     bad = run_main(table1_planner.main, "table1_planner.py", "--models", "nopath")
     assert bad.returncode == 2 and "nopath: give NAME=PATH" in bad.stderr

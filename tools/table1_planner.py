@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     paper = load_layout("paper")
     started = time.monotonic()
     results: dict = {}
+    rule: dict = {}
     try:
         for name, path in args.models:
             for task_count in TASKS:
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                 checkpoint, cfg = policy_config(run)
                 reports = evaluate_on(checkpoint, cfg, run, paper, args.replications)[1]
                 results.setdefault(name, {})[task_count] = reports["dqn"]
-                results.setdefault("rectilinear", {})[task_count] = reports["rectilinear"]
+                rule[task_count] = reports["rectilinear"]  # the same scenarios for every model
                 print(f"table1_planner: {name}, {task_count} tasks: {reports['dqn']['0']['mean']:.2f}% within 0 ft",
                       file=sys.stderr, flush=True)
     except (ConfigError, LayoutError, CheckpointError) as err:
@@ -77,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   for k in TASKS}
     results["Li et al. (2018)"] = {k: {ft: {"mean": m, "std": s} for ft, (m, s) in PAPER_TABLE1[k].items()}
                                    for k in TASKS}
+    results["rectilinear"] = rule
     write_text(args.out / "table1_planner.json", json.dumps(results, indent=2) + "\n")
     columns = list(results)
     lines = ["# Table 1 with the layout-general planner", "",

@@ -75,9 +75,9 @@ def greedy_on_own_map(path: str | Path, num_envs: int, seed: int, precision: str
 def on_other_maps(cfg: Config) -> Config:
     """``cfg`` for playing its policy on a map it was not trained on (``make_env(...,
     layout=...)``): the paper's CNN sees the map padded with walls to its input frame
-    (a larger map is a ``LayoutError``), the fully convolutional network sees it as it is."""
+    (a larger map is a ``LayoutError``), the fully convolutional networks see it as it is; no curriculum."""
     frame = list(input_frame(cfg)) if cfg.model.name == "paper_cnn" else None
-    return replace(cfg, env=replace(cfg.env, frame=frame, layout_sampling="fixed"))
+    return replace(cfg, env=replace(cfg.env, frame=frame, layout_sampling="fixed", curriculum_frames=0))
 
 
 def export_model(checkpoint: str | Path, out: str | Path) -> Path:
