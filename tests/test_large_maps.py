@@ -99,3 +99,14 @@ def test_the_planner_trains_on_the_warehouse(tmp_path):
     summary = train(cfg, tmp_path)
     assert summary["progress"]["frames"] == 96 and summary["progress"]["updates"] == 6  # 2 a batch from 80 steps on
     assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_the_large_suite_is_fixed_and_the_warehouse_file_is_its_generator_draw():
+    from wh_rl.generate import generate_layout
+    from wh_rl.suite import LARGE_WAREHOUSE, large_layouts, suite_layouts
+
+    layouts = large_layouts()
+    assert [(each.name, each.height, each.width) for each in layouts] == [
+        ("generated-48x48", 48, 48), ("generated-64x64", 64, 64), ("warehouse", 63, 161)]
+    assert generate_layout(LARGE_WAREHOUSE).rows == WAREHOUSE.rows
+    assert [each.name for each in suite_layouts("large")] == [each.name for each in layouts]
