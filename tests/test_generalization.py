@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from wh_rl.config import (HELDOUT_SEEDS, Config, ConfigError, EnvConfig, EvaluateConfig, EvaluateTraceConfig,
+from wh_rl.config import (HELDOUT_SEEDS, LARGE_SEEDS, RESERVED_SEEDS, Config, ConfigError, EnvConfig, EvaluateConfig, EvaluateTraceConfig,
                           GeneratorConfig, LayoutConfig)
 from wh_rl.env import input_frame, make_env
 from wh_rl.evaluate import evaluate_checkpoint, evaluate_suite
@@ -61,7 +61,9 @@ def test_training_refuses_heldout_seeds(tmp_path, run_main):
         return Config(layout=LayoutConfig(name="generated", generator=GeneratorConfig(seed=seed, count=count)))
 
     cfg(HELDOUT_SEEDS.start - 5, 5)  # seeds up to 999,999: fine
-    cfg(HELDOUT_SEEDS.stop, 3)
+    cfg(RESERVED_SEEDS.stop, 3)  # after the large suite's seeds: fine
+    with pytest.raises(ConfigError, match=r"seeds 1000010..1000010 overlap"):  # the 63x161 warehouse's
+        cfg(LARGE_SEEDS[-1], 1)
     with pytest.raises(ConfigError, match=r"layout.generator.seed=999995: seeds 999995..1000004 overlap the "
                                           r"held-out suites' seeds 1000000..1000010"):
         cfg(HELDOUT_SEEDS.start - 5, 10)
