@@ -65,11 +65,17 @@ def greedy_on_own_map(path: str | Path, num_envs: int, seed: int, precision: str
     checkpoint = load_checkpoint(path)
     cfg = config_from_saved(checkpoint["config"], source=str(path))
     cfg.device = "cpu"
-    cfg.env = replace(cfg.env, min_task_count=None)  # scored as Table 1 counts: task_count tasks every time
+    cfg = with_fixed_task_count(cfg)
     if precision is not None:
         cfg.model = replace(cfg.model, precision=precision)
     env = make_env(cfg, num_envs=num_envs, seed=seed)
     return cfg, env, load_actor(checkpoint, cfg, env)
+
+
+def with_fixed_task_count(cfg: Config) -> Config:
+    """``cfg`` whose replications all have ``task_count`` tasks, as Table 1 counts them and as a decision
+    is handed them, whatever ``env.min_task_count`` it trained with."""
+    return replace(cfg, env=replace(cfg.env, min_task_count=None))
 
 
 def on_other_maps(cfg: Config) -> Config:
@@ -110,7 +116,7 @@ class TaskSelector:
     def __init__(self, checkpoint: dict, *, layout: Layout | None = None, device: str = "cpu", source: str = "checkpoint"):
         cfg = config_from_saved(checkpoint["config"], source=source)
         cfg.device = device
-        cfg.env = replace(cfg.env, min_task_count=None)  # a decision has as many tasks as it is given
+        cfg = with_fixed_task_count(cfg)  # a decision has as many tasks as it is given
         self.cfg = cfg if layout is None else on_other_maps(cfg)
         self.layout = layout
         self._checkpoint = checkpoint

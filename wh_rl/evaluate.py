@@ -31,7 +31,7 @@ from tensordict import TensorDict
 
 from wh_rl.checkpoint import CheckpointError, load_checkpoint
 from wh_rl.cli import fail
-from wh_rl.decision import load_actor, on_other_maps
+from wh_rl.decision import load_actor, on_other_maps, with_fixed_task_count
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
 from wh_rl.env import make_env, resolve_device
 from wh_rl.layout import Layout, LayoutError, layout_from_config
@@ -110,7 +110,7 @@ def policy_config(run: EvaluateConfig):
     cfg = config_from_saved(checkpoint["config"], source=run.checkpoint)
     if run.task_count is not None:
         cfg.task_count = run.task_count
-    cfg.env = replace(cfg.env, min_task_count=None)  # every replication has task_count tasks, as Table 1 counts them
+    cfg = with_fixed_task_count(cfg)
     cfg.device = run.device
     if run.precision is not None:  # auto is resolved where the network is built (wh_rl.models.make_q_network)
         cfg.model = replace(cfg.model, precision=run.precision)
