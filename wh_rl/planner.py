@@ -36,6 +36,7 @@ over the states.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -62,27 +63,33 @@ def propagate(goal: torch.Tensor, gate: torch.Tensor, iterations: int | None) ->
     (log goal and log gate maps ``[N, H, W]``; cells off the map count as -inf). ``None``: until
     ``u`` stops changing, at most ``H * W`` steps (``u`` only grows, so it settles after as many
     steps as the longest best path).
-    With gradients it runs as ``_Propagate``, whose backward walks the recorded argmax choices back
-    instead of autograd's graph of a few hundred small ops (20 times faster on this CPU)."""
+    With gradients it runs as ``_Propagate``, whose backward walks the argmax paths back instead of
+    autograd's graph of a few hundred small ops per map."""
     if torch.is_grad_enabled() and (goal.requires_grad or gate.requires_grad):
         return _Propagate.apply(goal, gate, iterations)
-    v = goal
-    for _ in range(_limit(goal, iterations)):
+    return _iterate(goal, gate, iterations)[0]
+
+
+def _iterate(goal: torch.Tensor, gate: torch.Tensor, iterations: int | None,
+             keep_inputs: bool = False) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The recurrence of ``propagate``: the last map and, with ``keep_inputs``, every iteration's input
+    (what ``_Propagate.backward`` walks back through)."""
+    v, inputs = goal, []
+    limit = goal.shape[-1] * goal.shape[-2] if iterations is None else iterations
+    for _ in range(limit):
         new = torch.maximum(goal, gate + _neighbours(v)[1])
         if iterations is None and torch.equal(new, v):
             break
+        if keep_inputs:
+            inputs.append(v)
         v = new
-    return v
-
-
-def _limit(goal: torch.Tensor, iterations: int | None) -> int:
-    return goal.shape[-1] * goal.shape[-2] if iterations is None else iterations
+    return v, inputs
 
 
 def _neighbours(v: torch.Tensor) -> tuple[tuple[torch.Tensor, ...], torch.Tensor]:
     """Each cell's neighbour up, down, left, right (four ``[N, H, W]`` views; -inf off the map) and
-    their maximum. Slices of a padded copy: on this CPU 25 times faster than cross-shaped
-    ``max_pool2d`` calls, and pairwise maxima several times faster than a stacked ``amax``."""
+    their maximum. Slices of a padded copy and pairwise maxima: on this CPU much faster than
+    cross-shaped ``max_pool2d`` calls or an ``amax`` over the four stacked."""
     p = nn.functional.pad(v, (1, 1, 1, 1), value=-torch.inf)
     around = (p[..., :-2, 1:-1], p[..., 2:, 1:-1], p[..., 1:-1, :-2], p[..., 1:-1, 2:])
     return around, torch.maximum(torch.maximum(around[0], around[1]), torch.maximum(around[2], around[3]))
@@ -99,20 +106,14 @@ class _Propagate(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, goal, gate, iterations):
-        v, inputs = goal, []
-        for _ in range(_limit(goal, iterations)):
-            new = torch.maximum(goal, gate + _neighbours(v)[1])
-            if iterations is None and torch.equal(new, v):
-                break
-            inputs.append(v)
-            v = new
+        v, inputs = _iterate(goal, gate, iterations, keep_inputs=True)
         ctx.save_for_backward(goal, gate, *inputs)
         return v
 
     @staticmethod
     def backward(ctx, grad):
         goal, gate, *inputs = ctx.saved_tensors
-        n, height, width = goal.shape
+        n, _, width = goal.shape
         goal_flat, gate_flat = goal.reshape(n, -1), gate.reshape(n, -1)
         grad_goal, grad_gate = torch.zeros_like(goal_flat), torch.zeros_like(gate_flat)
         rows, cells = grad.reshape(n, -1).nonzero(as_tuple=True)
@@ -246,5 +247,11 @@ def set_value_iteration(net: ValuePropagationQ, step_cost: float = 0.25) -> Valu
 def _static_keys(static: torch.Tensor) -> torch.Tensor:
     """Two 64-bit hashes of each row's static planes ``[N, 3, H, W]`` (equal planes, equal keys)."""
     flat = (static[:, 1] + 2 * static[:, 2]).flatten(1).long()
-    weights = torch.randint(-2**62, 2**62, (2, flat.shape[1]), generator=torch.Generator().manual_seed(0)) | 1
-    return flat @ weights.to(flat.device).T
+    return flat @ _hash_weights(flat.shape[1], flat.device).T
+
+
+@functools.lru_cache(maxsize=16)
+def _hash_weights(cells: int, device: torch.device) -> torch.Tensor:
+    """``[2, cells]`` odd random int64 weights of ``_static_keys``, drawn once per map size (every call of
+    a search and of a DQN update hashes its maps)."""
+    return (torch.randint(-2**62, 2**62, (2, cells), generator=torch.Generator().manual_seed(0)) | 1).to(device)
