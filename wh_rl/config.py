@@ -180,7 +180,7 @@ class ModelConfig:
     ``dilations``; strides 1), a 1x1 conv of ``hidden`` channels and one Q-value map per
     action, read at the vehicle's cell: any map size. ``planner`` (``wh_rl.planner``): an
     encoder of "same"-padded conv layers (channels, kernel; strides and dilations unused)
-    giving a goal map and a gate, ``iterations`` steps of max-propagation (null: until the
+    giving each cell a gate (the goals are the task cells), ``iterations`` steps of max-propagation (null: until the
     values settle), a head MLP of ``hidden`` units shared by the four moves: any map size,
     always fp32 (``auto`` means fp32 for it); ``gated=false`` (an ablation) gives every cell the
     same learned gate, whatever its code. ``precision`` ``bf16``: every layer
@@ -205,7 +205,7 @@ class ModelConfig:
         _require(self.iterations is None or self.iterations >= 1, "model.iterations", self.iterations,
                  "must be at least 1 (or null: until the values settle)")
         _require(self.name != "planner" or self.precision != "bf16", "model.precision", self.precision,
-                 "the planner runs in fp32 (its values are products of many gates; bf16 keeps 8 bits of them)")
+                 "the planner runs in fp32 (its log values are sums of hundreds of gates; bf16 keeps 8 bits of them)")
         _require(self.name != "planner" or all(k % 2 for k in self.kernels), "model.kernels", self.kernels,
                  "the planner's encoder needs odd kernels (its maps keep the input size)")
         _require(len(self.channels) == len(self.kernels) == len(self.strides) == len(self.dilations), "model.channels",

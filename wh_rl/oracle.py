@@ -119,9 +119,8 @@ def distance_table(layout: Layout) -> torch.Tensor:
 
 class DistanceRows:
     """Exact path lengths between flat cells of ``layout``, one BFS row per source cell, computed
-    when first asked for and kept: ``rows[a]`` (``[H*W]`` int32), ``rows[a, b]`` (an int) and
-    ``rows[:, b]`` (the same as ``rows[b]``: the grid is undirected), ``UNREACHABLE`` off the
-    pathway. A shift asks for the rows of the few hundred cells its vehicles and tasks stand on,
+    when first asked for and kept: ``rows[a]`` (``[H*W]`` int32; the grid is undirected, so it is also
+    every cell's distance to ``a``) and ``rows[a, b]`` (an int), ``UNREACHABLE`` off the pathway. A shift asks for the rows of the few hundred cells its vehicles and tasks stand on,
     so a 63x161 site pays for those, not for the 10,143 x 10,143 table ``distance_table`` holds."""
 
     def __init__(self, layout: Layout):
@@ -138,10 +137,8 @@ class DistanceRows:
 
     def __getitem__(self, index):
         if isinstance(index, tuple):
-            first, second = index
-            if isinstance(first, slice) and first == slice(None):
-                return self.row(second)
-            return int(self.row(first)[int(second)])
+            source, target = index
+            return int(self.row(source)[int(target)])
         return self.row(index)
 
 

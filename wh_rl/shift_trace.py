@@ -75,7 +75,7 @@ def route(site: Site, start: int, goal: int) -> list[int]:
     """The cells of an exact shortest path from ``start`` to ``goal`` (both included),
     stepping to the first of up, down, left, right that is one cell closer."""
     width, height = site.width, site.layout.height
-    to_goal = site.distance[:, goal]
+    to_goal = site.distance[goal]  # the grid is undirected: the goal's row is every cell's distance to it
     path = [start]
     while path[-1] != goal:
         row, col = divmod(path[-1], width)
