@@ -4,6 +4,7 @@ worked out by hand, the rules' choices, common random numbers, determinism and b
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -34,7 +35,7 @@ LINE = "#######\n#T...T#\n#.SSS.#\n#..T..#\n#######"
 HEADER = "arrival_s,pickup_row,pickup_col,dropoff_row,dropoff_col,due_s,priority\n"
 # T0 and T1 arrive at once, T2 while both vehicles are busy; T2 is due before it can be delivered.
 SCRIPT = HEADER + "0,1,1,3,5,30,0\n0,3,3,3,1,,0\n5,1,5,1,1,20,1\n"
-TIMING = dict(vehicles=2, start_cells=[[3, 1], [3, 5]], cell_seconds=1.0, pickup_seconds=2.0, dropoff_seconds=3.0,
+TIMING = dict(congestion=False, vehicles=2, start_cells=[[3, 1], [3, 5]], cell_seconds=1.0, pickup_seconds=2.0, dropoff_seconds=3.0,
               hours=0.005, replications=1)  # an 18 s window
 
 
@@ -65,7 +66,7 @@ def simulate_here(run_main):
 def cli_args(script, out: Path, *extra: str) -> list[str]:
     layout, tasks = script
     return ["layout=file", f"layout.path={layout}", f"shift.tasks={tasks}", "shift.stations=null", "shift.vehicles=2",
-            "shift.start_cells=[[3,1],[3,5]]", "shift.cell_seconds=1", "shift.pickup_seconds=2",
+            "shift.congestion=false", "shift.start_cells=[[3,1],[3,5]]", "shift.cell_seconds=1", "shift.pickup_seconds=2",
             "shift.dropoff_seconds=3", "shift.hours=0.005", "shift.replications=1", f"hydra.run.dir={out}", *extra]
 
 
@@ -90,6 +91,8 @@ EXPECTED_METRICS = {
     "wait_s_p95": 9.2,  # numpy's linear interpolation: 2 + 0.9 * (10 - 2)
     "tasks_per_hour": 400.0,  # T0 and T1 delivered within the 18 s window of 0.005 h
     "late_share": 0.5, "lateness_s_mean": 2.0,  # T0 on time (13 <= 30), T2 4 s late (24 > 20)
+    "weighted_tardiness_s": 8 / 3,  # class weights 1 (T0, class 0) and 2 (T2, class 1): (1*0 + 2*4) / 3
+    "blocked_s_per_task": 0.0,  # congestion off
     "utilisation": 31 / 36,  # V0 busy 0-13, V1 0-18 within the window; 2 vehicles x 18 s
     "undelivered_at_end": 1.0, "last_delivery_h": 24 / 3600,
     "nearest_choice_share": 1.0,  # one choice among two tasks (V0's at t=0), an exact-nearest one
@@ -154,9 +157,38 @@ def busy_config(**shift) -> SimulateConfig:
                                             due_after_s=[900, 300], replications=2, **shift))
 
 
-@pytest.mark.parametrize("rule", ["nearest", "rectilinear", "fcfs", "random", "priority_nearest"])
-def test_every_task_is_delivered_once_by_one_vehicle_at_a_time(rule):
-    records, _ = run(prepare(busy_config(rule=rule)))
+def positions(record) -> list[list[int]]:
+    """Every vehicle's cell at every tick of a congested shift, from its driven paths (it
+    stays on the last cell of a path until the next one begins)."""
+    end = max(start + len(cells) for pieces in record.tracks for start, cells in pieces)
+    out = []
+    for pieces in record.tracks:
+        cells = [pieces[0][1][0]] * end
+        for start, piece in pieces:
+            cells[start:] = piece + [piece[-1]] * (end - start - len(piece))
+        out.append(cells[:end])
+    return out
+
+
+def assert_one_vehicle_a_cell_and_no_swaps(record) -> None:
+    ticks = list(zip(*positions(record)))
+    for t, cells in enumerate(ticks):
+        assert len(set(cells)) == len(cells), f"tick {t}: two vehicles share a cell"
+    for t, (now, after) in enumerate(zip(ticks, ticks[1:])):
+        moves = {(a, b) for a, b in zip(now, after) if a != b}
+        assert not any((b, a) in moves for a, b in moves), f"ticks {t}-{t + 1}: two vehicles swap cells"
+
+
+RULES_OF_RECORD = ["nearest", "rectilinear", "fcfs", "random", "priority_nearest", "hungarian", "hungarian_urgency",
+                   "rolling_horizon"]
+
+
+@pytest.mark.parametrize("congestion", [False, True])
+@pytest.mark.parametrize("rule", RULES_OF_RECORD)
+def test_every_task_is_delivered_once_by_one_vehicle_at_a_time(rule, congestion):
+    plan = prepare(busy_config(rule=rule, congestion=congestion, urgency_weight_s=300.0))
+    records, _ = run(plan)
+    distance = plan.site.distance
     for record in records:
         assert len(record.tasks) > 50
         assert [d.task.id for d in record.deliveries] == list(range(len(record.tasks)))
@@ -166,7 +198,21 @@ def test_every_task_is_delivered_once_by_one_vehicle_at_a_time(rule):
             assert d.task.arrival_s <= d.assigned_s <= d.pickup_s < d.done_s
         for vehicle in range(record.vehicles):
             jobs = sorted((d for d in record.deliveries if d.vehicle == vehicle), key=lambda d: d.assigned_s)
-            assert all(a.done_s <= b.assigned_s and a.task.dropoff == b.start_cell for a, b in zip(jobs, jobs[1:]))
+            assert all(a.done_s <= b.assigned_s for a, b in zip(jobs, jobs[1:]))
+            if not congestion:
+                assert all(a.task.dropoff == b.start_cell for a, b in zip(jobs, jobs[1:]))
+                assert all(d.blocked_s == 0 for d in jobs) and record.tracks is None
+        if congestion:
+            assert_one_vehicle_a_cell_and_no_swaps(record)
+            cells = positions(record)
+            for d in record.deliveries:  # the vehicle is at the pickup and the drop-off when the record says
+                tick = round(d.pickup_s)
+                assert cells[d.vehicle][tick:tick + 10] == [d.task.pickup] * 10  # loading: 10 s, 1 s a tick
+                assert cells[d.vehicle][round(d.done_s) - 10:round(d.done_s)] == [d.task.dropoff] * 10
+                alone = distance[d.start_cell, d.task.pickup] + 10 + distance[d.task.pickup, d.task.dropoff] + 10
+                assert d.blocked_s == d.done_s - math.ceil(d.assigned_s) - alone >= 0
+                assert d.empty_cells >= distance[d.start_cell, d.task.pickup]
+            assert sum(d.blocked_s for d in record.deliveries) > 0  # three vehicles on two stations do meet
 
 
 def test_every_rule_sees_the_same_arrivals():
@@ -239,7 +285,7 @@ def test_cells_and_keys_are_checked(script):
         prepare(SimulateConfig(shift=ShiftConfig(stations=[[0, 0]])))
     with pytest.raises(ShiftError, match="^shift.stations: layout 'paper' has no stations"):
         prepare(SimulateConfig(shift=ShiftConfig()))
-    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest$"):
+    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency or rolling_horizon$"):
         ShiftConfig(rule="fifo")
     with pytest.raises(ConfigError, match="^shift.rule='dqn': needs shift.model="):
         ShiftConfig(rule="dqn")
@@ -254,7 +300,7 @@ def test_cells_and_keys_are_checked(script):
 def test_stations_may_come_from_the_map_file(tmp_path):
     (tmp_path / "site.yaml").write_text("name: site\nstations: [[3, 2]]\nmap: |\n  " + LINE.replace("\n", "\n  ") + "\n")
     cfg = SimulateConfig(layout=LayoutConfig(name="file", path=str(tmp_path / "site.yaml")),
-                         shift=ShiftConfig(vehicles=2, hours=0.1, arrivals_per_hour=60, replications=1))
+                         shift=ShiftConfig(congestion=False, vehicles=2, hours=0.1, arrivals_per_hour=60, replications=1))
     plan = prepare(cfg)
     assert plan.site.stations == (3 * 7 + 2,) and plan.site.start_cells == (23, 23)
     assert {task.dropoff for task in plan.tasks[0]} == {23}
@@ -268,7 +314,7 @@ BAD_INPUTS = {  # the bad inputs the issue names: overrides, and the one line th
                                                                    "task candidate of layout 'line'"),
     "drop-off on a wall": (["shift.tasks={dir}/wall.csv"], "{dir}/wall.csv: line 2: drop-off (0, 3) is a wall"),
     "arrivals out of order": (["shift.tasks={dir}/order.csv"], "{dir}/order.csv: line 3: arrival_s=5 is before"),
-    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"),
+    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency or rolling_horizon"),
     "dqn without a model": (["shift.rule=dqn"], "shift.rule='dqn': needs shift.model=<model file or run directory>"),
     "dqn with a missing model": (["shift.rule=dqn", "shift.model={dir}/none.pt"],
                                  "shift.model={dir}/none.pt: {dir}/none.pt: checkpoint not found"),
@@ -294,7 +340,7 @@ def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path, simu
 def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path):
     sweep = tmp_path / "sweep"
     out = simulate("-m", *cli_args(script, tmp_path / "unused"), "shift.rule=fifo,nearest", f"hydra.sweep.dir={sweep}")
-    error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random or priority_nearest"
+    error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency or rolling_horizon"
     assert out.returncode == 1
     assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 1, out.stderr  # when it failed
     assert out.stderr.splitlines()[-1] == "wh_rl.simulate: 1 of 2 sweep jobs failed (#0); each error is above"

@@ -87,7 +87,7 @@ def burst_plan(plan, batch: bool):
     """Ten tasks at time 0 and four vehicles, two of them on the same station: they ask together."""
     cells = [(22, 2), (22, 10), (22, 15), (4, 1), (12, 4), (3, 19), (22, 22), (15, 9), (3, 2), (22, 6)]
     later = [replace(task, arrival_s=120.0 + 30 * i) for i, task in enumerate(tasks_at(plan, cells[:4], 10))]
-    shift = replace(plan.cfg.shift, batch_decisions=batch)
+    shift = replace(plan.cfg.shift, batch_decisions=batch, congestion=False)
     site = replace(plan.site, start_cells=(plan.site.stations[0], plan.site.stations[0], plan.site.stations[1],
                                            22 * 26 + 12))
     return replace(plan, cfg=replace(plan.cfg, shift=shift), site=site,
@@ -98,9 +98,9 @@ def test_batched_searches_give_the_one_by_one_choices(plan, monkeypatch):
     asked = []
     real = DqnRule.choose
 
-    def spy(self, cells, tasks):
+    def spy(self, cells, tasks, *fleet):
         asked.append(len(cells))
-        return real(self, cells, tasks)
+        return real(self, cells, tasks, *fleet)
 
     monkeypatch.setattr(DqnRule, "choose", spy)
     (batched,), (figures,) = run(burst_plan(plan, batch=True))

@@ -96,7 +96,7 @@ def main() -> None:
             began = time.perf_counter()
             record = run_shift(plan.site, cfg, tasks, make_rule(cfg, plan.site, 0, plan.selector))
             wall = time.perf_counter() - began
-            figures = replication_metrics(record, HOURS, plan.site.layout.cell_ft)
+            figures = replication_metrics(record, cfg, plan.site.layout.cell_ft)
             nearest_s = wall if rule == "nearest" else nearest_s
             ratio = f"{wall / nearest_s:.1f}x" if nearest_s else "-"
             if rule == "nearest":

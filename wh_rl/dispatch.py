@@ -6,7 +6,8 @@ and ``depends``: the tasks whose claim by an earlier vehicle could change it. Th
 dispatcher (``wh_rl.shift``) accepts the answers in the vehicles' order until one
 depends on a task claimed before it, and asks again for the rest, so the choices are
 exactly those made one vehicle at a time; a rule that is not ``batchable`` is asked
-for one vehicle at a time.
+for one vehicle at a time. A ``joint`` rule (the assignments) decides for all free
+vehicles together, and may keep a vehicle free (a None answer).
 
 Rules (ties go to the oldest task, then the lowest id):
 
@@ -16,6 +17,14 @@ Rules (ties go to the oldest task, then the lowest id):
 - ``fcfs``: the oldest task;
 - ``random``: uniform over the open tasks (its own seeded stream);
 - ``priority_nearest``: the highest priority class, then the nearest;
+- ``hungarian``: the minimum-cost assignment of all free vehicles to the open tasks,
+  the cost a vehicle's exact path length to the pickup in seconds
+  (``scipy.optimize.linear_sum_assignment``);
+- ``hungarian_urgency``: the same, the cost less ``urgency_weight_s`` times the task's
+  urgency (``urgency``);
+- ``rolling_horizon``: ``hungarian_urgency`` that also counts the vehicles that become
+  free within ``horizon_s`` (at their drop-off, the cost plus the wait until then); a
+  task it gives to one of those stays open for now;
 - ``dqn``: a trained ``wh_rl.decision.TaskSelector`` searches toward the ``K``
   (its training ``task_count``) open pickup cells nearest by Manhattan distance and
   takes the task it reaches; see ``DqnRule`` for the cases it does not search.
@@ -28,6 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
+from scipy.optimize import linear_sum_assignment
 
 from wh_rl.checkpoint import CheckpointError
 from wh_rl.decision import TaskSelector
@@ -60,12 +70,12 @@ class KeyRule:
     """The open task with the smallest ``key(vehicle cell, task)``; the choice depends
     only on that task (removing any other leaves the minimum where it is)."""
 
-    batchable = True
+    batchable, joint = True, False
 
     def __init__(self, key: Callable[[int, Task], tuple]):
         self.key = key
 
-    def choose(self, cells: Sequence[int], tasks: Sequence[Task]) -> list[Choice]:
+    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice]:
         chosen = [min(tasks, key=lambda task, cell=cell: self.key(cell, task)) for cell in cells]
         return [Choice(task, frozenset((task.id,))) for task in chosen]
 
@@ -73,12 +83,12 @@ class KeyRule:
 class RandomRule:
     """A uniform draw over the open tasks, one vehicle at a time (a draw depends on them all)."""
 
-    batchable = False
+    batchable, joint = False, False
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
 
-    def choose(self, cells: Sequence[int], tasks: Sequence[Task]) -> list[Choice]:
+    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice]:
         everything = frozenset(task.id for task in tasks)
         return [Choice(tasks[int(self.rng.integers(len(tasks)))], everything) for _ in cells]
 
@@ -99,14 +109,14 @@ class DqnRule:
     (``wh_rl.shift_search``: the same choices as ``TaskSelector``, sooner).
     """
 
-    batchable = True
+    batchable, joint = True, False
 
     def __init__(self, site: Site, selector: TaskSelector):
         self.site = site
         self.selector = selector
         self.k = min(selector.cfg.task_count, site.layout.num_task_candidates - 1)  # the env needs a spare candidate
 
-    def choose(self, cells: Sequence[int], tasks: Sequence[Task]) -> list[Choice]:
+    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice]:
         by_cell: dict[int, list[Task]] = {}
         for task in tasks:  # arrival order: each list's first task is its oldest
             by_cell.setdefault(task.pickup, []).append(task)
@@ -135,6 +145,51 @@ class DqnRule:
         return choices
 
 
+def class_weight(shift: ShiftConfig, priority: int) -> float:
+    """The weight of priority class ``priority`` (``shift.priority_weights``; null: ``priority + 1``)."""
+    return float(shift.priority_weights[priority]) if shift.priority_weights else float(priority + 1)
+
+
+def urgency(shift: ShiftConfig, task: Task, now: float) -> float:
+    """How pressing ``task`` is at ``now``: its class weight times the share of its due
+    window (arrival to due time) gone by, past 1 once it is late; 0 without a due time."""
+    if task.due_s is None:
+        return 0.0
+    return class_weight(shift, task.priority) * (now - task.arrival_s) / max(task.due_s - task.arrival_s, 1e-9)
+
+
+class AssignmentRule:
+    """``hungarian``, ``hungarian_urgency`` and ``rolling_horizon`` (the module's list):
+    one ``linear_sum_assignment`` over a cost matrix of vehicles by open tasks."""
+
+    batchable, joint = True, True
+
+    def __init__(self, site: Site, shift: ShiftConfig, urgency_weight_s: float, horizon_s: float | None):
+        self.site, self.shift = site, shift
+        self.urgency_weight_s, self.horizon_s = urgency_weight_s, horizon_s
+
+    def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
+        """Rows: the free vehicles, then (``rolling_horizon``) the busy ones free within the
+        horizon; columns: the tasks; seconds."""
+        pickups = np.fromiter((task.pickup for task in tasks), dtype=np.int64, count=len(tasks))
+        seconds = self.shift.cell_seconds
+        starts = [(cell, 0.0) for cell in cells]
+        if self.horizon_s is not None:
+            starts += [(cell, free_at - now) for cell, free_at in busy if free_at - now <= self.horizon_s]
+        travel = np.stack([self.site.distance[cell][pickups] * seconds + ready for cell, ready in starts])
+        if self.urgency_weight_s:
+            travel = travel - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
+        return travel
+
+    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
+        rows, columns = linear_sum_assignment(self.costs(cells, tasks, now, busy))
+        choices: list[Choice | None] = [None] * len(cells)
+        for row, column in zip(rows, columns):
+            if row < len(cells):
+                choices[row] = Choice(tasks[column], frozenset())
+        return choices
+
+
 def load_selector(shift: ShiftConfig, site: Site) -> TaskSelector:
     """``shift.model`` as a ``TaskSelector`` on the shift's map, checked by building its
     search env once (a model whose network does not take the map is a ``ShiftError``)."""
@@ -157,6 +212,9 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, selector: TaskSe
         return KeyRule(lambda cell, task: (task.arrival_s, task.id))
     if shift.rule == "priority_nearest":
         return KeyRule(lambda cell, task: (-task.priority, distance[cell, task.pickup], task.arrival_s, task.id))
+    if shift.rule in ("hungarian", "hungarian_urgency", "rolling_horizon"):
+        weight = 0.0 if shift.rule == "hungarian" else shift.urgency_weight_s
+        return AssignmentRule(site, shift, weight, shift.horizon_s if shift.rule == "rolling_horizon" else None)
     if shift.rule == "random":
         return RandomRule(np.random.default_rng([shift.seed, replication, RULE_STREAM]))
     if shift.rule == "dqn":

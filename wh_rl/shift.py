@@ -7,11 +7,14 @@ Model (every number a ``shift`` key):
   (``wh_rl.dispatch``) in the order they became free (ties: the lower vehicle id),
   and a claimed task is offered to nobody else. Free vehicles that find no open task
   wait where they are and choose when a task arrives.
-- A vehicle drives empty from its cell to the pickup on the exact shortest path
-  (one cell per ``cell_seconds``), takes ``pickup_seconds`` to load, drives loaded on
-  the exact shortest path to the drop-off, takes ``dropoff_seconds`` to unload and is
-  free again at the drop-off cell.
-- Vehicles do not block each other: any number may share a cell or an aisle.
+- A vehicle drives empty from its cell to the pickup (one cell per ``cell_seconds``),
+  takes ``pickup_seconds`` to load, drives loaded to the drop-off, takes
+  ``dropoff_seconds`` to unload and is free again at the drop-off cell.
+- ``congestion`` false: vehicles do not block each other (any number may share a
+  cell or an aisle) and drive the exact shortest paths. ``congestion`` true (the
+  default): a cell holds one vehicle, each trip is planned around the others'
+  (``wh_rl.shift_traffic``), times run in whole ticks of ``cell_seconds``, and a free
+  vehicle with nothing to do drives back to its home cell, where it waits.
 - The shift runs until every task is delivered; arrivals stop at the shift's end.
 
 All choices at one simulated moment are made in one step after every event of that
@@ -21,6 +24,7 @@ together are asked together and a batched rule (``dqn``) runs their searches as 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -30,6 +34,7 @@ from wh_rl.dispatch import Choice
 from wh_rl.shift_config import ShiftConfig
 from wh_rl.shift_site import Site
 from wh_rl.shift_tasks import Task
+from wh_rl.shift_traffic import Traffic
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +51,8 @@ class Delivery:
     pickup_s: float
     loaded_cells: int
     done_s: float
+    blocked_s: float = 0.0
+    """How much longer the trip took than it would have with no other vehicle (0 without congestion)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,24 +76,28 @@ class Decision:
 
 @dataclass(frozen=True)
 class ShiftRecord:
-    """A simulated shift: its tasks, their deliveries (by task id), every decision and
-    the wall time the rule took."""
+    """A simulated shift: its tasks, their deliveries (by task id), every decision, the
+    wall time the rule took and, with congestion, each vehicle's driven paths
+    (``wh_rl.shift_traffic.Traffic.tracks``: (first tick, a cell per tick) pieces)."""
 
     tasks: list[Task]
     deliveries: list[Delivery]
     decisions: list[Decision]
     rule_seconds: float
     vehicles: int
+    tracks: list[list[tuple[int, list[int]]]] | None = None
 
 
 class _Dispatcher:
     """The free vehicles and open tasks, and the choices made between them."""
 
-    def __init__(self, env: simpy.Environment, site: Site, rule, batch: bool):
+    def __init__(self, env: simpy.Environment, site: Site, rule, batch: bool, locate=None):
         self.env, self.site, self.rule = env, site, rule
-        self.batch = batch and rule.batchable
+        self.batch = (batch and rule.batchable) or rule.joint
+        self.locate = locate  # (vehicle, now) -> its cell, when free vehicles move (congestion)
         self.free: list[tuple[float, int, int, simpy.Event]] = []  # (free since, vehicle, cell, its request)
         self.open: list[Task] = []  # unclaimed, in arrival order
+        self.busy: dict[int, tuple[int, float]] = {}  # vehicle -> (its drop-off, when it is free again)
         self.decisions: list[Decision] = []
         self.rule_seconds = 0.0
         self._pending = False
@@ -109,21 +120,31 @@ class _Dispatcher:
 
     def _decide(self, _event) -> None:
         self._pending = False
+        if self.locate is not None:
+            self.free = [(since, v, self.locate(v, self.env.now), event) for since, v, _, event in self.free]
         self.free.sort(key=lambda free: free[:2])
         while self.free and self.open:
             asked = self.free if self.batch else self.free[:1]
             start = time.perf_counter()
-            choices = self.rule.choose([cell for _, _, cell, _ in asked], self.open)
+            choices = self.rule.choose([cell for _, _, cell, _ in asked], self.open, self.env.now,
+                                       list(self.busy.values()))
             self.rule_seconds += time.perf_counter() - start
             claimed: set[int] = set()
+            answered = 0
             for (_, vehicle, cell, event), choice in zip(asked, choices):
-                if choice.depends & claimed:
+                if choice is not None and choice.depends & claimed:
                     break  # made before an earlier vehicle's claim changed its options: ask again
+                answered += 1
+                if choice is None:
+                    continue  # the rule keeps this vehicle free for now
                 claimed.add(choice.task.id)
                 self._record(vehicle, cell, choice)
                 self.open.remove(choice.task)
                 event.succeed(choice.task)
-            del self.free[:len(claimed)]
+            kept = [free for free in self.free[:answered] if not free[3].triggered]
+            self.free = kept + self.free[answered:]
+            if not claimed:
+                break
 
     def _record(self, vehicle: int, cell: int, choice: Choice) -> None:
         distance = self.site.distance[cell]
@@ -134,17 +155,31 @@ class _Dispatcher:
 
 
 def _vehicle(env: simpy.Environment, dispatcher: _Dispatcher, site: Site, shift: ShiftConfig, vehicle: int,
-             cell: int, deliveries: list):
+             cell: int, deliveries: list, traffic: Traffic | None):
     """A vehicle's life: claim a task, drive empty, load, drive loaded, unload; again."""
+    seconds = shift.cell_seconds
     while True:
         task = yield dispatcher.request(vehicle, cell)
         assigned = env.now
-        empty = int(site.distance[cell, task.pickup])
-        yield env.timeout(empty * shift.cell_seconds)
+        if traffic is None:  # the durations as the shift always summed them, so that times stay bit for bit
+            empty = int(site.distance[cell, task.pickup])
+            loaded = int(site.distance[task.pickup, task.dropoff])
+            start, blocked = cell, 0.0
+            to_pickup = empty * seconds
+            to_done = shift.pickup_seconds + loaded * seconds + shift.dropoff_seconds
+        else:
+            trip = traffic.plan(vehicle, assigned, seconds, task.pickup, task.dropoff)
+            start, empty, loaded = traffic.tracks[vehicle][-1][1][0], trip.empty_cells, trip.loaded_cells
+            blocked = trip.blocked_ticks * seconds
+            to_pickup = trip.pickup_tick * seconds - assigned
+            to_done = (trip.done_tick - trip.pickup_tick) * seconds
+        dispatcher.busy[vehicle] = (task.dropoff, assigned + to_pickup + to_done)
+        yield env.timeout(to_pickup)
         pickup = env.now
-        loaded = int(site.distance[task.pickup, task.dropoff])
-        yield env.timeout(shift.pickup_seconds + loaded * shift.cell_seconds + shift.dropoff_seconds)
-        deliveries[task.id] = Delivery(task, vehicle, cell, assigned, empty, pickup, loaded, env.now)
+        yield env.timeout(to_done)
+        del dispatcher.busy[vehicle]
+        done = env.now
+        deliveries[task.id] = Delivery(task, vehicle, start, assigned, empty, pickup, loaded, done, blocked)
         cell = task.dropoff
 
 
@@ -152,11 +187,18 @@ def run_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> ShiftR
     """Simulate ``tasks`` (ids 0..n-1 in arrival order) served by ``len(site.start_cells)``
     vehicles under ``rule``, until every task is delivered."""
     env = simpy.Environment()
-    dispatcher = _Dispatcher(env, site, rule, shift.batch_decisions)
+    traffic = None
+    if shift.congestion:
+        ticks = [math.ceil(s / shift.cell_seconds - 1e-9) for s in (shift.pickup_seconds, shift.dropoff_seconds)]
+        traffic = Traffic(site.layout, site.start_cells, site.distance, *ticks)
+    locate = None if traffic is None else \
+        (lambda v, now: traffic.position(v, math.ceil(now / shift.cell_seconds - 1e-9)))
+    dispatcher = _Dispatcher(env, site, rule, shift.batch_decisions, locate)
     deliveries: list[Delivery | None] = [None] * len(tasks)
     for task in tasks:  # queued now, so that arrivals at one moment keep their order
         env.timeout(task.arrival_s, value=task).callbacks.append(dispatcher.arrive)
     for vehicle, cell in enumerate(site.start_cells):
-        env.process(_vehicle(env, dispatcher, site, shift, vehicle, cell, deliveries))
+        env.process(_vehicle(env, dispatcher, site, shift, vehicle, cell, deliveries, traffic))
     env.run()
-    return ShiftRecord(tasks, deliveries, dispatcher.decisions, dispatcher.rule_seconds, len(site.start_cells))
+    return ShiftRecord(tasks, deliveries, dispatcher.decisions, dispatcher.rule_seconds, len(site.start_cells),
+                       None if traffic is None else traffic.tracks)

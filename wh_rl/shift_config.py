@@ -8,6 +8,7 @@ need the map (cells, the CSV, the model) are checked later and raise ``ShiftErro
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -17,8 +18,11 @@ from wh_rl.config import LayoutConfig, _choice, _device, _require
 
 SIMULATE_SCHEMA_NAME = "wh_rl_simulate_schema"
 
-RULES = ("dqn", "nearest", "rectilinear", "fcfs", "random", "priority_nearest")
+RULES = ("dqn", "nearest", "rectilinear", "fcfs", "random", "priority_nearest", "hungarian", "hungarian_urgency",
+         "rolling_horizon")
 """The dispatching rules (``wh_rl.dispatch``)."""
+MAX_WEIGHT_S = 86_400.0
+"""The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
 
 
 class ShiftError(ValueError):
@@ -41,7 +45,15 @@ class ShiftConfig:
     ``priority_shares[i]`` (higher is more urgent) and, with ``due_after_s``, a due
     time that long after its arrival (one value per class); or they are read from
     ``tasks`` (a CSV file, ``wh_rl.shift_tasks``). Cells are ``[row, col]`` from the
-    map's top left. ``start_cells`` null puts vehicle ``i`` at station ``i mod S``.
+    map's top left. ``congestion`` true: a cell holds one vehicle and vehicles plan
+    around each other (``wh_rl.shift_traffic``), each parked at its start cell (its
+    home) when idle; ``start_cells`` null then chooses homes near the stations. With
+    ``congestion`` false vehicles pass through each other and ``start_cells`` null
+    puts vehicle ``i`` at station ``i mod S``. ``priority_weights`` weigh class ``i``
+    in ``weighted_tardiness_s`` and in the urgency rules (null: ``i + 1``).
+    ``hungarian_urgency`` and ``rolling_horizon`` subtract ``urgency_weight_s`` times a
+    task's urgency from its travel seconds; ``rolling_horizon`` also counts the vehicles
+    that become free within ``horizon_s`` (``wh_rl.dispatch``).
     ``rule=dqn`` needs ``model`` (a model file or run directory); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
     ``trace`` records replication 0 to ``<run dir>/traces/shift.mcap``, a scene every
@@ -52,6 +64,7 @@ class ShiftConfig:
     vehicles: int = 10
     start_cells: Optional[list[list[int]]] = None
     stations: Optional[list[list[int]]] = None
+    congestion: bool = True
     hours: float = 8.0
     arrivals_per_hour: float = 125.0
     tasks: Optional[str] = None
@@ -60,6 +73,9 @@ class ShiftConfig:
     dropoff_seconds: float = 10.0
     priority_shares: list[float] = field(default_factory=lambda: [1.0])
     due_after_s: Optional[list[float]] = None
+    priority_weights: Optional[list[float]] = None
+    urgency_weight_s: float = 0.0
+    horizon_s: float = 60.0
     replications: int = 5
     seed: int = 0
     model: Optional[str] = None
@@ -83,6 +99,14 @@ class ShiftConfig:
         _require(self.due_after_s is None or (len(self.due_after_s) == len(self.priority_shares)
                                               and min(self.due_after_s) > 0), "shift.due_after_s", self.due_after_s,
                  f"must be null or {len(self.priority_shares)} positive values (one per priority class)")
+        _require(self.priority_weights is None or (len(self.priority_weights) == len(self.priority_shares)
+                                                   and min(self.priority_weights) > 0), "shift.priority_weights",
+                 self.priority_weights,
+                 f"must be null or {len(self.priority_shares)} positive values (one per priority class)")
+        for key in ("urgency_weight_s", "horizon_s"):
+            value = getattr(self, key)
+            _require(math.isfinite(value) and 0 <= value <= MAX_WEIGHT_S, f"shift.{key}", value,
+                     f"must be a number of seconds in [0, {MAX_WEIGHT_S:g}]")
         _require(self.replications >= 1, "shift.replications", self.replications, "must be at least 1")
         _device("shift.device", self.device)
         _require(self.trace_step_s > 0, "shift.trace_step_s", self.trace_step_s, "must be positive")

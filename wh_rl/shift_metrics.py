@@ -5,7 +5,11 @@ the 95th percentile is numpy's (linear interpolation). Throughput and utilisatio
 count the shift's window only (``hours``): tasks delivered by its end per hour, and
 the share of vehicle time between a claim and the unloading's end that falls inside
 it. Lateness is ``max(0, done - due)`` over the tasks with a due time, and
-``late_share`` the share of those delivered after it. ``decision_ms`` is wall time
+``late_share`` the share of those delivered after it; ``weighted_tardiness_s`` weighs
+each task's lateness by its class weight (``wh_rl.dispatch.class_weight``):
+``sum(w * lateness) / sum(w)``. ``blocked_s_per_task`` is the mean time a trip took
+beyond the same trip with no other vehicle (waiting for, or driving round, other
+vehicles; 0 without congestion). ``decision_ms`` is wall time
 (the only figure that is not a function of the seed). A figure with nothing to
 measure (no due times, no choice among two or more tasks, no search) is None.
 """
@@ -14,12 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from wh_rl.dispatch import class_weight
 from wh_rl.shift import ShiftRecord
+from wh_rl.shift_config import ShiftConfig
 
 METRICS = (
     "tasks", "empty_travel_cells_per_task", "empty_travel_ft_per_task", "loaded_travel_cells_per_task",
     "loaded_travel_ft_per_task", "wait_s_mean", "wait_s_p95", "tasks_per_hour", "late_share", "lateness_s_mean",
-    "utilisation", "undelivered_at_end", "last_delivery_h", "decision_ms", "nearest_choice_share",
+    "weighted_tardiness_s", "blocked_s_per_task", "utilisation", "undelivered_at_end", "last_delivery_h", "decision_ms", "nearest_choice_share",
 )
 """Every rule's figures, in report order."""
 DQN_METRICS = ("dqn_search_share", "dqn_search_failed_share", "dqn_offered_nearest_share", "dqn_preselected_share")
@@ -32,8 +38,9 @@ def _share(flags: list[bool]) -> float | None:
     return float(np.mean(flags)) if flags else None
 
 
-def replication_metrics(record: ShiftRecord, hours: float, cell_ft: float, dqn: bool = False) -> dict[str, float | None]:
+def replication_metrics(record: ShiftRecord, shift: ShiftConfig, cell_ft: float) -> dict[str, float | None]:
     """The figures of one simulated shift: ``METRICS``, and ``DQN_METRICS`` for the ``dqn`` rule."""
+    hours, dqn = shift.hours, shift.rule == "dqn"
     deliveries = record.deliveries
     count = len(deliveries)
     end = hours * 3600.0
@@ -41,6 +48,7 @@ def replication_metrics(record: ShiftRecord, hours: float, cell_ft: float, dqn: 
     loaded = sum(d.loaded_cells for d in deliveries) / count
     waits = np.array([d.pickup_s - d.task.arrival_s for d in deliveries])
     due = [(d.done_s, d.task.due_s) for d in deliveries if d.task.due_s is not None]
+    weights = [class_weight(shift, d.task.priority) for d in deliveries if d.task.due_s is not None]
     busy = sum(max(0.0, min(d.done_s, end) - min(d.assigned_s, end)) for d in deliveries)
     choices = [d for d in record.decisions if d.open_tasks >= 2]
     figures = {
@@ -54,6 +62,9 @@ def replication_metrics(record: ShiftRecord, hours: float, cell_ft: float, dqn: 
         "tasks_per_hour": sum(d.done_s <= end for d in deliveries) / hours,
         "late_share": _share([done > due_s for done, due_s in due]),
         "lateness_s_mean": float(np.mean([max(0.0, done - due_s) for done, due_s in due])) if due else None,
+        "weighted_tardiness_s": float(np.average([max(0.0, done - due_s) for done, due_s in due], weights=weights))
+        if due else None,
+        "blocked_s_per_task": sum(d.blocked_s for d in deliveries) / count,
         "utilisation": busy / (record.vehicles * end),
         "undelivered_at_end": float(sum(d.done_s > end for d in deliveries)),
         "last_delivery_h": max(d.done_s for d in deliveries) / 3600.0,

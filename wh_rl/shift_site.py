@@ -16,6 +16,7 @@ import yaml
 from wh_rl.layout import Layout
 from wh_rl.oracle import DistanceRows
 from wh_rl.shift_config import ShiftConfig, ShiftError
+from wh_rl.shift_traffic import choose_homes, cut_off_cell
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +57,26 @@ def check_cell(layout: Layout, row: int, col: int, what: str, *, candidate: bool
     return row * layout.width + col
 
 
+def _check_homes(layout: Layout, homes: tuple[int, ...], task_cells: set[int]) -> None:
+    """With congestion a start cell is its vehicle's parking place: one vehicle a cell,
+    never a task cell or station, and together they must not cut the pathway."""
+    candidate = layout.task_candidate.flatten()
+    for i, home in enumerate(homes):
+        where = f"shift.start_cells[{i}] {divmod(home, layout.width)}"
+        if home in homes[:i]:
+            raise ShiftError(f"{where} is also vehicle {homes.index(home)}'s start cell; with shift.congestion=true "
+                             "a cell holds one vehicle")
+        if bool(candidate[home]) or home in task_cells:
+            what = "a task candidate" if bool(candidate[home]) else "a station or task cell"
+            raise ShiftError(f"{where} is {what}; with shift.congestion=true a vehicle parks at its start cell when "
+                             "idle and would block the tasks there")
+    lost = cut_off_cell(layout, set(homes))
+    if lost is not None:
+        raise ShiftError(f"shift.start_cells: vehicles parked at their start cells cut off the pathway cell "
+                         f"{divmod(lost, layout.width)} (shift.congestion=true); move them off the aisles' only "
+                         "way through, or set shift.congestion=false")
+
+
 def layout_stations(path: str | None) -> list[list[int]] | None:
     """The ``stations`` list of a YAML map file (``layout.path``), if it has one."""
     if not path or Path(path).suffix not in (".yaml", ".yml") or not Path(path).is_file():
@@ -65,9 +86,10 @@ def layout_stations(path: str | None) -> list[list[int]] | None:
 
 
 def build_site(layout: Layout, shift: ShiftConfig, *, layout_path: str | None = None,
-               need_stations: bool = True) -> Site:
+               need_stations: bool = True, task_cells: frozenset[int] = frozenset()) -> Site:
     """Validate the stations (``shift.stations``, else the map file's ``stations``) and
-    the start cells; ``need_stations`` is false when the tasks bring their own drop-offs."""
+    the start cells; ``need_stations`` is false when the tasks bring their own drop-offs
+    (``task_cells``: their pickups and drop-offs, where no vehicle may park)."""
     key, stations = "shift.stations", shift.stations
     if stations is None:
         key, stations = f"{layout_path}: stations", layout_stations(layout_path)
@@ -78,11 +100,22 @@ def build_site(layout: Layout, shift: ShiftConfig, *, layout_path: str | None = 
     if shift.start_cells is None:
         if not station_cells:
             raise ShiftError("shift.start_cells: give the vehicles' start cells (there are no stations to start at)")
-        starts = tuple(station_cells[v % len(station_cells)] for v in range(shift.vehicles))
+        if shift.congestion:
+            starts = tuple(choose_homes(layout, shift.vehicles, station_cells, set(station_cells) | task_cells))
+            if len(starts) < shift.vehicles:
+                raise ShiftError(
+                    f"shift.vehicles={shift.vehicles}: with shift.congestion=true each vehicle parks on a cell of its "
+                    f"own, off the task candidates and stations and off every aisle's only way through, and layout "
+                    f"'{layout.name}' has room for {len(starts)}; lower shift.vehicles, give shift.start_cells or set "
+                    "shift.congestion=false")
+        else:
+            starts = tuple(station_cells[v % len(station_cells)] for v in range(shift.vehicles))
     else:
         if len(shift.start_cells) < shift.vehicles:
             raise ShiftError(f"shift.start_cells: {len(shift.start_cells)} cells for shift.vehicles={shift.vehicles} "
                              "(give at least one per vehicle)")
         starts = tuple(check_cell(layout, *cell, f"shift.start_cells[{i}]")
                        for i, cell in enumerate(shift.start_cells[:shift.vehicles]))
+        if shift.congestion:
+            _check_homes(layout, starts, set(station_cells) | task_cells)
     return Site(layout, station_cells, starts, DistanceRows(layout))

@@ -54,9 +54,16 @@ def prepare(cfg: SimulateConfig) -> Plan:
     """Load and check every input (raises ``LayoutError``, ``ShiftError``)."""
     shift = cfg.shift
     layout = layout_from_config(cfg.layout)
-    site = build_site(layout, shift, layout_path=cfg.layout.path, need_stations=shift.tasks is None)
-    if shift.tasks:
-        tasks = [read_tasks_csv(shift.tasks, layout)] * shift.replications
+    scripted = read_tasks_csv(shift.tasks, layout) if shift.tasks else None
+    task_cells = frozenset(cell for task in scripted or () for cell in (task.pickup, task.dropoff))
+    site = build_site(layout, shift, layout_path=cfg.layout.path, need_stations=scripted is None, task_cells=task_cells)
+    if scripted:
+        classes = len(shift.priority_weights or ())
+        heavy = next((task for task in scripted if classes and task.priority >= classes), None)
+        if heavy is not None:
+            raise ShiftError(f"{shift.tasks}: task {heavy.id} has priority {heavy.priority}, but "
+                             f"shift.priority_weights gives {classes} classes (0..{classes - 1})")
+        tasks = [scripted] * shift.replications
     else:
         tasks = [draw_tasks(site, shift, r) for r in range(shift.replications)]
         empty = next((r for r, drawn in enumerate(tasks) if not drawn), None)
@@ -73,7 +80,7 @@ def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dic
     records, figures = [], []
     for r, tasks in enumerate(plan.tasks):
         records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.selector)))
-        figures.append(replication_metrics(records[-1], shift.hours, plan.site.layout.cell_ft, shift.rule == "dqn"))
+        figures.append(replication_metrics(records[-1], shift, plan.site.layout.cell_ft))
         if progress:
             print(f"wh_rl.simulate: replication {r + 1}/{len(plan.tasks)}: {len(tasks)} tasks, "
                   f"mean wait {figures[-1]['wait_s_mean']:.1f} s", file=sys.stderr, flush=True)
