@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 
 from test_simulate import assert_one_vehicle_a_cell_and_no_swaps, positions
+from test_simulate_trace import cell_of, read
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.dispatch import AssignmentRule, make_rule, urgency
 from wh_rl.layout import load_layout
 from wh_rl.shift_config import ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.shift_tasks import Task
+from wh_rl.shift_trace import write_shift_trace
 from wh_rl.shift_traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
 from wh_rl.simulate import prepare, run
@@ -69,6 +71,27 @@ def test_head_on_in_a_one_cell_aisle(corridor, congestion):
         v1 = [plan.site.rc(cell) for cell in cells[1][4:12]]
         assert v1 == [(2, 1), (2, 2), (2, 3), (2, 4), (2, 4), (2, 3), (2, 2), (2, 1)]  # ... and V1 made way
         assert cells[0][-1] == plan.site.start_cells[0] and cells[1][-1] == plan.site.start_cells[1]  # home again
+
+
+def test_the_trace_shows_the_vehicle_that_makes_way(corridor, tmp_path):
+    cfg = replace(corridor, shift=replace(corridor.shift, trace_step_s=1.0))
+    plan = prepare(cfg)
+    (record,), _ = run(plan)
+    write_shift_trace(tmp_path / "shift.mcap", plan.site, cfg, record)
+    topics = read(tmp_path / "shift.mcap")
+    scenes = {t // 1_000_000_000: {e["id"]: e for e in m["entities"]} for t, m in topics["/scene"]}
+    cells = positions(record)
+    for t, scene in scenes.items():  # every vehicle where its reserved path has it
+        for v in (0, 1):
+            assert cell_of(scene[f"vehicle-{v}"], height=5) == plan.site.rc(cells[v][min(t, len(cells[v]) - 1)])
+    labels = {t: scene["vehicle-1"]["texts"][0]["text"] for t, scene in scenes.items()}
+    blocked = [t for t, text in labels.items() if text.endswith("blocked")]
+    # V1 loaded, held up on its way right: it stops at (2,4) at 7 and backs off to (2,1) by 11 while V0 passes
+    assert blocked == [7, 8, 9, 10] and labels[7] == "V1 T0 blocked" and labels[11] == "V1 T0"
+    assert scenes[7]["vehicle-1"]["cubes"][0]["color"]["g"] == 0.55
+    assert not any(scene["vehicle-0"]["texts"][0]["text"].endswith("blocked") for scene in scenes.values())
+    status = {t // 1_000_000_000: m["blocked_vehicles"] for t, m in topics["/wh_rl/shift"]}
+    assert [t for t, n in status.items() if n] == blocked
 
 
 @pytest.mark.parametrize("rule", ["nearest", "fcfs", "hungarian", "rolling_horizon"])

@@ -38,9 +38,9 @@ def read(path: Path) -> dict[str, list[tuple[int, dict]]]:
     return topics
 
 
-def cell_of(entity: dict) -> tuple[int, int]:
+def cell_of(entity: dict, height: int = HEIGHT) -> tuple[int, int]:
     position = entity["cubes"][0]["pose"]["position"]
-    return HEIGHT - 1 - int(position["y"]), int(position["x"])
+    return height - 1 - int(position["y"]), int(position["x"])
 
 
 def test_the_trace_follows_the_scripted_shift(trace):
@@ -64,8 +64,10 @@ def test_the_trace_follows_the_scripted_shift(trace):
     waiting = {t: [x["text"] for x in scenes[t]["tasks"]["texts"]] for t in (1, 3, 6, 10, 16)}
     assert waiting == {1: ["T0>V0", "T1>V1"], 3: [], 6: ["T2"], 10: ["T2>V1"], 16: []}
     status = {t // 1_000_000_000: m for t, m in topics["/wh_rl/shift"]}
-    assert status[6] == {"time_s": 6.0, "open_tasks": 1, "busy_vehicles": 2, "delivered": 0}
-    assert status[13] == {"time_s": 13.0, "open_tasks": 1, "busy_vehicles": 1, "delivered": 2}
+    assert status[6] == {"time_s": 6.0, "open_tasks": 1, "busy_vehicles": 2, "blocked_vehicles": 0,
+                         "delivered": 0}
+    assert status[13] == {"time_s": 13.0, "open_tasks": 1, "busy_vehicles": 1, "blocked_vehicles": 0,
+                          "delivered": 2}
     assert status[24]["delivered"] == 3 and status[24]["busy_vehicles"] == 0
     assert len(topics["/layout"]) == 1
     assert topics["/tf"] == [(0, {"timestamp": {"sec": 0, "nsec": 0}, "parent_frame_id": "map_center",

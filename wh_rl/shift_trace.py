@@ -8,13 +8,17 @@ integer nanoseconds of simulated time from the shift's start. Topics:
 * ``/layout`` ``foxglove.Grid``: the map, once at time 0;
 * ``/tf`` ``foxglove.FrameTransform``: ``map`` in ``map_center`` (the map's centre), once at time 0;
 * ``/scene`` ``foxglove.SceneUpdate`` every ``shift.trace_step_s``: each vehicle as
-  its own entity ``vehicle-<i>`` (blue when empty, red when loaded, labelled with its
-  task), the tasks waiting for pickup as entity ``tasks`` (coloured by priority class,
+  its own entity ``vehicle-<i>`` (blue when empty, red when loaded, orange and
+  labelled ``blocked`` while another vehicle holds it up on a trip: it waits or backs
+  off instead of closing in; labelled with its task), the tasks waiting for pickup as entity ``tasks`` (coloured by priority class,
   labelled ``T<id>`` and the claiming vehicle), the stations as entity ``stations``;
 * ``/log`` ``foxglove.Log``: one line per dispatch decision, the rule's choice beside
   the exact-path choice (a warning where the rule's is farther);
-* ``/wh_rl/shift`` (``wh_rl.ShiftStatus``): open tasks, busy vehicles and deliveries
-  so far at every scene, for the Plot panel.
+* ``/wh_rl/shift`` (``wh_rl.ShiftStatus``): open tasks, busy vehicles, blocked
+  vehicles and deliveries so far at every scene, for the Plot panel.
+
+With congestion (``shift.congestion=true``) the vehicles are where their reserved
+paths put them (``ShiftRecord.tracks``), idle ones on their way home included.
 
 Open it with the layout ``conf/foxglove/wh_rl_shift_layout.json``. The file is
 written to a temp name and renamed when complete (``wh_rl.atomic``).
@@ -59,12 +63,14 @@ from wh_rl.trace import (
 SHIFT_RECORD = "wh_rl.shift"
 LAYOUT_TOPIC, SCENE_TOPIC, LOG_TOPIC, STATUS_TOPIC = "/layout", "/scene", "/log", "/wh_rl/shift"
 STATUS_SCHEMA = _object("wh_rl.ShiftStatus", {
-    "time_s": _NUMBER, "open_tasks": _INTEGER, "busy_vehicles": _INTEGER, "delivered": _INTEGER})
+    "time_s": _NUMBER, "open_tasks": _INTEGER, "busy_vehicles": _INTEGER, "blocked_vehicles": _INTEGER,
+    "delivered": _INTEGER})
 TOPIC_SCHEMAS = {LAYOUT_TOPIC: "foxglove.Grid", TRANSFORM_TOPIC: "foxglove.FrameTransform",
                  SCENE_TOPIC: "foxglove.SceneUpdate", LOG_TOPIC: "foxglove.Log", STATUS_TOPIC: "wh_rl.ShiftStatus"}
 
 _EMPTY_COLOR = {"r": 0.1, "g": 0.35, "b": 0.9, "a": 1.0}
 _LOADED_COLOR = {"r": 0.85, "g": 0.1, "b": 0.1, "a": 1.0}
+_BLOCKED_COLOR = {"r": 1.0, "g": 0.55, "b": 0.0, "a": 1.0}
 _STATION_COLOR = {"r": 0.1, "g": 0.7, "b": 0.3, "a": 0.8}
 _PRIORITY_COLORS = ({"r": 0.95, "g": 0.85, "b": 0.1, "a": 1.0}, {"r": 1.0, "g": 0.5, "b": 0.0, "a": 1.0},
                     {"r": 0.8, "g": 0.0, "b": 0.6, "a": 1.0})
@@ -99,6 +105,8 @@ class _Positions:
             self.jobs[delivery.vehicle].append(delivery)
         self.starts = [[d.assigned_s for d in jobs] for jobs in self.jobs]
         self.home = list(site.start_cells)
+        self.tracks = record.tracks
+        self.track_starts = [[start for start, _ in pieces] for pieces in record.tracks or ()]
         self._routes: dict[tuple[int, int], list[int]] = {}
 
     def _route(self, a: int, b: int) -> list[int]:
@@ -106,18 +114,39 @@ class _Positions:
             self._routes[a, b] = route(self.site, a, b)
         return self._routes[a, b]
 
-    def at(self, vehicle: int, t: float) -> tuple[int, Delivery | None, bool]:
-        """(cell, the delivery under way or None, loaded) of ``vehicle`` at time ``t``."""
+    def at(self, vehicle: int, t: float) -> tuple[int, Delivery | None, bool, bool]:
+        """(cell, the delivery under way or None, loaded, blocked) of ``vehicle`` at time ``t``."""
         i = bisect.bisect_right(self.starts[vehicle], t) - 1
+        job = self.jobs[vehicle][i] if i >= 0 and t < self.jobs[vehicle][i].done_s else None
+        if self.tracks is not None:
+            return self._tracked(vehicle, t, job)
         if i < 0:
-            return self.home[vehicle], None, False
-        job = self.jobs[vehicle][i]
-        if t >= job.done_s:
-            return job.task.dropoff, None, False
+            return self.home[vehicle], None, False, False
+        if job is None:
+            return self.jobs[vehicle][i].task.dropoff, None, False, False
         if t < job.pickup_s:
-            return self._along(self._route(job.start_cell, job.task.pickup), t - job.assigned_s), job, False
+            return self._along(self._route(job.start_cell, job.task.pickup), t - job.assigned_s), job, False, False
         loaded = self._route(job.task.pickup, job.task.dropoff)
-        return self._along(loaded, t - job.pickup_s - self.shift.pickup_seconds), job, True
+        return self._along(loaded, t - job.pickup_s - self.shift.pickup_seconds), job, True, False
+
+    def _tracked(self, vehicle: int, t: float, job: Delivery | None) -> tuple[int, Delivery | None, bool, bool]:
+        """From the reserved paths: blocked when on a trip, not loading or unloading, and the
+        next tick brings it no closer to its pickup (or drop-off): it waits or makes way."""
+        tick = int(t / self.shift.cell_seconds + 1e-9)
+        cell = self._cell(vehicle, tick)
+        if job is None:
+            return cell, None, False, False
+        loaded = t >= job.pickup_s + self.shift.pickup_seconds
+        serving = job.pickup_s <= t < job.pickup_s + self.shift.pickup_seconds or \
+            t >= job.done_s - self.shift.dropoff_seconds
+        to_goal = self.site.distance[job.task.dropoff if t >= job.pickup_s else job.task.pickup]
+        stuck = to_goal[self._cell(vehicle, tick + 1)] >= to_goal[cell]
+        return cell, job, loaded, bool(stuck and not serving and tick * self.shift.cell_seconds >= job.assigned_s)
+
+    def _cell(self, vehicle: int, tick: int) -> int:
+        pieces = self.tracks[vehicle]
+        start, cells = pieces[max(bisect.bisect_right(self.track_starts[vehicle], tick) - 1, 0)]
+        return cells[min(max(tick - start, 0), len(cells) - 1)]
 
     def _along(self, path: list[int], seconds: float) -> int:
         """The cell reached ``seconds`` after setting off along ``path`` (its ends before and after)."""
@@ -146,12 +175,14 @@ class _Scenes:
 
     def messages(self, t: float):
         stamp, ns = _stamp(_ns(t)), _ns(t)
-        entities, busy = [], 0
+        entities, busy, blocked_count = [], 0, 0
         for v in range(self.record.vehicles):
-            cell, job, loaded = self.positions.at(v, t)
+            cell, job, loaded, blocked = self.positions.at(v, t)
             busy += job is not None
-            label = f"V{v}" + ("" if job is None else f" T{job.task.id}")
-            cube = _dumps(_cube(*self.centre(cell), 0.3, 0.8, 0.6, _LOADED_COLOR if loaded else _EMPTY_COLOR))
+            blocked_count += blocked
+            label = f"V{v}" + ("" if job is None else f" T{job.task.id}") + (" blocked" if blocked else "")
+            color = _BLOCKED_COLOR if blocked else _LOADED_COLOR if loaded else _EMPTY_COLOR
+            cube = _dumps(_cube(*self.centre(cell), 0.3, 0.8, 0.6, color))
             entities.append(_entity(f"vehicle-{v}", stamp, cubes=cube, texts=self._text(cell, 1.2, label)))
         tasks = self.record.tasks
         while self.arrived < len(tasks) and tasks[self.arrived].arrival_s <= t:
@@ -166,7 +197,7 @@ class _Scenes:
         entities += [_entity("tasks", stamp, cubes=cubes, texts=texts), _entity("stations", stamp, cubes=self.stations)]
         yield SCENE_TOPIC, ns, '{"deletions":[],"entities":[%s]}' % ",".join(entities)
         yield STATUS_TOPIC, ns, _dumps({"time_s": t, "open_tasks": len(waiting), "busy_vehicles": busy,
-                                        "delivered": bisect.bisect_right(self.done, t)})
+                                        "blocked_vehicles": blocked_count, "delivered": bisect.bisect_right(self.done, t)})
 
 
 def _decision_logs(site: Site, cfg: SimulateConfig, record: ShiftRecord):
