@@ -49,10 +49,11 @@ def corridor(tmp_path) -> SimulateConfig:
 # By hand (nearest rule, 1 s a cell, 2 s to load and to unload): V0 starts in the right room at (3,8), V1 in
 # the left at (3,2); each takes the task in its own room (2 cells), loads at 2-4 and must cross the aisle.
 # Without congestion both drive the 9 cells through each other and are done at 15. With it V0 (planned first)
-# drives as it would alone, done at 15; V1 enters the aisle, backs out to (2,1) while V0 comes through
-# (6 cells more) and follows it: 15 loaded cells, done at 22, 7 s later than alone.
+# drives as it would alone, done at 15: through the aisle at 6-10, (2,2) at 11, (1,2) at 12. V1 waits on its
+# pickup (2,1) after loading until V0 has left (2,2), enters it at 12 and follows the same 9 cells: done at 22,
+# 7 s later than alone. (Had V1 set off at 4 it would have met V0 inside the aisle, with no way past.)
 HEAD_ON = {False: [(1, 0.0, 2, 2.0, 9, 15.0, 0.0), (0, 0.0, 2, 2.0, 9, 15.0, 0.0)],
-           True: [(1, 0.0, 2, 2.0, 15, 22.0, 7.0), (0, 0.0, 2, 2.0, 9, 15.0, 0.0)]}
+           True: [(1, 0.0, 2, 2.0, 9, 22.0, 7.0), (0, 0.0, 2, 2.0, 9, 15.0, 0.0)]}
 
 
 @pytest.mark.parametrize("congestion", [False, True])
@@ -66,10 +67,9 @@ def test_head_on_in_a_one_cell_aisle(corridor, congestion):
     if congestion:
         assert_one_vehicle_a_cell_and_no_swaps(record)
         cells = positions(record)
-        aisle = {2 * 11 + col for col in range(3, 8)}
-        assert any(a in aisle and b in aisle for a, b in zip(*cells))  # both were in the aisle at one tick ...
-        v1 = [plan.site.rc(cell) for cell in cells[1][4:12]]
-        assert v1 == [(2, 1), (2, 2), (2, 3), (2, 4), (2, 4), (2, 3), (2, 2), (2, 1)]  # ... and V1 made way
+        assert [plan.site.rc(cell) for cell in cells[0][6:13]] == [(2, 7), (2, 6), (2, 5), (2, 4), (2, 3), (2, 2),
+                                                                   (1, 2)]
+        assert [plan.site.rc(cell) for cell in cells[1][2:14]] == [(2, 1)] * 10 + [(2, 2), (2, 3)]
         assert cells[0][-1] == plan.site.start_cells[0] and cells[1][-1] == plan.site.start_cells[1]  # home again
 
 
@@ -86,8 +86,9 @@ def test_the_trace_shows_the_vehicle_that_makes_way(corridor, tmp_path):
             assert cell_of(scene[f"vehicle-{v}"], height=5) == plan.site.rc(cells[v][min(t, len(cells[v]) - 1)])
     labels = {t: scene["vehicle-1"]["texts"][0]["text"] for t, scene in scenes.items()}
     blocked = [t for t, text in labels.items() if text.endswith("blocked")]
-    # V1 loaded, held up on its way right: it stops at (2,4) at 7 and backs off to (2,1) by 11 while V0 passes
-    assert blocked == [7, 8, 9, 10] and labels[7] == "V1 T0 blocked" and labels[11] == "V1 T0"
+    # V1, loaded at 4, waits on its pickup for V0 to come through the aisle until it sets off at 11-12
+    assert blocked == [4, 5, 6, 7, 8, 9, 10] and labels[4] == "V1 T0 blocked" and labels[11] == "V1 T0"
+    assert labels[3] == "V1 T0"  # loading is not being blocked
     assert scenes[7]["vehicle-1"]["cubes"][0]["color"]["g"] == 0.55
     assert not any(scene["vehicle-0"]["texts"][0]["text"].endswith("blocked") for scene in scenes.values())
     status = {t // 1_000_000_000: m["blocked_vehicles"] for t, m in topics["/wh_rl/shift"]}

@@ -8,7 +8,10 @@ given a task it plans its whole trip at once as a path in space and time (to the
 pickup, loading, to the drop-off, unloading, back to its home cell), around every path
 already reserved, and reserves it: vehicles planned earlier have the right of way.
 The heuristic is the exact path length that ignores the other vehicles
-(``wh_rl.oracle.DistanceRows``), the "true distance" heuristic of the paper.
+(``wh_rl.oracle.DistanceRows``), the "true distance" heuristic of the paper. The search
+runs over safe intervals (SIPP, Phillips and Likhachev 2011) instead of single ticks:
+the same optimal plans, and a vehicle queueing at a station costs a state, not a state a
+tick (4-5x fewer expansions at 10 vehicles on the paper map).
 
 Each vehicle has a home (its start cell), where it parks when it has nothing to do;
 a home is its owner's alone at all times. Homes are never task cells or stations, and
@@ -16,14 +19,15 @@ the pathway without them stays connected (``check_homes``, ``choose_homes``).
 
 Why nothing deadlocks: every reservation but a home ends. A vehicle at home can wait
 there until every other reserved path has ended and then drive where it must (the
-pathway without the homes is connected), so a plan from home always exists within
-``_horizon``. A vehicle given its next task on the way home plans from where it is,
+pathway without the homes is connected), so a plan from home always exists (the last
+safe interval of every cell runs forever, and the search is complete). A vehicle given its next task on the way home plans from where it is,
 and if that fails within ``EN_ROUTE_BUDGET`` expansions it plans from its home, once
 its reserved path has brought it there.
 """
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
 from dataclasses import dataclass
@@ -37,6 +41,7 @@ EN_ROUTE_BUDGET = 20_000
 """A* expansions a plan from a vehicle on its way home may take before it plans from its home instead."""
 
 _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
+_FOREVER = 1 << 62
 
 
 def _neighbours(layout: Layout) -> list[tuple[int, ...]]:
@@ -139,6 +144,7 @@ class Traffic:
         self.distance = distance
         self.load_ticks, self.unload_ticks = load_ticks, unload_ticks
         self.table: dict[tuple[int, int], int] = {}  # (tick, cell) -> vehicle
+        self.reserved: dict[int, list[int]] = {}  # cell -> the ticks it is reserved, sorted
         self.paths: list[tuple[int, list[int]]] = [(0, [home]) for home in homes]
         """Each vehicle's reserved path: (its first tick, a cell per tick); it stays on the last cell (its home)."""
         self.tracks: list[list[tuple[int, list[int]]]] = [[path] for path in self.paths]
@@ -186,81 +192,95 @@ class Traffic:
         for k, cell in enumerate(cells):
             if self.table.get((start + k, cell)) == vehicle:
                 del self.table[start + k, cell]
+                ticks = self.reserved[cell]
+                del ticks[bisect.bisect_left(ticks, start + k)]
 
     def _reserve(self, vehicle: int, start: int, cells: list[int]) -> None:
         for k, cell in enumerate(cells):
             self.table[start + k, cell] = vehicle
+            bisect.insort(self.reserved.setdefault(cell, []), start + k)
         self.paths[vehicle] = (start, cells)
 
-    def _horizon(self, vehicle: int, start: int) -> int:
-        """A last tick by which a plan from home exists: every other reserved path has ended
-        by ``busy_until``; from there each of the three legs is a simple path."""
-        busy_until = max((s + len(c) - 1 for v, (s, c) in enumerate(self.paths) if v != vehicle), default=0)
-        return max(start, busy_until) + self.load_ticks + self.unload_ticks + 3 * len(self.neighbours)
-
     def _search(self, vehicle: int, cell: int, start: int, pickup: int, dropoff: int, budget: int | None):
-        """Space-time A* over (cell, tick, leg): leg 0 to the pickup, 1 to the drop-off, 2
-        home. Returns (a cell per tick from ``start`` to home, the pickup tick and the done
-        tick, both counted from ``start``), or None."""
-        table, owner, neighbours = self.table, self.owner, self.neighbours
-        load, unload, home = self.load_ticks, self.unload_ticks, self.homes[vehicle]
-        to_pickup, to_dropoff, to_home = (self.distance[cell].tolist() for cell in (pickup, dropoff, home))
-        tail_1 = unload + to_home[dropoff]
-        tail_0 = load + to_dropoff[pickup] + tail_1
-        goals, tails, rows = (pickup, dropoff, home), (tail_0, tail_1, 0), (to_pickup, to_dropoff, to_home)
-        services = (load, unload)
-        horizon = self._horizon(vehicle, start)
+        """Safe-interval path planning (SIPP; Phillips and Likhachev, ICRA 2011) over
+        (cell, safe interval, leg): leg 0 to the pickup, 1 to the drop-off, 2 home. A safe
+        interval is a run of ticks in which no other vehicle holds the cell; the earliest
+        arrival in it is all that matters (waiting is free within it), so a vehicle that
+        waits long costs one state, not one a tick. Returns (a cell per tick from ``start``
+        to home, the pickup tick and the done tick, both counted from ``start``), or None
+        (``budget`` expansions spent)."""
+        table, owner, neighbours, reserved = self.table, self.owner, self.neighbours, self.reserved
+        home = self.homes[vehicle]
+        rows = [self.distance[goal].tolist() for goal in (pickup, dropoff, home)]
+        services = (self.load_ticks, self.unload_ticks)
+        tails = (services[0] + rows[1][pickup] + services[1] + rows[2][dropoff], services[1] + rows[2][dropoff], 0)
+        goals = (pickup, dropoff, home)
+        empty: list[int] = []
 
-        first = (cell, start, 0)
+        def interval(at: int, t: int) -> tuple[int, int]:
+            """(its index, its last tick) of the safe interval of ``at`` holding tick ``t``."""
+            ticks = reserved.get(at, empty)
+            i = bisect.bisect_right(ticks, t)
+            return i, (ticks[i] - 1 if i < len(ticks) else _FOREVER)
+
+        first = (cell, interval(cell, start)[0], 0)
+        arrival = {first: start}
         parent: dict[tuple[int, int, int], tuple[int, int, int] | None] = {first: None}
-        heap = [(to_pickup[cell] + tail_0, -start, cell, 0)]
+        heap = [(start + rows[0][cell] + tails[0], -start, first)]
         closed: set[tuple[int, int, int]] = set()
         expanded = 0
-        get, push, pop = table.get, heapq.heappush, heapq.heappop
+        pop, push = heapq.heappop, heapq.heappush
         while heap:
-            _, minus_t, at, leg = pop(heap)
-            t = -minus_t
-            state = (at, t, leg)
-            if state in closed:
+            _, minus_t, key = pop(heap)
+            if key in closed:
                 continue
-            closed.add(state)
+            closed.add(key)
+            t, (at, index, leg) = -minus_t, key
             expanded += 1
             if budget is not None and expanded > budget:
                 break
             if leg == 2 and at == home:
                 self.expansions += expanded
-                return self._unwind(state, parent, start)
-            if t >= horizon:
-                continue
-            if leg < 2 and at == goals[leg] and all(get((t + k, at), vehicle) == vehicle
-                                                     for k in range(1, services[leg] + 1)):
-                nxt_state = (at, t + services[leg], leg + 1)
-                if nxt_state not in parent:
-                    parent[nxt_state] = state
-                    push(heap, (t + services[leg] + rows[leg + 1][at] + tails[leg + 1], -nxt_state[1], at,
-                                leg + 1))
-            row, tail, after = rows[leg], tails[leg], t + 1
-            here_next = get((after, at))
-            for nxt in (at, *neighbours[at]):
+                return self._unwind(key, parent, arrival, start)
+            ticks = reserved.get(at, empty)
+            last = ticks[index] - 1 if index < len(ticks) else _FOREVER  # it may stay here until then
+            successors = []
+            if leg < 2 and at == goals[leg] and t + services[leg] <= last:
+                successors.append(((at, index, leg + 1), t + services[leg]))
+            for nxt in neighbours[at]:
                 if owner.get(nxt, vehicle) != vehicle:
                     continue  # another vehicle's home
-                taken = get((after, nxt))
-                if taken is not None and taken != vehicle:
-                    continue
-                if nxt != at and here_next is not None and here_next != vehicle and get((t, nxt)) == here_next:
-                    continue  # the two would swap cells
-                nxt_state = (nxt, after, leg)
-                if nxt_state not in parent:
-                    parent[nxt_state] = state
-                    push(heap, (after + row[nxt] + tail, -after, nxt, leg))
+                ahead = reserved.get(nxt, empty)
+                i = bisect.bisect_right(ahead, t + 1)  # the interval of nxt that holds (or follows) tick t + 1
+                while True:
+                    arrive = max(t + 1, ahead[i - 1] + 1 if i else 0)
+                    if arrive > last + 1:
+                        break  # it cannot stay here that long
+                    limit = min(ahead[i] - 1 if i < len(ahead) else _FOREVER, last + 1)
+                    while arrive <= limit and (arrive - 1, nxt) in table and \
+                            table.get((arrive, at)) == table[arrive - 1, nxt]:
+                        arrive += 1  # the vehicle there would come the other way: a swap
+                    if arrive <= limit:
+                        successors.append(((nxt, i, leg), arrive))
+                    if i >= len(ahead):
+                        break
+                    i += 1
+            for successor, when in successors:
+                if successor not in closed and when < arrival.get(successor, _FOREVER):
+                    arrival[successor] = when
+                    parent[successor] = key
+                    c, _, l = successor
+                    push(heap, (when + rows[l][c] + tails[l], -when, successor))
         self.expansions += expanded
         return None
 
-    def _unwind(self, state, parent, start: int) -> tuple[list[int], int, int]:
+    def _unwind(self, key, parent, arrival, start: int) -> tuple[list[int], int, int]:
+        """The cells tick by tick along the states that led to ``key`` (it waits at each cell
+        until it moves on), and the ticks it reached the pickup and finished unloading."""
         states = []
-        while state is not None:
-            states.append(state)
-            state = parent[state]
+        while key is not None:
+            states.append((key[0], arrival[key], key[2]))
+            key = parent[key]
         states.reverse()
         cells: list[int] = []
         reached = {}  # leg -> the tick (from start) it reached its goal
