@@ -1,27 +1,43 @@
-"""Dispatching rules x fleet sizes x arrival rates over a shift: a Hydra multirun, then a report.
+"""Dispatching rules against each other over congested shifts, with statistics that hold.
 
-1. ``python -m wh_rl.simulate -m shift.rule=<rules> shift.vehicles=<fleets>
-   shift.arrivals_per_hour=<rates> ...`` into ``<sweep>/rules`` (``shift=paper``: the paper
-   layout with two stations on its bottom aisle), and the ``dqn`` rule once per model
-   (``--models``) into ``<sweep>/dqn``; every job draws the same arrivals for its
-   replications (common random numbers), whatever the rule;
-2. ``<out>/shift.md`` (tables, the findings), ``<out>/shift.json`` (every job's report)
-   and ``<out>/shift_wait.png`` (mean waiting time against the arrival rate, a line per
-   rule, a panel per fleet size).
+1. **Capacity**: for every map and fleet size, ``nearest`` at an arrival rate far past
+   what the fleet can carry (``--overload``); its throughput is the fleet's capacity
+   (where throughput saturates against the fleet size).
+2. **Points**: each fleet at ``--loads`` times its capacity.
+3. **Tuning** (Optuna's TPE sampler): the weights of ``hungarian_urgency``
+   (``urgency_weight_s``) and ``rolling_horizon`` (and its ``horizon_s``), per map and
+   fleet at the load ``--tune-load``, minimising the mean of weighted tardiness plus p95
+   wait (the two goal figures, both seconds) over ``--tune-replications`` *training*
+   arrival streams (``shift.seed`` =
+   ``--seed + 1000``), never the streams they are scored on.
+4. **Scoring**: every rule at every point over ``--replications`` held-out streams
+   (``shift.seed`` = ``--seed``), the same arrivals for every rule (common random
+   numbers); per rule the mean and its 95 % t interval, and against the best baseline
+   at that point (the lowest mean weighted tardiness, then p95 wait) the paired difference replication
+   by replication with its 95 % interval.
 
-    python tools/compare_dispatch.py                        # the committed docs/results/shift.md
-    python tools/compare_dispatch.py --rates 60 120 --vehicles 3 --hours 1 --replications 2
-    python tools/compare_dispatch.py --report-only          # rebuild the report from the sweep
+Writes ``<out>/shift.md``, ``<out>/shift.json`` (the setup once, then per point and rule
+its weights and the per-replication figures the statistics use) and ``<out>/shift_wait.png``
+(mean and p95 wait against the arrival rate, per rule, a column per map and fleet).
+Every finished job is kept under ``--sweep`` and reused, so an interrupted run resumes.
+
+    tools/run python tools/compare_dispatch.py                    # the committed docs/results/shift.md
+    tools/run python tools/compare_dispatch.py --maps paper --fleets 3 --loads 0.5 0.9 --replications 4 \\
+        --tune-trials 3 --tune-replications 2 --hours 0.25 --out /tmp/cmp --sweep /tmp/cmp/sweep
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
-import subprocess
+import math
 import sys
 import time
+from multiprocessing import Pool
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
@@ -29,259 +45,303 @@ sys.path.insert(0, str(ROOT / "tools"))
 from provenance import provenance, shown  # noqa: E402
 
 from wh_rl.atomic import atomic_output, write_text  # noqa: E402
-from wh_rl.checkpoint import CheckpointError, resolve_checkpoint  # noqa: E402
+from wh_rl.checkpoint import CheckpointError  # noqa: E402
 from wh_rl.cli import absolute_path  # noqa: E402
-from wh_rl.shift_report import collect, format_value  # noqa: E402
+from wh_rl.config import ConfigError  # noqa: E402
+from wh_rl.layout import LayoutError  # noqa: E402
+from wh_rl.shift_config import ShiftError  # noqa: E402
+from wh_rl.shift_report import format_value  # noqa: E402
+from wh_rl.simulate import compose, prepare, run  # noqa: E402
 
-CLASSIC = ["nearest", "rectilinear", "fcfs", "random", "priority_nearest"]
-COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("empty_travel_ft_per_task", "empty ft/task"),
-           ("loaded_travel_ft_per_task", "loaded ft/task"), ("tasks_per_hour", "done/h"), ("late_share", "late"),
-           ("lateness_s_mean", "lateness s"), ("utilisation", "utilisation"),
-           ("nearest_choice_share", "exact-nearest choices"), ("decision_ms", "ms/choice")]
-DQN_COLUMNS = [("dqn_search_share", "choices searched"), ("dqn_search_failed_share", "searches reaching no task"),
-               ("dqn_offered_nearest_share", "offered cells held an exact nearest"),
-               ("dqn_preselected_share", "open cells > K")]
-
-
-def label(report: dict) -> str:
-    """``dqn (paper-4tasks)`` for the dqn rule, else the rule."""
-    model = report["config"]["shift"]["model"]
-    return f"dqn ({Path(model).stem})" if report["rule"] == "dqn" else report["rule"]
-
-
-def sweep(args, name: str, rule_overrides: list[str]) -> list[str]:
-    """The command of one multirun into ``<sweep>/<name>``."""
-    return [sys.executable, "-m", "wh_rl.simulate", "-m", *rule_overrides,
-            "shift.vehicles=" + ",".join(map(str, args.vehicles)),
-            "shift.arrivals_per_hour=" + ",".join(map(str, args.rates)),
-            f"shift.hours={args.hours}", f"shift.replications={args.replications}", f"shift.seed={args.seed}",
-            f"hydra.sweep.dir={args.sweep / name}", *args.overrides]
+BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency", "rolling_horizon"]
+TUNED = {"hungarian_urgency": {"urgency_weight_s": (0.0, 2000.0)},
+         "rolling_horizon": {"urgency_weight_s": (0.0, 2000.0), "horizon_s": (0.0, 120.0)}}
+"""The weights each rule is tuned over, and their ranges."""
+KEPT = ("tasks", "wait_s_mean", "wait_s_p95", "weighted_tardiness_s", "blocked_s_per_task", "tasks_per_hour",
+        "utilisation", "decision_ms", "nearest_choice_share")
+"""The per-replication figures kept in shift.json."""
+COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("weighted_tardiness_s", "weighted tardiness s"),
+           ("blocked_s_per_task", "blocked s/task"), ("tasks_per_hour", "done/h"), ("utilisation", "utilisation"),
+           ("decision_ms", "ms/decision")]
+TRAINING_SEED_OFFSET = 1000
+SUSTAINED_SHARE = 0.9
+"""A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
 
 
-def stat(report: dict, name: str) -> str:
-    value = report["metrics"].get(name)
-    return "n/a" if value is None or value["mean"] is None else \
-        f"{format_value(value['mean'])} ± {format_value(value['std'])}"
+def job_key(overrides: list[str]) -> str:
+    return hashlib.sha256("\n".join(sorted(overrides)).encode()).hexdigest()[:16]
 
 
-def mean(report: dict, name: str) -> float | None:
-    value = report["metrics"].get(name)
-    return None if value is None else value["mean"]
+def simulate(overrides: list[str]) -> list[dict]:
+    """Every replication's figures of the shift the overrides describe (``conf/simulate.yaml``)."""
+    cfg = compose(overrides)
+    return run(prepare(cfg))[1]
 
 
-def grid(reports: list[dict]) -> dict[tuple[int, float], dict[str, dict]]:
-    """``{(vehicles, rate): {label: report}}``."""
-    cells: dict[tuple[int, float], dict[str, dict]] = {}
-    for report in reports:
-        shift = report["config"]["shift"]
-        cells.setdefault((shift["vehicles"], shift["arrivals_per_hour"]), {})[label(report)] = report
-    return dict(sorted(cells.items()))
+def cached(sweep: Path, overrides: list[str], pool) -> "callable":
+    """The figures of a job, from ``sweep/jobs`` if it ran before, else run (in ``pool``)."""
+    path = sweep / "jobs" / f"{job_key(overrides)}.json"
+    if path.is_file():
+        figures = json.loads(path.read_text())["figures"]
+        return lambda: figures
+    pending = pool.apply_async(simulate, (overrides,))
+
+    def result():
+        figures = pending.get()
+        write_text(path, json.dumps({"overrides": overrides, "figures": figures}, allow_nan=False) + "\n")
+        return figures
+    return result
 
 
-def paired(a: dict, b: dict, name: str) -> tuple[float, float]:
-    """Mean and std over replications of ``a``'s figure minus ``b``'s, replication by replication
-    (the same arrivals: common random numbers)."""
-    diffs = [x[name] - y[name] for x, y in zip(a["per_replication"], b["per_replication"])]
-    mu = sum(diffs) / len(diffs)
-    return mu, (sum((d - mu) ** 2 for d in diffs) / (len(diffs) - 1)) ** 0.5 if len(diffs) > 1 else 0.0
+def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, replications: int) -> list[str]:
+    return [f"shift={shift}", f"shift.vehicles={vehicles}", f"shift.arrivals_per_hour={rate:.6g}",
+            f"shift.hours={args.hours}", f"shift.replications={replications}", f"shift.seed={seed}", *args.overrides]
 
 
-def share_range(reports: list[dict], name: str) -> str | None:
-    """``a–b%``: the lowest and highest mean of a share over ``reports`` (None where none has it)."""
-    values = [mean(report, name) for report in reports if mean(report, name) is not None]
+def rule_overrides(rule: str, params: dict) -> list[str]:
+    return [f"shift.rule={rule}", *(f"shift.{key}={value:.6g}" for key, value in params.items())]
+
+
+def mean_of(figures: list[dict], name: str) -> float:
+    values = [f[name] for f in figures if f.get(name) is not None]
+    return float(np.mean(values)) if values else 0.0
+
+
+def objective(figures: list[dict]) -> float:
+    """What tuning minimises: mean weighted tardiness plus mean p95 wait, seconds."""
+    return mean_of(figures, "weighted_tardiness_s") + mean_of(figures, "wait_s_p95")
+
+
+def capacities(args, pool) -> dict[tuple[str, int], float]:
+    """``nearest``'s throughput at ``--overload`` arrivals an hour, per map and fleet."""
+    jobs = {(shift, v): cached(args.sweep, base_overrides(args, shift, v, args.overload, args.seed + TRAINING_SEED_OFFSET,
+                                                          args.capacity_replications) + rule_overrides("nearest", {}),
+                               pool)
+            for shift, fleets in args.fleets_by_map.items() for v in fleets}
+    return {key: mean_of(result(), "tasks_per_hour") for key, result in jobs.items()}
+
+
+def tune(args, pool, shift: str, vehicles: int, rate: float) -> dict[str, dict[str, float]]:
+    """Optuna TPE per tuned rule: the weights with the lowest ``objective`` on training streams."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    best = {}
+    base = base_overrides(args, shift, vehicles, rate, args.seed + TRAINING_SEED_OFFSET, args.tune_replications)
+    for rule, space in TUNED.items():
+        study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed))
+        study.enqueue_trial({key: 0.0 if key == "urgency_weight_s" else high / 2 for key, (_, high) in space.items()})
+        for _ in range(args.tune_trials):
+            trial = study.ask()
+            params = {key: round(trial.suggest_float(key, low, high), 1) for key, (low, high) in space.items()}
+            figures = cached(args.sweep, base + rule_overrides(rule, params), pool)()
+            study.tell(trial, objective(figures))
+        best[rule] = {key: round(value, 1) for key, value in study.best_params.items()}
+    return best
+
+
+def interval(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t interval."""
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return float(values.mean()), 0.0
+    return float(values.mean()), float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
+
+
+def per_replication(figures: list[dict]) -> dict[str, list]:
+    return {name: [f.get(name) for f in figures] for name in KEPT}
+
+
+def sustained(point_rules: dict, hours: float) -> dict[str, bool]:
+    """Whether each rule's fleet delivered ``SUSTAINED_SHARE`` of the arrivals within the window (on average)."""
+    return {rule: float(np.mean([done * hours / max(n, 1) for done, n in zip(r["per_replication"]["tasks_per_hour"],
+                                                                             r["per_replication"]["tasks"])]))
+            >= SUSTAINED_SHARE for rule, r in point_rules.items()}
+
+
+def compare(point: dict, rule: str, best: str, name: str) -> tuple[float, float, float]:
+    """(mean of rule - best, its 95 % half-width, relative to best's mean), paired by replication."""
+    a = point["rules"][rule]["per_replication"][name]
+    b = point["rules"][best]["per_replication"][name]
+    diffs = [x - y for x, y in zip(a, b) if x is not None and y is not None]
+    mu, half = interval(diffs)
+    base = float(np.mean([y for y in b if y is not None]))
+    return mu, half, (mu / base if base else float("nan"))
+
+
+def best_baseline(point: dict) -> str:
+    figures = {r: point["rules"][r]["per_replication"] for r in point["rules"] if r in BASELINES}
+    return min(figures, key=lambda r: (round(float(np.mean(figures[r]["weighted_tardiness_s"])), 6),
+                                       float(np.mean(figures[r]["wait_s_p95"])), r))
+
+
+def stat(point: dict, rule: str, name: str) -> str:
+    values = [v for v in point["rules"][rule]["per_replication"][name] if v is not None]
     if not values:
-        return None
-    low, high = f"{100 * min(values):.0f}", f"{100 * max(values):.0f}"
-    return f"{low}%" if low == high else f"{low}–{high}%"
+        return "n/a"
+    mu, half = interval(values)
+    return f"{format_value(mu)} ± {format_value(half)}"
 
 
-def against_nearest(name: str, cells: dict) -> str:
-    """One line: where rule ``name``'s mean wait is higher, lower or the same as nearest's, paired by
-    replication, with the largest gap; its exact-nearest choices; for dqn, its failed searches."""
-    points = []  # (vehicles, rate, wait difference, its std)
-    for (vehicles, rate), by_rule in cells.items():
-        if name in by_rule and "nearest" in by_rule:
-            points.append((vehicles, rate, *paired(by_rule[name], by_rule["nearest"], "wait_s_mean")))
-    parts = []
-    for word, group in (("longer (it loses)", [p for p in points if p[2] > 1e-9]),
-                        ("shorter (it wins)", [p for p in points if p[2] < -1e-9])):
-        if group:
-            v, r, mu, sd = max(group, key=lambda p: abs(p[2]))
-            low, high = f"{min(p[2] for p in group):+.3g}", f"{max(p[2] for p in group):+.3g}"
-            by = low if low == high else f"{low} to {high}"
-            parts.append(f"{word} at {len(group)} of {len(points)} points, by {by} s "
-                         f"(most at {v} vehicles and {r:g}/h: {mu:+.3g} ± {sd:.3g} s)")
-    same = [f"{v} vehicles and {r:g}/h" for v, r, mu, _ in points if abs(mu) <= 1e-9]
-    if same:
-        parts.append(f"the same at {len(same)} ({', '.join(same)})")
-    reports = [by_rule[name] for by_rule in cells.values() if name in by_rule]
-    line = f"- {name} against nearest (mean wait, paired by replication): " + "; ".join(parts) + "."
-    chose = share_range(reports, "nearest_choice_share")
-    if chose:
-        line += f" It chose an exact-nearest task in {chose} of its choices among two or more tasks."
-    failed = share_range(reports, "dqn_search_failed_share")
-    if failed:
-        line += (f" {failed} of its searches reached no task (it then takes the Manhattan-nearest offered cell); "
-                 f"the offered cells held an exact-nearest task in {share_range(reports, 'dqn_offered_nearest_share')} "
-                 "of its searches.")
-    return line
+def difference_text(mu: float, half: float, relative: float) -> str:
+    verdict = "lower" if mu + half < 0 else "higher" if mu - half > 0 else "no difference"
+    rel = "" if math.isnan(relative) else f", {100 * relative:+.1f} %"
+    return f"{format_value(mu)} ± {format_value(half)}{rel} ({verdict})"
 
 
-def findings(cells: dict) -> list[str]:
-    """The plain statements: where the rules cannot differ, which rule waits least at each other
-    point, and every rule against the exact-path rule ``nearest``."""
-    lines, alike = [], []
-    for (vehicles, rate), by_rule in cells.items():
-        waits = {name: mean(report, "wait_s_mean") for name, report in by_rule.items()}
-        best = min(waits, key=waits.get)
-        if max(waits.values()) - waits[best] < 1e-9:
-            alike.append(f"{vehicles} vehicles and {rate:g}/h ({format_value(waits[best])} s)")
-            continue
-        lines.append(f"- {vehicles} vehicles, {rate:g} arrivals/h: the lowest mean wait is {best}'s "
-                     f"({format_value(waits[best])} s); " + ", ".join(
-                         f"{name} {format_value(wait)} s" for name, wait in waits.items() if name != best) + ".")
-    if alike:
-        lines.insert(0, f"- Every rule waits the same at {', '.join(alike)}: there a free vehicle (almost) never "
-                        "has two open tasks to choose from.")
-    lines += [against_nearest(name, cells)
-              for name in dict.fromkeys(n for by_rule in cells.values() for n in by_rule if n != "nearest")]
-    return lines
-
-
-def markdown(reports: list[dict], minutes: float) -> str:
-    cells = grid(reports)
-    shift = reports[0]["config"]["shift"]
-    models = sorted({r["config"]["shift"]["model"] for r in reports if r["rule"] == "dqn"})
-    rules = list(dict.fromkeys(r["rule"] for r in reports if r["rule"] != "dqn"))
-    command = (f"--rules {' '.join(rules)} --models {' '.join(models) or '(none)'} "
-               f"--vehicles {' '.join(str(v) for v in sorted({v for v, _ in cells}))} "
-               f"--rates {' '.join(f'{r:g}' for r in sorted({r for _, r in cells}))} "
-               f"--hours {shift['hours']:g} --replications {reports[0]['replications']} --seed {shift['seed']}")
-    lines = [
-        "# Dispatching rules over a warehouse shift",
-        "",
-        f"Regenerate with `tools/run python tools/compare_dispatch.py` (the defaults: `{command}`); the sweep "
-        f"took {minutes:.1f} min. {provenance()}; shared with another developer's training runs, one process.",
-        "",
-        f"Setup: `shift=paper` (the paper layout, stations at {shift['stations']}, vehicles starting at the "
-        f"stations in turn), {shift['cell_seconds']:g} s a cell, {shift['pickup_seconds']:g} s to load and "
-        f"{shift['dropoff_seconds']:g} s to unload, priority classes {shift['priority_shares']} due "
-        f"{shift['due_after_s']} s after arrival; Poisson arrivals for {shift['hours']:g} h, then the shift runs "
-        f"until every task is delivered; {reports[0]['replications']} replications a point, the same arrivals for every "
-        "rule (common random numbers); mean ± std over replications. Vehicles do not block each other. "
-        "A free vehicle chooses among the open tasks (vehicle-initiated dispatching); `dqn` searches toward the K "
-        "open pickup cells nearest by Manhattan distance (K: the model's task count) and falls back to the "
-        "Manhattan-nearest of them when its search reaches no task (`wh_rl.dispatch.DqnRule`). The models are "
-        "those of `models/`, whatever they are when this is run. \"Against nearest\" compares each replication's "
-        "mean wait with nearest's on the same arrivals: mean ± std of the differences.",
-        "",
-        "## Findings",
-        "",
-        *findings(cells),
-        "",
-        "![mean waiting time against the arrival rate](shift_wait.png)",
-        "",
-    ]
-    for vehicles in sorted({v for v, _ in cells}):
-        lines += [f"## {vehicles} vehicles", "", "| arrivals/h | rule | " + " | ".join(h for _, h in COLUMNS) + " |",
-                  "|---:|---" + "|---:" * len(COLUMNS) + "|"]
-        for (v, rate), by_rule in cells.items():
-            if v == vehicles:
-                lines += [f"| {rate:g} | {name} | " + " | ".join(stat(report, key) for key, _ in COLUMNS) + " |"
-                          for name, report in by_rule.items()]
+def markdown(result: dict) -> str:
+    setup = result["setup"]
+    lines = ["# Dispatching rules over congested shifts", "",
+             f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; it took "
+             f"{setup['minutes']:.1f} min with {setup['jobs']} process(es). {setup['provenance']}.", "",
+             f"Setup: congestion on (`wh_rl.shift_traffic`: one vehicle a cell, trips planned around each other, "
+             f"idle vehicles parked at homes off the aisles), the `shift` options {', '.join(setup['maps'])} "
+             f"(`conf/shift/`), Poisson arrivals for {setup['hours']:g} h then every task delivered, priority classes, "
+             f"due times and loading times as those files say. {setup['replications']} replications a point on "
+             f"held-out streams (seed {setup['seed']}), the same arrivals for every rule; the weights tuned on training "
+             f"streams (seed {setup['seed'] + TRAINING_SEED_OFFSET}). ± is the 95 % t interval of the mean; "
+             "\"against the best baseline\" is the paired difference (same arrivals) and its 95 % interval.", "",
+             "## Capacity", "", "`nearest` at an arrival rate no fleet can carry: deliveries an hour.", "",
+             "| map | vehicles | capacity tasks/h |", "|---|---:|---:|"]
+    lines += [f"| {c['map']} | {c['vehicles']} | {format_value(c['tasks_per_hour'])} |" for c in result["capacity"]]
+    lines += ["", "## Tuned weights", "", "| map | vehicles | rule | weights |", "|---|---:|---|---|"]
+    lines += [f"| {t['map']} | {t['vehicles']} | {rule} | "
+              + ", ".join(f"{k}={v:g}" for k, v in params.items()) + " |"
+              for t in result["tuned"] for rule, params in t["rules"].items()]
+    lines += ["", "## Findings", ""]
+    for point in result["points"]:
+        best = best_baseline(point)
+        where = f"{point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h (load {point['load']:g})"
+        lines.append(f"- {where}: best baseline {best} (weighted tardiness {stat(point, best, 'weighted_tardiness_s')} s, "
+                     f"p95 wait {stat(point, best, 'wait_s_p95')} s, utilisation {stat(point, best, 'utilisation')}).")
+        for rule in point["rules"]:
+            if rule in BASELINES:
+                continue
+            parts = [f"{name} {difference_text(*compare(point, rule, best, key))}"
+                     for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait"))]
+            lines.append(f"  - {rule} against {best}: " + "; ".join(parts) + ".")
+    lines += ["", "## Sustained arrival rates", "",
+              f"The highest rate at which the fleet delivered at least {100 * SUSTAINED_SHARE:.0f} % of the window's "
+              "arrivals within the window (of the rates run).", "", "| map | vehicles | rule | sustained tasks/h |",
+              "|---|---:|---|---:|"]
+    for (shift, vehicles), points in group(result["points"]).items():
+        for rule in points[0]["rules"]:
+            rates = [p["rate"] for p in points if sustained(p["rules"], setup["hours"])[rule]]
+            lines.append(f"| {shift} | {vehicles} | {rule} | {format_value(max(rates)) if rates else 'none'} |")
+    lines += ["", "![mean and p95 wait against the arrival rate](shift_wait.png)", ""]
+    for point in result["points"]:
+        lines += [f"## {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])} arrivals/h "
+                  f"(load {point['load']:g})", "", "| rule | " + " | ".join(h for _, h in COLUMNS) + " |",
+                  "|---" + "|---:" * len(COLUMNS) + "|"]
+        lines += [f"| {rule} | " + " | ".join(stat(point, rule, key) for key, _ in COLUMNS) + " |"
+                  for rule in point["rules"]]
         lines.append("")
-    lines += ["## The dqn rule's searches", "",
-              "Shares of its choices and searches; a choice among one open pickup cell, or at a vehicle standing "
-              "on one, needs no search.", "",
-              "| vehicles | arrivals/h | rule | " + " | ".join(h for _, h in DQN_COLUMNS) + " |",
-              "|---:|---:|---" + "|---:" * len(DQN_COLUMNS) + "|"]
-    for (vehicles, rate), by_rule in cells.items():
-        lines += [f"| {vehicles} | {rate:g} | {name} | " + " | ".join(stat(report, key) for key, _ in DQN_COLUMNS) + " |"
-                  for name, report in by_rule.items() if name.startswith("dqn")]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines)
 
 
-def plot(reports: list[dict], path: Path) -> None:
+def group(points: list[dict]) -> dict[tuple[str, int], list[dict]]:
+    groups: dict[tuple[str, int], list[dict]] = {}
+    for point in points:
+        groups.setdefault((point["map"], point["vehicles"]), []).append(point)
+    return groups
+
+
+def plot(result: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cells = grid(reports)
-    fleets = sorted({v for v, _ in cells})
-    figure, axes = plt.subplots(1, len(fleets), figsize=(5.5 * len(fleets), 4.2), squeeze=False)
-    for ax, vehicles in zip(axes[0], fleets):
-        names = list(dict.fromkeys(name for (v, _), by_rule in cells.items() if v == vehicles for name in by_rule))
-        for name in names:
-            points = [(rate, by_rule[name]["metrics"]["wait_s_mean"]) for (v, rate), by_rule in cells.items()
-                      if v == vehicles and name in by_rule]
-            ax.errorbar([r for r, _ in points], [s["mean"] for _, s in points], yerr=[s["std"] for _, s in points],
-                        marker="o", capsize=3, label=name)
-        ax.set(title=f"{vehicles} vehicles", xlabel="arrivals per hour", ylabel="mean wait to pickup (s)", yscale="log")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    groups = group(result["points"])
+    figure, axes = plt.subplots(2, len(groups), figsize=(4.8 * len(groups), 7.5), squeeze=False)
+    for column, ((shift, vehicles), points) in enumerate(groups.items()):
+        for row, (name, label) in enumerate((("wait_s_mean", "mean wait (s)"), ("wait_s_p95", "p95 wait (s)"))):
+            ax = axes[row][column]
+            for rule in points[0]["rules"]:
+                ax.plot([p["rate"] for p in points], [interval(p["rules"][rule]["per_replication"][name])[0]
+                                                      for p in points], marker="o", label=rule)
+            ax.set(title=f"{shift}, {vehicles} vehicles", xlabel="arrivals per hour", ylabel=label, yscale="log")
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
     figure.tight_layout()
     with atomic_output(path, "wb") as stream:
-        figure.savefig(stream, format="png", dpi=110)
+        figure.savefig(stream, format="png", dpi=100)
 
 
-def model_path(text: str) -> str:
-    """A ``--models`` path as the caller means it (from their working directory), written as the
-    sweep's jobs read it from the repository's root: relative to the root when inside it, so the
-    report names it ``models/...``."""
-    return str(shown(absolute_path(text)))
+def parse(argv):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--maps", nargs="+", default=["paper", "warehouse"], help="shift options (conf/shift/)")
+    parser.add_argument("--fleets", nargs="+", type=int, default=[3, 10, 20], help="fleet sizes on the first map")
+    parser.add_argument("--other-fleets", nargs="+", type=int, default=[10], help="fleet sizes on the other maps")
+    parser.add_argument("--loads", nargs="+", type=float, default=[0.5, 0.85, 1.0], help="arrivals / capacity")
+    parser.add_argument("--other-loads", nargs="+", type=float, default=[0.85], help="loads on the other maps")
+    parser.add_argument("--rules", nargs="+", default=BASELINES, help="rules scored (the baselines and e.g. learned)")
+    parser.add_argument("--hours", type=float, default=1.0)
+    parser.add_argument("--replications", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--overload", type=float, default=2000.0, help="arrivals/h for the capacity runs")
+    parser.add_argument("--capacity-replications", type=int, default=3)
+    parser.add_argument("--tune-load", type=float, default=0.85)
+    parser.add_argument("--tune-trials", type=int, default=8)
+    parser.add_argument("--tune-replications", type=int, default=5)
+    parser.add_argument("--jobs", type=int, default=1, help="processes (at most two on this project's machines)")
+    parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
+    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
+    parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides for every job")
+    args = parser.parse_args(argv)
+    args.fleets_by_map = {shift: args.fleets if i == 0 else args.other_fleets for i, shift in enumerate(args.maps)}
+    args.loads_by_map = {shift: args.loads if i == 0 else args.other_loads for i, shift in enumerate(args.maps)}
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rules", nargs="+", default=CLASSIC, choices=CLASSIC)
-    parser.add_argument("--models", nargs="*", type=model_path, default=["models/paper-2tasks.pt", "models/paper-4tasks.pt"],
-                        help="one dqn rule per model (none: no dqn); paths from the working directory")
-    parser.add_argument("--vehicles", nargs="+", type=int, default=[3, 6])
-    parser.add_argument("--rates", nargs="+", type=float, default=[60, 120, 180, 240])
-    parser.add_argument("--hours", type=float, default=2.0)
-    parser.add_argument("--replications", type=int, default=3)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
-    parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
-    parser.add_argument("--report-only", action="store_true", help="rebuild the report from the sweep's outputs")
-    parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides, e.g. shift.cell_seconds=1.5")
-    args = parser.parse_args(argv)
-    timing = args.sweep / "timing.json"
+    args = parse(argv)
     if args.out.exists() and not args.out.is_dir():
         print(f"compare_dispatch: --out {args.out} is a file; it names the folder for shift.md, shift.json and the plot",
               file=sys.stderr)
         return 1
-    try:
-        for model in [] if args.report_only else args.models:
-            resolve_checkpoint(ROOT / model)
-    except CheckpointError as err:
-        print(f"compare_dispatch: --models: {err}", file=sys.stderr)
+    try:  # every input checked once before hours of work
+        for shift in args.maps:
+            for rule in args.rules:
+                prepare(compose(base_overrides(args, shift, max(args.fleets_by_map[shift]), 60.0, args.seed, 1)
+                                + rule_overrides(rule, {})))
+    except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
+        print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
-    if not args.report_only:
-        started = time.monotonic()
-        commands = [sweep(args, "rules", ["shift.rule=" + ",".join(args.rules)])]
-        if args.models:
-            commands.append(sweep(args, "dqn", ["shift.rule=dqn", "shift.model=" + ",".join(args.models)]))
-        for command in commands:
-            if subprocess.call(command, cwd=ROOT) != 0:
-                print(f"compare_dispatch: failed: {' '.join(command)}", file=sys.stderr)
-                return 1
-        write_text(timing, json.dumps({"minutes": (time.monotonic() - started) / 60}) + "\n")
-    try:
-        reports = collect(args.sweep / "rules") + collect(args.sweep / "dqn")
-        minutes = json.loads(timing.read_text())["minutes"] if timing.is_file() else None
-    except (ValueError, KeyError, TypeError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-        print(f"compare_dispatch: a sweep output under {args.sweep} is damaged ({type(err).__name__}: {err}); "
-              "run the sweep again without --report-only", file=sys.stderr)
-        return 1
-    if not reports or minutes is None:
-        print(f"compare_dispatch: no finished sweep under {args.sweep}", file=sys.stderr)
-        return 1
-    write_text(args.out / "shift.json", json.dumps(reports, indent=1, allow_nan=False) + "\n")
-    write_text(args.out / "shift.md", markdown(reports, minutes))
-    plot(reports, args.out / "shift_wait.png")
-    print(f"compare_dispatch: wrote shift.md, shift.json and shift_wait.png to {args.out}")
+    started = time.monotonic()
+    with Pool(args.jobs) as pool:
+        capacity = capacities(args, pool)
+        print(f"compare_dispatch: capacities {capacity}", file=sys.stderr, flush=True)
+        tuned, points = [], []
+        for shift in args.maps:
+            for vehicles in args.fleets_by_map[shift]:
+                top = capacity[shift, vehicles]
+                weights = tune(args, pool, shift, vehicles, args.tune_load * top)
+                tuned.append({"map": shift, "vehicles": vehicles, "rules": weights})
+                print(f"compare_dispatch: {shift}, {vehicles} vehicles: tuned {weights}", file=sys.stderr, flush=True)
+                for load in args.loads_by_map[shift]:
+                    rate = round(load * top, 1)
+                    base = base_overrides(args, shift, vehicles, rate, args.seed, args.replications)
+                    jobs = {rule: (weights.get(rule, {}), cached(args.sweep, base + rule_overrides(
+                        rule, weights.get(rule, {})), pool)) for rule in args.rules}
+                    rules = {rule: {"params": params, "per_replication": per_replication(result())}
+                             for rule, (params, result) in jobs.items()}
+                    points.append({"map": shift, "vehicles": vehicles, "load": load, "rate": rate, "rules": rules})
+                    print(f"compare_dispatch: {shift}, {vehicles} vehicles, {rate:g}/h done "
+                          f"({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
+    arguments = " ".join(sys.argv[1:] if argv is None else map(str, argv))
+    setup = {"arguments": arguments, "maps": args.maps, "hours": args.hours, "replications": args.replications,
+             "seed": args.seed, "jobs": args.jobs, "minutes": (time.monotonic() - started) / 60,
+             "provenance": provenance(), "overrides": args.overrides}
+    result = {"setup": setup,
+              "capacity": [{"map": s, "vehicles": v, "tasks_per_hour": c} for (s, v), c in capacity.items()],
+              "tuned": tuned, "points": points}
+    write_text(args.out / "shift.json", json.dumps(result, indent=1, allow_nan=False) + "\n")
+    write_text(args.out / "shift.md", markdown(result))
+    plot(result, args.out / "shift_wait.png")
+    print(f"compare_dispatch: wrote shift.md, shift.json and shift_wait.png to {shown(args.out)}")
     return 0
 
 

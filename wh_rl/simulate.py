@@ -87,6 +87,16 @@ def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dic
     return records, figures
 
 
+def compose(overrides: list[str]) -> SimulateConfig:
+    """The config that ``python -m wh_rl.simulate <overrides>`` runs, composed in this process
+    (for tools that run many shifts); raises ``ConfigError`` like the command line."""
+    from hydra import compose as compose_config
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return OmegaConf.to_object(compose_config("simulate", overrides=list(overrides)))
+
+
 def report(plan: Plan, figures: list[dict], overrides: list[str] = ()) -> dict:
     """The content of ``shift.json``."""
     return {"rule": plan.cfg.shift.rule, "replications": len(figures), "metrics": summarize(figures),
