@@ -33,7 +33,7 @@ def plan():
 
 @pytest.mark.parametrize("task_count", [2, 3])
 def test_the_loop_stopped_search_selects_what_task_selector_selects(plan, task_count):
-    selector = plan.selector
+    selector = plan.model
     scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=24, seed=11).reset()
     vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
     expected = selector(vehicles, tasks)["selected_task"].tolist()
@@ -47,7 +47,7 @@ def tasks_at(plan, cells: list[tuple[int, int]], start_id: int = 0) -> list[Task
 
 
 def test_choices_are_open_tasks_at_the_offered_cells(plan):
-    rule = DqnRule(plan.site, plan.selector)
+    rule = DqnRule(plan.site, plan.model)
     assert rule.k == 2
     site = plan.site
     station = site.stations[0]  # (24, 7)
@@ -67,7 +67,7 @@ def test_choices_are_open_tasks_at_the_offered_cells(plan):
 
 
 def test_fewer_open_cells_than_k_are_searched_as_they_are(plan, monkeypatch):
-    rule = DqnRule(plan.site, plan.selector)
+    rule = DqnRule(plan.site, plan.model)
     seen = []
     real = first_reached
 

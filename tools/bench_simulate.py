@@ -94,7 +94,7 @@ def main() -> None:
             cfg = replace(plan.cfg.shift, rule=rule, batch_decisions=batch, **timings[scenario])
             dispatch.first_reached = full_search if full else first_reached
             began = time.perf_counter()
-            record = run_shift(plan.site, cfg, tasks, make_rule(cfg, plan.site, 0, plan.selector))
+            record = run_shift(plan.site, cfg, tasks, make_rule(cfg, plan.site, 0, plan.model))
             wall = time.perf_counter() - began
             figures = replication_metrics(record, cfg, plan.site.layout.cell_ft)
             nearest_s = wall if rule == "nearest" else nearest_s

@@ -25,6 +25,8 @@ Rules (ties go to the oldest task, then the lowest id):
 - ``rolling_horizon``: ``hungarian_urgency`` that also counts the vehicles that become
   free within ``horizon_s`` (at their drop-off, the cost plus the wait until then); a
   task it gives to one of those stays open for now;
+- ``learned``: the learned dispatcher (``wh_rl.dispatch_learned``): learned pair
+  values fed into the assignment;
 - ``dqn``: a trained ``wh_rl.decision.TaskSelector`` searches toward the ``K``
   (its training ``task_count``) open pickup cells nearest by Manhattan distance and
   takes the task it reaches; see ``DqnRule`` for the cases it does not search.
@@ -201,8 +203,9 @@ def load_selector(shift: ShiftConfig, site: Site) -> TaskSelector:
     return selector
 
 
-def make_rule(shift: ShiftConfig, site: Site, replication: int, selector: TaskSelector | None = None):
-    """The rule ``shift.rule`` for one replication (``selector``: the loaded ``dqn`` model)."""
+def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None):
+    """The rule ``shift.rule`` for one replication (``model``: the loaded ``dqn`` selector or
+    ``learned`` network; loaded here when None)."""
     distance = site.distance
     if shift.rule == "nearest":
         return KeyRule(lambda cell, task: (distance[cell, task.pickup], task.arrival_s, task.id))
@@ -218,5 +221,9 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, selector: TaskSe
     if shift.rule == "random":
         return RandomRule(np.random.default_rng([shift.seed, replication, RULE_STREAM]))
     if shift.rule == "dqn":
-        return DqnRule(site, selector if selector is not None else load_selector(shift, site))
+        return DqnRule(site, model if model is not None else load_selector(shift, site))
+    if shift.rule == "learned":
+        from wh_rl.dispatch_learned import LearnedRule, load_model
+
+        return LearnedRule(site, shift, model if model is not None else load_model(shift))
     raise ShiftError(f"shift.rule={shift.rule!r}: unknown rule")

@@ -183,14 +183,32 @@ def _vehicle(env: simpy.Environment, dispatcher: _Dispatcher, site: Site, shift:
         cell = task.dropoff
 
 
-def run_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> ShiftRecord:
-    """Simulate ``tasks`` (ids 0..n-1 in arrival order) served by ``len(site.start_cells)``
-    vehicles under ``rule``, until every task is delivered."""
+@dataclass
+class RunningShift:
+    """A shift set up and not yet run (``start_shift``): step ``env`` (SimPy) to drive it."""
+
+    env: simpy.Environment
+    dispatcher: _Dispatcher
+    deliveries: list
+    traffic: Traffic | None
+    tasks: list[Task]
+
+    def record(self) -> ShiftRecord:
+        d = self.dispatcher
+        return ShiftRecord(self.tasks, self.deliveries, d.decisions, d.rule_seconds, len(d.site.start_cells),
+                           None if self.traffic is None else self.traffic.tracks)
+
+
+def start_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> RunningShift:
+    """Set up ``tasks`` (ids 0..n-1 in arrival order) and ``len(site.start_cells)`` vehicles
+    under ``rule``; a rule with a ``traffic`` attribute is given the shift's reservations."""
     env = simpy.Environment()
     traffic = None
     if shift.congestion:
         ticks = [math.ceil(s / shift.cell_seconds - 1e-9) for s in (shift.pickup_seconds, shift.dropoff_seconds)]
         traffic = Traffic(site.layout, site.start_cells, site.distance, *ticks)
+    if hasattr(rule, "traffic"):
+        rule.traffic = traffic
     locate = None if traffic is None else \
         (lambda v, now: traffic.position(v, math.ceil(now / shift.cell_seconds - 1e-9)))
     dispatcher = _Dispatcher(env, site, rule, shift.batch_decisions, locate)
@@ -199,6 +217,12 @@ def run_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> ShiftR
         env.timeout(task.arrival_s, value=task).callbacks.append(dispatcher.arrive)
     for vehicle, cell in enumerate(site.start_cells):
         env.process(_vehicle(env, dispatcher, site, shift, vehicle, cell, deliveries, traffic))
-    env.run()
-    return ShiftRecord(tasks, deliveries, dispatcher.decisions, dispatcher.rule_seconds, len(site.start_cells),
-                       None if traffic is None else traffic.tracks)
+    return RunningShift(env, dispatcher, deliveries, traffic, tasks)
+
+
+def run_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> ShiftRecord:
+    """Simulate ``tasks`` (ids 0..n-1 in arrival order) served by ``len(site.start_cells)``
+    vehicles under ``rule``, until every task is delivered."""
+    running = start_shift(site, shift, tasks, rule)
+    running.env.run()
+    return running.record()

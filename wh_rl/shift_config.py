@@ -19,7 +19,7 @@ from wh_rl.config import LayoutConfig, _choice, _device, _require
 SIMULATE_SCHEMA_NAME = "wh_rl_simulate_schema"
 
 RULES = ("dqn", "nearest", "rectilinear", "fcfs", "random", "priority_nearest", "hungarian", "hungarian_urgency",
-         "rolling_horizon")
+         "rolling_horizon", "learned")
 """The dispatching rules (``wh_rl.dispatch``)."""
 MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
@@ -54,7 +54,8 @@ class ShiftConfig:
     ``hungarian_urgency`` and ``rolling_horizon`` subtract ``urgency_weight_s`` times a
     task's urgency from its travel seconds; ``rolling_horizon`` also counts the vehicles
     that become free within ``horizon_s`` (``wh_rl.dispatch``).
-    ``rule=dqn`` needs ``model`` (a model file or run directory); ``batch_decisions``
+    ``rule=dqn`` needs ``model`` (a model file or run directory); ``rule=learned`` reads
+    ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.dispatch_learned``); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
     ``trace`` records replication 0 to ``<run dir>/traces/shift.mcap``, a scene every
     ``trace_step_s`` simulated seconds.

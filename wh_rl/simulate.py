@@ -2,6 +2,8 @@
 
     python -m wh_rl.simulate                                   # shift=paper, rule nearest, 5 replications
     python -m wh_rl.simulate shift.rule=dqn shift.model=models/paper-4tasks.pt
+    python -m wh_rl.simulate shift.rule=learned                # the learned dispatcher, models/dispatch.pt
+    python -m wh_rl.simulate shift.rule=hungarian_urgency shift.urgency_weight_s=300
     python -m wh_rl.simulate shift.tasks=my_tasks.csv shift.vehicles=4 shift.start_cells=[[1,1],[1,2],[1,3],[1,4]]
     python -m wh_rl.simulate -m shift.rule=nearest,rectilinear,fcfs   # the rules side by side
     python -m wh_rl.simulate shift.trace=true                  # replication 0 to traces/shift.mcap
@@ -29,6 +31,7 @@ from wh_rl.checkpoint import CheckpointError
 from wh_rl.cli import fail
 from wh_rl.config import ConfigError
 from wh_rl.dispatch import load_selector, make_rule
+from wh_rl.dispatch_learned import load_model
 from wh_rl.layout import LayoutError, layout_from_config
 from wh_rl.paths import config_dir
 from wh_rl.shift import ShiftRecord, run_shift
@@ -42,12 +45,13 @@ from wh_rl.shift_trace import write_shift_trace
 
 @dataclass
 class Plan:
-    """A checked shift, ready to run: the site, each replication's tasks, the dqn model."""
+    """A checked shift, ready to run: the site, each replication's tasks, the rule's model
+    (``dqn``: a ``TaskSelector``; ``learned``: a ``PairValue``; else None)."""
 
     cfg: SimulateConfig
     site: Site
     tasks: list[list[Task]]
-    selector: object | None
+    model: object | None
 
 
 def prepare(cfg: SimulateConfig) -> Plan:
@@ -70,8 +74,8 @@ def prepare(cfg: SimulateConfig) -> Plan:
         if empty is not None:
             raise ShiftError(f"shift.arrivals_per_hour={shift.arrivals_per_hour:g}: replication {empty} drew no task "
                              f"in shift.hours={shift.hours:g}; raise either")
-    selector = load_selector(shift, site) if shift.rule == "dqn" else None
-    return Plan(cfg, site, tasks, selector)
+    model = load_selector(shift, site) if shift.rule == "dqn" else load_model(shift) if shift.rule == "learned" else None
+    return Plan(cfg, site, tasks, model)
 
 
 def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dict]]:
@@ -79,7 +83,7 @@ def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dic
     shift = plan.cfg.shift
     records, figures = [], []
     for r, tasks in enumerate(plan.tasks):
-        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.selector)))
+        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.model)))
         figures.append(replication_metrics(records[-1], shift, plan.site.layout.cell_ft))
         if progress:
             print(f"wh_rl.simulate: replication {r + 1}/{len(plan.tasks)}: {len(tasks)} tasks, "
@@ -92,7 +96,10 @@ def compose(overrides: list[str]) -> SimulateConfig:
     (for tools that run many shifts); raises ``ConfigError`` like the command line."""
     from hydra import compose as compose_config
     from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app of this project: its config search path
+        return OmegaConf.to_object(compose_config("simulate", overrides=list(overrides)))
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return OmegaConf.to_object(compose_config("simulate", overrides=list(overrides)))
 
