@@ -1,6 +1,10 @@
-"""Shift simulation speed: an 8-hour shift, 10 vehicles, exactly 1,000 tasks, every rule.
+"""Shift simulation speed: an 8-hour shift, 10 vehicles, exactly 1,000 tasks, every rule,
+with vehicles that pass through each other (``congestion`` off) and that block each other
+(on, ``wh_rl.shift_traffic``).
 
-Goals (issue 12): under 10 s with ``nearest``; ``dqn`` within 5 times that. The
+Goals: congestion off, under 10 s with ``nearest`` and ``dqn`` within 5 times that
+(issue 12); congestion on, under 30 s with ``nearest`` and the learned dispatcher under
+5 ms a decision (issue 42). The
 tasks are the first 1,000 arrivals of replication 0's Poisson stream at 125 an hour
 (``shift=paper``), so they span about 8 hours. Two timings of the same tasks:
 
@@ -39,6 +43,7 @@ from wh_rl.simulate import prepare
 
 TASKS, HOURS, VEHICLES, RATE = 1000, 8.0, 10, 125.0
 NEAREST_GOAL_S, DQN_FACTOR = 10.0, 5.0
+CONGESTED_GOAL_S, LEARNED_GOAL_MS = 30.0, 5.0
 STATIONS = [[24, 7], [24, 18]]  # conf/shift/paper.yaml
 
 
@@ -59,6 +64,8 @@ def full_search(selector, vehicles, tasks) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", default="models/paper-4tasks.pt", help="the dqn rule's model")
+    parser.add_argument("--dispatch-model", default="models/dispatch.pt", help="the learned rule's model")
+    parser.add_argument("--congestion", nargs="+", default=["off", "on"], choices=["off", "on"])
     parser.add_argument("--rules", nargs="+", default=list(RULES[1:]) + ["dqn"], choices=RULES)
     parser.add_argument("--scenarios", nargs="+", default=["light", "busy"], choices=["light", "busy"])
     parser.add_argument("--busy-cell-seconds", type=float, default=4.0)
@@ -85,35 +92,56 @@ def main() -> None:
                                      "dropoff_seconds": args.busy_handling_seconds}}
     runs = [(rule, True, False) for rule in args.rules]
     runs += [("dqn", False, False)] * args.unbatched + [("dqn", True, True)] * args.full_search
-    print("| scenario | rule | decisions | choices among 2+ | dqn searches | utilisation | wall s | vs nearest | goal |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
-    reference = {}  # scenario -> the first dqn run's decisions, which every other dqn run must repeat
+    print("| scenario | congestion | rule | decisions | choices among 2+ | dqn searches | utilisation | wall s | "
+          "ms/decision | vs nearest | goal |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    reference = {}  # (scenario, congestion) -> the first dqn run's decisions, which every other dqn run must repeat
     for scenario in args.scenarios:
-        nearest_s = None
-        for rule, batch, full in runs:
-            cfg = replace(plan.cfg.shift, rule=rule, batch_decisions=batch, **timings[scenario])
-            dispatch.first_reached = full_search if full else first_reached
-            began = time.perf_counter()
-            record = run_shift(plan.site, cfg, tasks, make_rule(cfg, plan.site, 0, plan.model))
-            wall = time.perf_counter() - began
-            figures = replication_metrics(record, cfg, plan.site.layout.cell_ft)
-            nearest_s = wall if rule == "nearest" else nearest_s
-            ratio = f"{wall / nearest_s:.1f}x" if nearest_s else "-"
-            if rule == "nearest":
-                goal = f"< {NEAREST_GOAL_S:g} s: {'met' if wall < NEAREST_GOAL_S else 'missed'}"
-            elif rule == "dqn":
-                budget = DQN_FACTOR * NEAREST_GOAL_S
-                goal = f"< {budget:g} s: {'met' if wall < budget else 'missed'}"
-            else:
-                goal = ""
-            label = rule + (" (batch_decisions=false)" if not batch else "") + (" (TaskSelector's search)" if full else "")
-            if rule == "dqn":
-                same = reference.setdefault(scenario, record.decisions) == record.decisions
-                label += "" if same else " (OTHER CHOICES than the first dqn run)"
-            searches = sum(d.search is not None for d in record.decisions)
-            real = sum(d.open_tasks >= 2 for d in record.decisions)
-            print(f"| {scenario} | {label} | {len(record.decisions)} | {real} | {searches if rule == 'dqn' else '-'} | "
-                  f"{figures['utilisation']:.2f} | {wall:.2f} | {ratio} | {goal} |", flush=True)
+        for congestion in args.congestion:
+            nearest_s = None
+            for rule, batch, full in runs:
+                cfg = replace(plan.cfg.shift, rule=rule, batch_decisions=batch, congestion=congestion == "on",
+                              model=args.dispatch_model if rule == "learned" else plan.cfg.shift.model,
+                              **timings[scenario])
+                dispatch.first_reached = full_search if full else first_reached
+                try:
+                    rule_made = make_rule(cfg, plan.site, 0, plan.model if rule == "dqn" else None)
+                except ShiftError as err:
+                    raise SystemExit(f"bench_simulate: {err}") from None
+                began = time.perf_counter()
+                record = run_shift(plan.site, cfg, tasks, rule_made)
+                wall = time.perf_counter() - began
+                nearest_s = wall if rule == "nearest" else nearest_s
+                row(scenario, congestion, rule, batch, full, record, cfg, plan, wall, nearest_s, reference)
+
+
+def goal(rule: str, congestion: str, wall: float, decision_ms: float) -> str:
+    """The goal a row is held to, and whether it met it."""
+    if rule == "nearest":
+        budget = NEAREST_GOAL_S if congestion == "off" else CONGESTED_GOAL_S
+    elif rule == "dqn" and congestion == "off":
+        budget = DQN_FACTOR * NEAREST_GOAL_S
+    elif rule == "learned":
+        return f"< {LEARNED_GOAL_MS:g} ms/decision: {'met' if decision_ms < LEARNED_GOAL_MS else 'missed'}"
+    else:
+        return ""
+    return f"< {budget:g} s: {'met' if wall < budget else 'missed'}"
+
+
+def row(scenario, congestion, rule, batch, full, record, cfg, plan, wall, nearest_s, reference) -> None:
+    """Print one table row: the run's counts, wall time, time a decision and its goal."""
+    figures = replication_metrics(record, cfg, plan.site.layout.cell_ft)
+    ratio = f"{wall / nearest_s:.1f}x" if nearest_s else "-"
+    label = rule + (" (batch_decisions=false)" if not batch else "") + (" (TaskSelector's search)" if full else "")
+    if rule == "dqn":
+        same = reference.setdefault((scenario, congestion), record.decisions) == record.decisions
+        label += "" if same else " (OTHER CHOICES than the first dqn run)"
+    searches = sum(d.search is not None for d in record.decisions)
+    real = sum(d.open_tasks >= 2 for d in record.decisions)
+    print(f"| {scenario} | {congestion} | {label} | {len(record.decisions)} | {real} | "
+          f"{searches if rule == 'dqn' else '-'} | {figures['utilisation']:.2f} | {wall:.2f} | "
+          f"{figures['decision_ms']:.3f} | {ratio} | {goal(rule, congestion, wall, figures['decision_ms'])} |",
+          flush=True)
 
 
 if __name__ == "__main__":

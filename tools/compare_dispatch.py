@@ -69,7 +69,13 @@ SUSTAINED_SHARE = 0.9
 
 
 def job_key(overrides: list[str]) -> str:
-    return hashlib.sha256("\n".join(sorted(overrides)).encode()).hexdigest()[:16]
+    """A job's name in the sweep: its overrides and the content of the model file it names
+    (a retrained model is a new job)."""
+    parts = sorted(overrides)
+    for override in overrides:
+        if override.startswith("shift.model=") and Path(override.split("=", 1)[1]).is_file():
+            parts.append(hashlib.sha256(Path(override.split("=", 1)[1]).read_bytes()).hexdigest())
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
 def simulate(overrides: list[str]) -> list[dict]:
@@ -98,8 +104,9 @@ def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, repl
             f"shift.hours={args.hours}", f"shift.replications={replications}", f"shift.seed={seed}", *args.overrides]
 
 
-def rule_overrides(rule: str, params: dict) -> list[str]:
-    return [f"shift.rule={rule}", *(f"shift.{key}={value:.6g}" for key, value in params.items())]
+def rule_overrides(rule: str, params: dict, dispatch_model: str | None = None) -> list[str]:
+    model = [f"shift.model={dispatch_model}"] if rule == "learned" and dispatch_model else []
+    return [f"shift.rule={rule}", *model, *(f"shift.{key}={value:.6g}" for key, value in params.items())]
 
 
 def mean_of(figures: list[dict], name: str) -> float:
@@ -278,6 +285,8 @@ def parse(argv):
     parser.add_argument("--loads", nargs="+", type=float, default=[0.5, 0.85, 1.0], help="arrivals / capacity")
     parser.add_argument("--other-loads", nargs="+", type=float, default=[0.85], help="loads on the other maps")
     parser.add_argument("--rules", nargs="+", default=BASELINES, help="rules scored (the baselines and e.g. learned)")
+    parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,
+                        help="the learned rule's model (default: shift.model's, models/dispatch.pt)")
     parser.add_argument("--hours", type=float, default=1.0)
     parser.add_argument("--replications", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
@@ -306,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
         for shift in args.maps:
             for rule in args.rules:
                 prepare(compose(base_overrides(args, shift, max(args.fleets_by_map[shift]), 60.0, args.seed, 1)
-                                + rule_overrides(rule, {})))
+                                + rule_overrides(rule, {}, args.dispatch_model)))
     except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
@@ -325,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
                     rate = round(load * top, 1)
                     base = base_overrides(args, shift, vehicles, rate, args.seed, args.replications)
                     jobs = {rule: (weights.get(rule, {}), cached(args.sweep, base + rule_overrides(
-                        rule, weights.get(rule, {})), pool)) for rule in args.rules}
+                        rule, weights.get(rule, {}), args.dispatch_model), pool)) for rule in args.rules}
                     rules = {rule: {"params": params, "per_replication": per_replication(result())}
                              for rule, (params, result) in jobs.items()}
                     points.append({"map": shift, "vehicles": vehicles, "load": load, "rate": rate, "rules": rules})
