@@ -20,14 +20,17 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
+from wh_rl.dispatch_learned import PairValue, save_model  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
-       "hungarian_urgency", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
+       "hungarian_urgency", "learned", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
        "--capacity-replications", "1", "--overload", "600"]
 
 
 def test_toy_comparison(tmp_path, run_main):
-    args = [*TOY, "--sweep", str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]
+    save_model(tmp_path / "d.pt", PairValue(prior_weight_s=300.0), 1, {})  # decides as hungarian_urgency at 300 s
+    args = [*TOY, "--dispatch-model", str(tmp_path / "d.pt"), "--sweep", str(tmp_path / "sweep"),
+            "--out", str(tmp_path / "out")]
     run_main(compare_dispatch.main, TOOL, *args, cwd=ROOT, check=True)
     result = json.loads((tmp_path / "out" / "shift.json").read_text())
     assert set(result) == {"setup", "capacity", "tuned", "points"} and "config" not in json.dumps(result["points"])
@@ -39,7 +42,7 @@ def test_toy_comparison(tmp_path, run_main):
                                                         for load in (0.5, 0.9)]
     for point in points:
         rules = point["rules"]
-        assert list(rules) == ["nearest", "hungarian", "hungarian_urgency"]
+        assert list(rules) == ["nearest", "hungarian", "hungarian_urgency", "learned"]
         counts = {rule: tuple(r["per_replication"]["tasks"]) for rule, r in rules.items()}
         assert len(set(counts.values())) == 1 and len(counts["nearest"]) == 3  # the same arrivals for every rule
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
@@ -56,6 +59,8 @@ def test_toy_comparison(tmp_path, run_main):
                     "## paper, 2 vehicles"):
         assert heading in markdown
     assert "  - hungarian_urgency" not in markdown  # a baseline is not compared with the best baseline
+    assert "  - learned against " in markdown and "## Goals (learned)" in markdown
+    assert "learned sustains" in markdown
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())
     stamps = [p.stat().st_mtime_ns for p in jobs]
@@ -74,7 +79,7 @@ def test_bad_input_is_refused_before_any_work(tmp_path, run_main):
                    "shift.urgency_weight_s=-1", cwd=ROOT)
     assert bad.returncode == 1
     assert bad.stderr == "compare_dispatch: shift.urgency_weight_s=-1.0: must be a number of seconds in [0, 86400]\n"
-    missing = run_main(compare_dispatch.main, TOOL, *TOY, "--rules", "learned", "--dispatch-model", tmp_path / "no.pt",
+    missing = run_main(compare_dispatch.main, TOOL, *TOY, "--dispatch-model", tmp_path / "no.pt",
                        "--sweep", tmp_path / "sweep", "--out", tmp_path / "o", cwd=ROOT)
     assert missing.returncode == 1 and "model not found" in missing.stderr
     assert not (tmp_path / "sweep").exists() and not (tmp_path / "o").exists()

@@ -64,6 +64,8 @@ COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("weighted_t
            ("blocked_s_per_task", "blocked s/task"), ("tasks_per_hour", "done/h"), ("utilisation", "utilisation"),
            ("decision_ms", "ms/decision")]
 TRAINING_SEED_OFFSET = 1000
+GOAL_UTILISATION, GOAL_GAIN = 0.85, 0.10
+"""The issue's goal: where utilisation is at least 0.85, 10 % lower weighted tardiness and p95 wait."""
 SUSTAINED_SHARE = 0.9
 """A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
 
@@ -229,6 +231,7 @@ def markdown(result: dict) -> str:
             parts = [f"{name} {difference_text(*compare(point, rule, best, key))}"
                      for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait"))]
             lines.append(f"  - {rule} against {best}: " + "; ".join(parts) + ".")
+    lines += goals(result)
     lines += ["", "## Sustained arrival rates", "",
               f"The highest rate at which the fleet delivered at least {100 * SUSTAINED_SHARE:.0f} % of the window's "
               "arrivals within the window (of the rates run).", "", "| map | vehicles | rule | sustained tasks/h |",
@@ -246,6 +249,35 @@ def markdown(result: dict) -> str:
                   for rule in point["rules"]]
         lines.append("")
     return "\n".join(lines)
+
+
+def goals(result: dict, rule: str = "learned") -> list[str]:
+    """The issue's goals for ``rule``: at every point where the best baseline's utilisation is
+    at least ``GOAL_UTILISATION``, weighted tardiness and p95 wait ``GOAL_GAIN`` lower with the
+    paired interval excluding zero; and a sustained rate at least the best baseline's."""
+    points = [p for p in result["points"] if rule in p["rules"]]
+    if not points:
+        return []
+    lines = ["", f"## Goals ({rule})", ""]
+    for point in points:
+        best = best_baseline(point)
+        busy = interval(point["rules"][best]["per_replication"]["utilisation"])[0]
+        if busy < GOAL_UTILISATION:
+            continue
+        verdicts = []
+        for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait")):
+            mu, half, relative = compare(point, rule, best, key)
+            met = mu + half < 0 and relative <= -GOAL_GAIN
+            verdicts.append(f"{name} {'met' if met else 'missed'} ({difference_text(mu, half, relative)})")
+        lines.append(f"- {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h, utilisation "
+                     f"{busy:.2f}, against {best}: " + "; ".join(verdicts) + ".")
+    for (shift, vehicles), group_points in group(points).items():
+        rates = {r: max([p["rate"] for p in group_points if sustained(p["rules"], result["setup"]["hours"])[r]],
+                        default=0.0) for r in group_points[0]["rules"]}
+        top = max(v for r, v in rates.items() if r in BASELINES)
+        lines.append(f"- {shift}, {vehicles} vehicles: {rule} sustains {format_value(rates[rule])}/h, the best baseline "
+                     f"{format_value(top)}/h ({'met' if rates[rule] >= top else 'missed'}).")
+    return lines
 
 
 def group(points: list[dict]) -> dict[tuple[str, int], list[dict]]:
