@@ -95,9 +95,25 @@ class PairValue(nn.Module):
         nn.init.zeros_(self.correction[-1].bias)
 
     def forward(self, pairs: torch.Tensor) -> torch.Tensor:
-        travel_s = pairs[..., 0] * TIME_SCALE_S
-        prior = -(travel_s - self.prior_weight_s * pairs[..., 5]) / 100.0
-        return prior + self.correction(pairs).squeeze(-1)
+        return self._prior(pairs) + self.correction(pairs).squeeze(-1)
+
+    def _prior(self, pairs):
+        return -(pairs[..., 0] * TIME_SCALE_S - self.prior_weight_s * pairs[..., 5]) / 100.0
+
+    def numpy(self):
+        """The same function on numpy arrays, for deciding: a few small matrix products, with
+        none of torch's per-call and thread-pool cost (tens of ms a call on a loaded 2-core host)."""
+        layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                  for m in self.correction if isinstance(m, nn.Linear)]
+
+        def value(pairs: np.ndarray) -> np.ndarray:
+            hidden = pairs
+            for i, (weight, bias) in enumerate(layers):
+                hidden = hidden @ weight + bias
+                if i < len(layers) - 1:
+                    np.maximum(hidden, 0.0, out=hidden)
+            return self._prior(pairs) + hidden[..., 0]
+        return value
 
 
 def save_model(path: str | Path, net: PairValue, trained_steps: int, config: dict) -> None:
@@ -149,13 +165,12 @@ class LearnedRule:
 
     def __init__(self, site: Site, shift: ShiftConfig, net: PairValue):
         self.site, self.shift, self.net = site, shift, net
+        self.value = net.numpy()
         self.vehicles = len(site.start_cells)
         self.traffic = None  # the shift's reservations, bound by wh_rl.shift.start_shift
 
     def values(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
-        features = pair_features(self.site, self.shift, cells, tasks, now, busy, self.vehicles, self.traffic)
-        with torch.no_grad():
-            return self.net(torch.from_numpy(features)).numpy()
+        return self.value(pair_features(self.site, self.shift, cells, tasks, now, busy, self.vehicles, self.traffic))
 
     def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
         rows, columns = linear_sum_assignment(-self.values(cells, tasks, now, busy))
