@@ -267,6 +267,9 @@ def goals(result: dict, rule: str = "learned") -> list[str]:
         verdicts = []
         for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait")):
             mu, half, relative = compare(point, rule, best, key)
+            if math.isnan(relative) and mu == 0:
+                verdicts.append(f"{name}: no task late under either rule (nothing to reduce)")
+                continue
             met = mu + half < 0 and relative <= -GOAL_GAIN
             verdicts.append(f"{name} {'met' if met else 'missed'} ({difference_text(mu, half, relative)})")
         lines.append(f"- {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h, utilisation "
