@@ -17,7 +17,7 @@ scenarios:
   - shift=paper shift.vehicles=20 shift.arrivals_per_hour=458
   - shift=paper shift.vehicles=20 shift.arrivals_per_hour=539
 hours: 1.0              # each training shift's arrival window (the shift then runs until every task is delivered)
-steps: 60000            # agent decisions (choices among two or more open tasks)
+steps: 40000            # agent decisions (choices among two or more open tasks)
 frames_per_batch: 64
 updates_per_batch: 8
 batch_size: 128
@@ -30,9 +30,11 @@ eps_start: 0.3
 eps_end: 0.02
 eps_steps: 20000
 hidden: 64
-prior_weight_s: 300.0   # the prior's urgency weight (hungarian_urgency's cost, before training)
+prior_weight_s: 1000.0  # the prior's urgency weight (hungarian_urgency's cost, before training)
 max_tasks: 8            # tasks offered a step: half the nearest, half the most urgent
-cost_scale_s: 100.0     # reward = -(wait + class weight x lateness) / this, per delivered task
+cost_scale_s: 100.0     # reward = -(wait^2 / wait_scale_s + lateness_weight x class weight x lateness) / this,
+wait_scale_s: 300.0     #   per delivered task (wh_rl.dispatch_env)
+lateness_weight: 10.0
 seed: 0
 save_every_steps: 5000
 out: models/dispatch.pt

@@ -34,7 +34,7 @@ def test_an_untrained_network_decides_as_hungarian_urgency():
 
 def test_the_env_is_the_shift_and_its_return_is_minus_the_cost():
     plan = prepare(compose(BUSY))
-    env = DispatchEnv([plan], max_tasks=4, cost_scale_s=100.0, seed=3)
+    env = DispatchEnv([plan], max_tasks=4, cost_scale_s=100.0, seed=3, wait_scale_s=300.0, lateness_weight=10.0)
     check_env_specs(env)
     rollout = env.rollout(10_000, break_when_any_done=True)
     assert bool(rollout["next", "done"][-1]) and rollout.shape[0] > 50
@@ -42,7 +42,7 @@ def test_the_env_is_the_shift_and_its_return_is_minus_the_cost():
     assert rollout["action_mask"].sum(-1).max() == 4
     deliveries = env.running.deliveries
     assert all(d is not None for d in deliveries)
-    cost = sum(d.pickup_s - d.task.arrival_s + class_weight(plan.cfg.shift, d.task.priority) *
+    cost = sum((d.pickup_s - d.task.arrival_s) ** 2 / 300.0 + 10.0 * class_weight(plan.cfg.shift, d.task.priority) *
                max(0.0, d.done_s - d.task.due_s) for d in deliveries)
     assert float(rollout["next", "reward"].sum()) == pytest.approx(-cost / 100.0, rel=1e-5)
 

@@ -5,9 +5,12 @@ open tasks: half the nearest by exact path and half the most urgent, so that far
 work is on offer. Observation ``pairs`` ``[K, F]`` (``wh_rl.dispatch_learned.FEATURES``)
 and ``action_mask`` ``[K]``; action one-hot ``[K]``. Choices with one open task, and
 every event in between, run inside the step. The reward is minus the cost of the tasks
-delivered during the step, ``(wait + class weight x lateness) / cost_scale_s`` (those
-delivered before the first choice count in the first step), so an episode's return is
-minus the shift's total (a shift ends when every task is delivered).
+delivered during the step (those delivered before the first choice count in the first
+step), so an episode's return is minus the shift's total (a shift ends when every task is
+delivered). A task costs ``(wait_s**2 / wait_scale_s + lateness_weight * class weight *
+lateness_s) / cost_scale_s``: quadratic in its wait, so that one long wait (what the p95
+measures) weighs more than many short ones, and its weighted lateness on top (a linear
+cost of waiting would reward serving the nearest first and starving the far tasks).
 Nothing here is a copy of the shift: it is ``wh_rl.shift.start_shift`` stepped by SimPy
 until the dispatcher asks the agent (its rule answers None, keeping the vehicle free,
 and the answer is given when the dispatcher asks again at the same moment).
@@ -73,9 +76,11 @@ class DispatchEnv(EnvBase):
     """One episode = one shift of a plan drawn from ``plans`` (``wh_rl.simulate.Plan``), on
     a fresh arrival stream drawn from the env's seed."""
 
-    def __init__(self, plans: list, max_tasks: int = 8, cost_scale_s: float = 100.0, seed: int = 0):
+    def __init__(self, plans: list, max_tasks: int = 8, cost_scale_s: float = 100.0, seed: int = 0,
+                 wait_scale_s: float = 300.0, lateness_weight: float = 10.0):
         super().__init__(batch_size=torch.Size([]))
         self.plans, self.max_tasks, self.cost_scale_s = plans, max_tasks, cost_scale_s
+        self.wait_scale_s, self.lateness_weight = wait_scale_s, lateness_weight
         self.observation_spec = Composite(
             pairs=Unbounded(shape=(max_tasks, len(FEATURES)), dtype=torch.float32),
             action_mask=Categorical(2, shape=(max_tasks,), dtype=torch.bool))
@@ -109,9 +114,12 @@ class DispatchEnv(EnvBase):
         for task_id in [i for i in self.unpaid if self.running.deliveries[i] is not None]:
             d = self.running.deliveries[task_id]
             late = 0.0 if d.task.due_s is None else max(0.0, d.done_s - d.task.due_s)
-            cost += d.pickup_s - d.task.arrival_s + class_weight(self.shift, d.task.priority) * late
+            cost += self.task_cost(d.pickup_s - d.task.arrival_s, class_weight(self.shift, d.task.priority) * late)
             self.unpaid.discard(task_id)
         return -cost / self.cost_scale_s
+
+    def task_cost(self, wait_s: float, weighted_lateness_s: float) -> float:
+        return wait_s ** 2 / self.wait_scale_s + self.lateness_weight * weighted_lateness_s
 
     def _reset(self, tensordict=None, **kwargs):
         for _ in range(MAX_DRAWS):  # a shift in which no free vehicle ever has a choice teaches nothing: draw again

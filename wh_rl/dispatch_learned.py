@@ -86,7 +86,7 @@ class PairValue(nn.Module):
     """Q of each pair: ``-(travel - prior_weight_s * urgency) / 100`` (in seconds) plus an MLP
     over the features, its last layer zero at the start. Input ``[..., K, F]``, output ``[..., K]``."""
 
-    def __init__(self, hidden: int = 64, prior_weight_s: float = 300.0):
+    def __init__(self, hidden: int = 64, prior_weight_s: float = 1000.0):
         super().__init__()
         self.hidden, self.prior_weight_s = hidden, prior_weight_s
         self.correction = nn.Sequential(nn.Linear(len(FEATURES), hidden), nn.ReLU(), nn.Linear(hidden, hidden),

@@ -62,9 +62,11 @@ class TrainDispatchConfig:
     eps_end: float = 0.02
     eps_steps: int = 20_000
     hidden: int = 64
-    prior_weight_s: float = 300.0
+    prior_weight_s: float = 1000.0
     max_tasks: int = 8
     cost_scale_s: float = 100.0
+    wait_scale_s: float = 300.0
+    lateness_weight: float = 10.0
     seed: int = 0
     save_every_steps: int = 5_000
     out: str = "models/dispatch.pt"
@@ -77,8 +79,9 @@ class TrainDispatchConfig:
         _require(self.max_tasks >= 2, "max_tasks", self.max_tasks, "must be at least 2 (a choice)")
         _require(0 < self.gamma < 1, "gamma", self.gamma, "must be in (0, 1)")
         _require(0 < self.tau <= 1, "tau", self.tau, "must be in (0, 1]")
-        _require(self.lr > 0 and self.hours > 0 and self.cost_scale_s > 0, "lr/hours/cost_scale_s",
-                 (self.lr, self.hours, self.cost_scale_s), "must be positive")
+        for key in ("lr", "hours", "cost_scale_s", "wait_scale_s"):
+            _require(getattr(self, key) > 0, key, getattr(self, key), "must be positive")
+        _require(self.lateness_weight >= 0, "lateness_weight", self.lateness_weight, "must be >= 0")
         _require(0 <= self.eps_end <= self.eps_start <= 1, "eps_start/eps_end", (self.eps_start, self.eps_end),
                  "must satisfy 0 <= eps_end <= eps_start <= 1")
 
@@ -94,7 +97,8 @@ def make_plans(cfg: TrainDispatchConfig) -> list:
 
 def train(cfg: TrainDispatchConfig, plans: list) -> PairValue:
     torch.manual_seed(cfg.seed)
-    env = TransformedEnv(DispatchEnv(plans, cfg.max_tasks, cfg.cost_scale_s, seed=cfg.seed), RewardSum())
+    env = TransformedEnv(DispatchEnv(plans, cfg.max_tasks, cfg.cost_scale_s, cfg.seed, cfg.wait_scale_s,
+                                     cfg.lateness_weight), RewardSum())
     net = PairValue(cfg.hidden, cfg.prior_weight_s)
     actor = QValueActor(net, in_keys=["pairs"], spec=env.action_spec, action_mask_key="action_mask")
     greedy = EGreedyModule(env.action_spec, eps_init=cfg.eps_start, eps_end=cfg.eps_end,
