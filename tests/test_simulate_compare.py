@@ -36,7 +36,7 @@ def test_toy_comparison(tmp_path, run_main):
     assert set(result) == {"setup", "capacity", "tuned", "points"} and "config" not in json.dumps(result["points"])
     (capacity,) = result["capacity"]
     assert (capacity["map"], capacity["vehicles"]) == ("paper", 2) and capacity["tasks_per_hour"] > 0
-    assert set(result["tuned"][0]["rules"]) == {"hungarian_urgency", "rolling_horizon"}
+    assert [(t["load"], set(t["rules"])) for t in result["tuned"]] == [(0.9, {"hungarian_urgency", "rolling_horizon"})]
     points = result["points"]
     assert [(p["load"], p["rate"]) for p in points] == [(load, round(load * capacity["tasks_per_hour"], 1))
                                                         for load in (0.5, 0.9)]

@@ -5,8 +5,9 @@
    (where throughput saturates against the fleet size).
 2. **Points**: each fleet at ``--loads`` times its capacity.
 3. **Tuning** (Optuna's TPE sampler): the weights of ``hungarian_urgency``
-   (``urgency_weight_s``) and ``rolling_horizon`` (and its ``horizon_s``), per map and
-   fleet at the load ``--tune-load``, minimising the mean of weighted tardiness plus p95
+   (``urgency_weight_s``) and ``rolling_horizon`` (and its ``horizon_s``), per map,
+   fleet and load from ``--tune-from`` up (a lower load takes the lowest tuned load's),
+   minimising the mean of weighted tardiness plus p95
    wait (the two goal figures, both seconds) over ``--tune-replications`` *training*
    arrival streams (``shift.seed`` =
    ``--seed + 1000``), never the streams they are scored on.
@@ -215,8 +216,8 @@ def markdown(result: dict) -> str:
              "## Capacity", "", "`nearest` at an arrival rate no fleet can carry: deliveries an hour.", "",
              "| map | vehicles | capacity tasks/h |", "|---|---:|---:|"]
     lines += [f"| {c['map']} | {c['vehicles']} | {format_value(c['tasks_per_hour'])} |" for c in result["capacity"]]
-    lines += ["", "## Tuned weights", "", "| map | vehicles | rule | weights |", "|---|---:|---|---|"]
-    lines += [f"| {t['map']} | {t['vehicles']} | {rule} | "
+    lines += ["", "## Tuned weights", "", "| map | vehicles | load | rule | weights |", "|---|---:|---:|---|---|"]
+    lines += [f"| {t['map']} | {t['vehicles']} | {t['load']:g} | {rule} | "
               + ", ".join(f"{k}={v:g}" for k, v in params.items()) + " |"
               for t in result["tuned"] for rule, params in t["rules"].items()]
     lines += ["", "## Findings", ""]
@@ -327,7 +328,8 @@ def parse(argv):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overload", type=float, default=2000.0, help="arrivals/h for the capacity runs")
     parser.add_argument("--capacity-replications", type=int, default=3)
-    parser.add_argument("--tune-load", type=float, default=0.85)
+    parser.add_argument("--tune-from", type=float, default=0.85,
+                        help="tune the weights at every load from this one up (lower loads take the lowest's)")
     parser.add_argument("--tune-trials", type=int, default=8)
     parser.add_argument("--tune-replications", type=int, default=5)
     parser.add_argument("--jobs", type=int, default=1, help="processes (at most two on this project's machines)")
@@ -362,10 +364,15 @@ def main(argv: list[str] | None = None) -> int:
         for shift in args.maps:
             for vehicles in args.fleets_by_map[shift]:
                 top = capacity[shift, vehicles]
-                weights = tune(args, pool, shift, vehicles, args.tune_load * top)
-                tuned.append({"map": shift, "vehicles": vehicles, "rules": weights})
-                print(f"compare_dispatch: {shift}, {vehicles} vehicles: tuned {weights}", file=sys.stderr, flush=True)
-                for load in args.loads_by_map[shift]:
+                loads = args.loads_by_map[shift]
+                tune_loads = [load for load in loads if load >= args.tune_from] or [max(loads)]
+                by_load = {load: tune(args, pool, shift, vehicles, load * top) for load in tune_loads}
+                for load, weights in by_load.items():
+                    tuned.append({"map": shift, "vehicles": vehicles, "load": load, "rules": weights})
+                    print(f"compare_dispatch: {shift}, {vehicles} vehicles, load {load:g}: tuned {weights}",
+                          file=sys.stderr, flush=True)
+                for load in loads:
+                    weights = by_load[min(tune_loads, key=lambda tuned_at: (abs(tuned_at - load), tuned_at))]
                     rate = round(load * top, 1)
                     base = base_overrides(args, shift, vehicles, rate, args.seed, args.replications)
                     jobs = {rule: (weights.get(rule, {}), cached(args.sweep, base + rule_overrides(
