@@ -90,6 +90,11 @@ def main() -> None:
     timings = {"light": {}, "busy": {"cell_seconds": args.busy_cell_seconds,
                                      "pickup_seconds": args.busy_handling_seconds,
                                      "dropoff_seconds": args.busy_handling_seconds}}
+    warm = time.perf_counter()  # the site's BFS rows are computed when first asked for: not a rule's cost
+    for scenario in args.scenarios:
+        cfg = replace(plan.cfg.shift, rule="nearest", **timings[scenario])
+        run_shift(plan.site, cfg, tasks, make_rule(cfg, plan.site, 0))
+    print(f"warm-up (the distance rows of the cells the shifts use): {time.perf_counter() - warm:.1f} s")
     runs = [(rule, True, False) for rule in args.rules]
     runs += [("dqn", False, False)] * args.unbatched + [("dqn", True, True)] * args.full_search
     print("| scenario | congestion | rule | decisions | choices among 2+ | dqn searches | utilisation | wall s | "
