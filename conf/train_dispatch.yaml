@@ -32,7 +32,7 @@ eps_steps: 20000
 hidden: 64
 prior_weight_s: 1000.0  # the prior's urgency weight (hungarian_urgency's cost, before training)
 max_tasks: 8            # tasks offered a step: half the nearest, half the most urgent
-cost_scale_s: 100.0     # reward = -(wait^2 / wait_scale_s + lateness_weight x class weight x lateness) / this,
+cost_scale_s: 1000.0    # reward = -(wait^2 / wait_scale_s + lateness_weight x class weight x lateness) / this,
 wait_scale_s: 300.0     #   per delivered task (wh_rl.dispatch_env)
 lateness_weight: 10.0
 seed: 0

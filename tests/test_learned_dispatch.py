@@ -56,7 +56,8 @@ def test_training_writes_a_model_the_rule_loads(tmp_path):
     loaded = load_model(shift)
     pairs = torch.rand(5, 3, 10)
     assert torch.equal(loaded(pairs), net(pairs))
-    assert loaded.numpy()(pairs.numpy()) == pytest.approx(net(pairs).detach().numpy(), abs=1e-5)  # what the rule uses
+    assert loaded.numpy()(pairs.numpy()) == pytest.approx(net.advantage(pairs).detach().numpy(), abs=1e-5)
+    assert torch.allclose(net(pairs) - net.advantage(pairs), net.state(pairs.mean(-2)), atol=1e-5)  # Q = V + A
     assert torch.load(tmp_path / "d.pt", weights_only=False)["trained_steps"] == 256
     assert any(p.abs().sum() > 0 for p in net.correction[-1].parameters())  # the DQN moved the correction
 

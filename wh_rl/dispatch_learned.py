@@ -8,7 +8,7 @@ the slack to its due time and its class, how many other free vehicles are closer
 queue per vehicle, the share of the fleet busy, and the congestion ahead: how much of the
 path to the pickup other vehicles have reserved in the next minute), and
 ``scipy.optimize.linear_sum_assignment`` gives each free vehicle the task that maximises
-the summed value. The score is a prior (the ``hungarian_urgency`` cost, travel less
+the summed value (the advantage of a dueling Q-network, ``PairValue``). The score is a prior (the ``hungarian_urgency`` cost, travel less
 ``prior_weight_s`` times urgency, negated) plus the network's correction, whose last
 layer starts at zero, so an untrained network decides as that rule does and the DQN
 (``wh_rl.train_dispatch``, in the SimPy shift itself: ``wh_rl.dispatch_env``) learns
@@ -83,8 +83,12 @@ def _weight(shift: ShiftConfig, task: Task) -> float:
 
 
 class PairValue(nn.Module):
-    """Q of each pair: ``-(travel - prior_weight_s * urgency) / 100`` (in seconds) plus an MLP
-    over the features, its last layer zero at the start. Input ``[..., K, F]``, output ``[..., K]``."""
+    """Q of each offered pair as a dueling sum: ``V(state) + A(pair)``. The advantage ``A`` is
+    the prior ``-(travel - prior_weight_s * urgency) / 100`` (in seconds) plus an MLP over the
+    pair's features, its last layer zero at the start; ``V`` reads the mean of the offered
+    pairs' features. Only ``A`` ranks the choices, so the values' scale (a shift's cost to
+    go) is ``V``'s to learn and the ranking starts as the prior's. Input ``[..., K, F]``,
+    output ``[..., K]``; the assignment uses ``advantage``."""
 
     def __init__(self, hidden: int = 64, prior_weight_s: float = 1000.0):
         super().__init__()
@@ -93,16 +97,20 @@ class PairValue(nn.Module):
                                         nn.ReLU(), nn.Linear(hidden, 1))
         nn.init.zeros_(self.correction[-1].weight)
         nn.init.zeros_(self.correction[-1].bias)
+        self.state = nn.Sequential(nn.Linear(len(FEATURES), hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def forward(self, pairs: torch.Tensor) -> torch.Tensor:
+        return self.state(pairs.mean(dim=-2)) + self.advantage(pairs)
+
+    def advantage(self, pairs: torch.Tensor) -> torch.Tensor:
         return self._prior(pairs) + self.correction(pairs).squeeze(-1)
 
     def _prior(self, pairs):
         return -(pairs[..., 0] * TIME_SCALE_S - self.prior_weight_s * pairs[..., 5]) / 100.0
 
     def numpy(self):
-        """The same function on numpy arrays, for deciding: a few small matrix products, with
-        none of torch's per-call and thread-pool cost (tens of ms a call on a loaded 2-core host)."""
+        """``advantage`` on numpy arrays, for deciding: a few small matrix products, with none
+        of torch's per-call and thread-pool cost (tens of ms a call on a loaded 2-core host)."""
         layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
                   for m in self.correction if isinstance(m, nn.Linear)]
 

@@ -64,7 +64,7 @@ class TrainDispatchConfig:
     hidden: int = 64
     prior_weight_s: float = 1000.0
     max_tasks: int = 8
-    cost_scale_s: float = 100.0
+    cost_scale_s: float = 1000.0
     wait_scale_s: float = 300.0
     lateness_weight: float = 10.0
     seed: int = 0
