@@ -332,6 +332,7 @@ def parse(argv):
                         help="tune the weights at every load from this one up (lower loads take the lowest's)")
     parser.add_argument("--tune-trials", type=int, default=8)
     parser.add_argument("--tune-replications", type=int, default=5)
+    parser.add_argument("--skip", nargs="*", default=[], help="points left out, as map:vehicles:load (e.g. paper:20:1)")
     parser.add_argument("--jobs", type=int, default=1, help="processes (at most two on this project's machines)")
     parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
@@ -364,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         for shift in args.maps:
             for vehicles in args.fleets_by_map[shift]:
                 top = capacity[shift, vehicles]
-                loads = args.loads_by_map[shift]
+                loads = [load for load in args.loads_by_map[shift] if f"{shift}:{vehicles}:{load:g}" not in args.skip]
                 tune_loads = [load for load in loads if load >= args.tune_from] or [max(loads)]
                 by_load = {load: tune(args, pool, shift, vehicles, load * top) for load in tune_loads}
                 for load, weights in by_load.items():
