@@ -66,7 +66,9 @@ def test_toy_comparison(tmp_path, run_main):
     stamps = [p.stat().st_mtime_ns for p in jobs]
     run_main(compare_dispatch.main, TOOL, *args, cwd=ROOT, check=True)  # a rerun reads every job back
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
-    assert json.loads((tmp_path / "out" / "shift.json").read_text())["points"] == points
+    again = json.loads((tmp_path / "out" / "shift.json").read_text())
+    assert again["points"] == points and again["setup"]["reused"] == again["setup"]["job_count"] == len(jobs)
+    assert result["setup"]["reused"] == 0
 
 
 def test_bad_input_is_refused_before_any_work(tmp_path, run_main):

@@ -71,6 +71,10 @@ SUSTAINED_SHARE = 0.9
 """A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
 
 
+JOBS = {"count": 0, "reused": 0}
+"""This run's jobs, and how many of them an earlier run had finished."""
+
+
 def job_key(overrides: list[str]) -> str:
     """A job's name in the sweep: its overrides and the content of the model file it names
     (a retrained model is a new job)."""
@@ -90,7 +94,9 @@ def simulate(overrides: list[str]) -> list[dict]:
 def cached(sweep: Path, overrides: list[str], pool) -> "callable":
     """The figures of a job, from ``sweep/jobs`` if it ran before, else run (in ``pool``)."""
     path = sweep / "jobs" / f"{job_key(overrides)}.json"
+    JOBS["count"] += 1
     if path.is_file():
+        JOBS["reused"] += 1
         figures = json.loads(path.read_text())["figures"]
         return lambda: figures
     pending = pool.apply_async(simulate, (overrides,))
@@ -204,8 +210,9 @@ def difference_text(mu: float, half: float, relative: float) -> str:
 def markdown(result: dict) -> str:
     setup = result["setup"]
     lines = ["# Dispatching rules over congested shifts", "",
-             f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; it took "
-             f"{setup['minutes']:.1f} min with {setup['jobs']} process(es). {setup['provenance']}.", "",
+             f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; this run took "
+             f"{setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} of its "
+             f"{setup['job_count']} jobs already kept under the sweep folder. {setup['provenance']}.", "",
              f"Setup: congestion on (`wh_rl.shift_traffic`: one vehicle a cell, trips planned around each other, "
              f"idle vehicles parked at homes off the aisles), the `shift` options {', '.join(setup['maps'])} "
              f"(`conf/shift/`), Poisson arrivals for {setup['hours']:g} h then every task delivered, priority classes, "
@@ -358,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
     started = time.monotonic()
+    JOBS.update(count=0, reused=0)
     with Pool(args.jobs) as pool:
         capacity = capacities(args, pool)
         print(f"compare_dispatch: capacities {capacity}", file=sys.stderr, flush=True)
@@ -386,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     arguments = " ".join(sys.argv[1:] if argv is None else map(str, argv))
     setup = {"arguments": arguments, "maps": args.maps, "hours": args.hours, "replications": args.replications,
              "seed": args.seed, "jobs": args.jobs, "minutes": (time.monotonic() - started) / 60,
+             "job_count": JOBS["count"], "reused": JOBS["reused"],
              "provenance": provenance(), "overrides": args.overrides}
     result = {"setup": setup,
               "capacity": [{"map": s, "vehicles": v, "tasks_per_hour": c} for (s, v), c in capacity.items()],
