@@ -6,6 +6,7 @@ and the bad inputs of a congested shift."""
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from wh_rl.layout import load_layout
 from wh_rl.shift_config import ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.shift_tasks import Task
 from wh_rl.shift_trace import write_shift_trace
+from wh_rl import shift_traffic
 from wh_rl.shift_traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
 from wh_rl.simulate import prepare, run
@@ -205,3 +207,25 @@ def test_config_keys_of_the_assignment_rules(tmp_path):
         prepare(SimulateConfig(layout=LayoutConfig(name="small"), shift=ShiftConfig(
             tasks=str(tmp_path / "tasks.csv"), vehicles=1, start_cells=[[1, 1]], priority_shares=[0.5, 0.5],
             priority_weights=[1.0, 3.0])))
+
+
+def test_a_vehicle_that_cannot_plan_on_its_way_home_plans_from_home(monkeypatch):
+    """With no expansions allowed on the way home every such plan falls back to the reserved drive
+    home and a plan from there: still one vehicle a cell, every task delivered, and slower."""
+    cfg = SimulateConfig(shift=ShiftConfig(stations=[[24, 7], [24, 18]], vehicles=4, hours=0.3, arrivals_per_hour=300,
+                                           replications=1))
+    plan = prepare(cfg)
+    (direct,), (fast,) = run(plan)
+    monkeypatch.setattr(shift_traffic, "EN_ROUTE_BUDGET", 0)
+    (record,), (slow,) = run(plan)
+    assert all(d is not None for d in record.deliveries)
+    assert_one_vehicle_a_cell_and_no_swaps(record)
+    cells = positions(record)
+    home = plan.site.start_cells
+    went_home = [home[d.vehicle] in cells[d.vehicle][math.ceil(d.assigned_s):round(d.pickup_s) + 1]
+                 for d in record.deliveries]
+    assert all(went_home)  # every trip called home first
+    cells = positions(direct)
+    assert not all(home[d.vehicle] in cells[d.vehicle][math.ceil(d.assigned_s):round(d.pickup_s) + 1]
+                   for d in direct.deliveries)
+    assert slow["blocked_s_per_task"] > fast["blocked_s_per_task"]
