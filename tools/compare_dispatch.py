@@ -202,8 +202,11 @@ def stat(point: dict, rule: str, name: str) -> str:
 
 
 def difference_text(mu: float, half: float, relative: float) -> str:
+    """``mean ± half-width``, the change relative to the baseline where its mean is a second or
+    more (a share of next to nothing says nothing), and whether the interval excludes zero."""
     verdict = "lower" if mu + half < 0 else "higher" if mu - half > 0 else "no difference"
-    rel = "" if math.isnan(relative) else f", {100 * relative:+.1f} %"
+    shown_rel = not math.isnan(relative) and abs(mu / relative if relative else 0.0) >= 1.0
+    rel = f", {100 * relative:+.1f} %" if shown_rel else ""
     return f"{format_value(mu)} ± {format_value(half)}{rel} ({verdict})"
 
 
