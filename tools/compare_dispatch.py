@@ -22,7 +22,7 @@ its weights and the per-replication figures the statistics use) and ``<out>/shif
 (mean and p95 wait against the arrival rate, per rule, a column per map and fleet).
 Every finished job is kept under ``--sweep`` and reused, so an interrupted run resumes.
 
-    tools/run python tools/compare_dispatch.py                    # the committed docs/results/shift.md
+    tools/run python tools/compare_dispatch.py --jobs 2           # the committed docs/results/shift.md
     tools/run python tools/compare_dispatch.py --maps paper --fleets 3 --loads 0.5 0.9 --replications 4 \\
         --tune-trials 3 --tune-replications 2 --hours 0.25 --out /tmp/cmp --sweep /tmp/cmp/sweep
 """
@@ -330,7 +330,7 @@ def parse(argv):
     parser.add_argument("--other-fleets", nargs="+", type=int, default=[10], help="fleet sizes on the other maps")
     parser.add_argument("--loads", nargs="+", type=float, default=[0.5, 0.85, 1.0], help="arrivals / capacity")
     parser.add_argument("--other-loads", nargs="+", type=float, default=[0.85], help="loads on the other maps")
-    parser.add_argument("--rules", nargs="+", default=BASELINES, help="rules scored (the baselines and e.g. learned)")
+    parser.add_argument("--rules", nargs="+", default=[*BASELINES, "learned"], help="rules scored")
     parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,
                         help="the learned rule's model (default: shift.model's, models/dispatch.pt)")
     parser.add_argument("--hours", type=float, default=1.0)
@@ -342,7 +342,9 @@ def parse(argv):
                         help="tune the weights at every load from this one up (lower loads take the lowest's)")
     parser.add_argument("--tune-trials", type=int, default=8)
     parser.add_argument("--tune-replications", type=int, default=5)
-    parser.add_argument("--skip", nargs="*", default=[], help="points left out, as map:vehicles:load (e.g. paper:20:1)")
+    parser.add_argument("--skip", nargs="*", default=["paper:20:1"],
+                        help="points left out, as map:vehicles:load (default: 20 vehicles at load 1 on the paper map, "
+                             "about 45 min of a 2-core host for its 180 overloaded shifts)")
     parser.add_argument("--jobs", type=int, default=1, help="processes (at most two on this project's machines)")
     parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
