@@ -84,4 +84,6 @@ def test_bad_input_is_refused_before_any_work(tmp_path, run_main):
     missing = run_main(compare_dispatch.main, TOOL, *TOY, "--dispatch-model", tmp_path / "no.pt",
                        "--sweep", tmp_path / "sweep", "--out", tmp_path / "o", cwd=ROOT)
     assert missing.returncode == 1 and "model not found" in missing.stderr
+    alone = run_main(compare_dispatch.main, TOOL, *TOY, "--rules", "learned", "--sweep", tmp_path / "sweep", cwd=ROOT)
+    assert alone.returncode == 1 and alone.stderr.startswith("compare_dispatch: --rules learned: name at least one baseline")
     assert not (tmp_path / "sweep").exists() and not (tmp_path / "o").exists()

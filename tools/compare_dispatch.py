@@ -357,6 +357,10 @@ def parse(argv):
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
+    if not set(args.rules) & set(BASELINES):
+        print(f"compare_dispatch: --rules {' '.join(args.rules)}: name at least one baseline to compare with "
+              f"({', '.join(BASELINES)})", file=sys.stderr)
+        return 1
     if args.out.exists() and not args.out.is_dir():
         print(f"compare_dispatch: --out {args.out} is a file; it names the folder for shift.md, shift.json and the plot",
               file=sys.stderr)
