@@ -25,7 +25,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import nn
 
-from wh_rl.dispatch import Choice, urgency
+from wh_rl.dispatch import Choice, class_weight, urgency
 from wh_rl.paths import config_dir
 from wh_rl.shift_config import ShiftConfig, ShiftError
 from wh_rl.shift_site import Site
@@ -52,7 +52,7 @@ def pair_features(site: Site, shift: ShiftConfig, cells: Sequence[int], tasks: S
     arrival = np.array([t.arrival_s for t in tasks])
     due = np.array([t.due_s if t.due_s is not None else t.arrival_s + 3600.0 for t in tasks])
     service = shift.pickup_seconds + shift.dropoff_seconds
-    weight = np.array([1.0 if t.due_s is None else _weight(shift, t) for t in tasks])
+    weight = np.array([1.0 if t.due_s is None else class_weight(shift, t.priority) for t in tasks])
     urgent = np.array([urgency(shift, t, now) for t in tasks])
     closer = (travel[None, :, :] < travel[:, None, :]).sum(axis=0) / vehicles  # other free vehicles nearer the task
     rows, count = len(cells), len(tasks)
@@ -74,12 +74,6 @@ def pair_features(site: Site, shift: ShiftConfig, cells: Sequence[int], tasks: S
     out[..., 8] = len(busy) / vehicles
     out[..., 9] = ahead[None]
     return out
-
-
-def _weight(shift: ShiftConfig, task: Task) -> float:
-    from wh_rl.dispatch import class_weight
-
-    return class_weight(shift, task.priority)
 
 
 class PairValue(nn.Module):
@@ -172,7 +166,7 @@ class LearnedRule:
     batchable, joint = True, True
 
     def __init__(self, site: Site, shift: ShiftConfig, net: PairValue):
-        self.site, self.shift, self.net = site, shift, net
+        self.site, self.shift = site, shift
         self.value = net.numpy()
         self.vehicles = len(site.start_cells)
         self.traffic = None  # the shift's reservations, bound by wh_rl.shift.start_shift

@@ -24,7 +24,6 @@ together are asked together and a batched rule (``dqn``) runs their searches as 
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -34,7 +33,7 @@ from wh_rl.dispatch import Choice
 from wh_rl.shift_config import ShiftConfig
 from wh_rl.shift_site import Site
 from wh_rl.shift_tasks import Task
-from wh_rl.shift_traffic import Traffic
+from wh_rl.shift_traffic import Traffic, ticks
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,12 +204,12 @@ def start_shift(site: Site, shift: ShiftConfig, tasks: list[Task], rule) -> Runn
     env = simpy.Environment()
     traffic = None
     if shift.congestion:
-        ticks = [math.ceil(s / shift.cell_seconds - 1e-9) for s in (shift.pickup_seconds, shift.dropoff_seconds)]
-        traffic = Traffic(site.layout, site.start_cells, site.distance, *ticks)
+        traffic = Traffic(site.layout, site.start_cells, site.distance, ticks(shift.pickup_seconds, shift.cell_seconds),
+                          ticks(shift.dropoff_seconds, shift.cell_seconds))
     if hasattr(rule, "traffic"):
         rule.traffic = traffic
     locate = None if traffic is None else \
-        (lambda v, now: traffic.position(v, math.ceil(now / shift.cell_seconds - 1e-9)))
+        (lambda v, now: traffic.position(v, ticks(now, shift.cell_seconds)))
     dispatcher = _Dispatcher(env, site, rule, shift.batch_decisions, locate)
     deliveries: list[Delivery | None] = [None] * len(tasks)
     for task in tasks:  # queued now, so that arrivals at one moment keep their order

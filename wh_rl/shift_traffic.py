@@ -44,6 +44,11 @@ _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 _FOREVER = 1 << 62
 
 
+def ticks(seconds: float, cell_seconds: float) -> int:
+    """The first whole tick at or after ``seconds`` (a float's rounding below a tick forgiven)."""
+    return math.ceil(seconds / cell_seconds - 1e-9)
+
+
 def _neighbours(layout: Layout) -> list[tuple[int, ...]]:
     """The pathway cells next to each flat cell (empty off the pathway)."""
     pathway = layout.pathway.numpy()
@@ -158,7 +163,7 @@ class Traffic:
     def plan(self, vehicle: int, now_s: float, cell_seconds: float, pickup: int, dropoff: int) -> Trip:
         """Plan, reserve and return ``vehicle``'s trip to ``pickup`` and ``dropoff``, setting
         off at the first tick from ``now_s``."""
-        start_tick = math.ceil(now_s / cell_seconds - 1e-9)
+        start_tick = ticks(now_s, cell_seconds)
         cell = self.position(vehicle, start_tick)
         old_start, old_cells = self.paths[vehicle]
         self._release(vehicle)
