@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from wh_rl.checkpoint import load_checkpoint, save_checkpoint
+from wh_rl.learner.checkpoint import load_checkpoint, save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))

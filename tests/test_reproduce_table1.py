@@ -1,4 +1,5 @@
-"""tools/reproduce_table1.py end to end at toy scale, and the shipped models against their committed JSON."""
+"""tools/reproduce_table1.py and the protocol it runs (``wh_rl.learner.table1``, ``records``, ``table1_report``)
+end to end at toy scale, and the shipped models against their committed JSON."""
 
 from __future__ import annotations
 
@@ -13,10 +14,13 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from wh_rl.build_info import code_commit, cpu_name
-from wh_rl.checkpoint import load_checkpoint
+from wh_rl.common.build_info import code_commit, cpu_name
 from wh_rl.evaluate import format_stat
-from wh_rl.models import resolve_precision
+from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.learner.models import resolve_precision
+from wh_rl.learner.records import Run, RunTiming, budget_text, write_record
+from wh_rl.learner.table1 import budget_flags, budget_overrides, resolve_budget, train_command
+from wh_rl.learner.table1_report import mixed_protocols, training_cpus
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
@@ -24,7 +28,6 @@ sys.path.insert(0, str(ROOT / "tools"))
 import ablate_recipe  # noqa: E402
 import compare_runs  # noqa: E402
 import reproduce_table1  # noqa: E402
-
 
 TOY = ["layout=small", "train.replications=120", "eval.interval_replications=50"]
 
@@ -248,7 +251,7 @@ def test_a_record_killed_mid_copy_is_whole_at_the_next_copy(tmp_path, killed_aft
         shutil.copytree(old, record)
         (record / "train_summary.json").write_text("{}")
         (old / "stale.json").write_text("{}")
-    reproduce_table1.write_record(reproduce_table1.Run(2, 0, "table1", run_dir, record))
+    write_record(Run(2, 0, "table1", run_dir, record))
     kept = sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file())
     expected = ["evaluate/eval.json", "model.pt"] + (["train_summary.json"] if killed_after == "the new record moved in" else [])
     assert kept == expected and (record / "evaluate" / "eval.json").read_text() == '{"new": true}'
@@ -301,7 +304,7 @@ def test_a_lever_that_changes_nothing_on_this_host_is_the_recipes_own_run(monkey
     """``model.precision=fp32`` turns bf16 off only where ``auto`` means bf16 (a CPU with native
     bfloat16): elsewhere the run would repeat the recipe's, step for step, so it is not trained."""
     import ablate_recipe
-    monkeypatch.setattr("wh_rl.models.cpu_flags", lambda: flags)
+    monkeypatch.setattr("wh_rl.learner.models.cpu_flags", lambda: flags)
     levers = list(ablate_recipe.LEVERS)
     assert ablate_recipe.levers_off_already(levers, ["device=cpu"]) == same
     assert ablate_recipe.trained_config(["device=cpu"]).model.precision == ("bf16" if not same else "fp32")
@@ -417,12 +420,12 @@ def test_compare_runs_names_an_unfinished_run(tmp_path):
 
 def test_the_report_names_each_cpu_with_its_runs_and_the_runs_trained_before_the_record():
     def timing(cpu):
-        return reproduce_table1.RunTiming({}, None, {}, 2, "bf16", "abc1234", cpu, "1,300,000 action steps")
+        return RunTiming({}, None, {}, 2, "bf16", "abc1234", cpu, "1,300,000 action steps")
 
-    runs = [reproduce_table1.Run(4, seed, "table1", Path(f"seed{seed}")) for seed in (0, 1, 2)]
-    assert reproduce_table1.training_cpus({r: timing("Xeon") for r in runs}) == ["- CPU the runs trained on: Xeon."]
+    runs = [Run(4, seed, "table1", Path(f"seed{seed}")) for seed in (0, 1, 2)]
+    assert training_cpus({r: timing("Xeon") for r in runs}) == ["- CPU the runs trained on: Xeon."]
     mixed = dict(zip(runs, (timing("Xeon"), timing("EPYC"), timing(None))))
-    assert reproduce_table1.training_cpus(mixed) == [
+    assert training_cpus(mixed) == [
         "- CPUs the runs trained on: Xeon (table1 4 tasks seed 0); EPYC (table1 4 tasks seed 1); "
         "not recorded (table1 4 tasks seed 2)."]
 
@@ -431,38 +434,38 @@ def test_an_ablation_report_names_its_runs_by_lever_in_the_cpu_line():
     import ablate_recipe
 
     def run(*overrides):
-        return reproduce_table1.Run(4, 0, "table1", Path("/".join(("r", *overrides))), overrides=tuple(overrides))
+        return Run(4, 0, "table1", Path("/".join(("r", *overrides))), overrides=tuple(overrides))
 
     recipe, n_steps, gamma = run(), run("loss.n_steps=1"), run("loss.gamma=0.99")
     runs = {ablate_recipe.RECIPE: recipe, "bf16": recipe, "n_steps": n_steps, "gamma_095": gamma}  # bf16: the recipe's run
     names = ablate_recipe.run_names(runs)
     assert names == {recipe: "the recipe", n_steps: "n_steps", gamma: "gamma_095"}
-    timing = {r: reproduce_table1.RunTiming({}, None, {}, 1, "bf16", None, cpu, "-")
+    timing = {r: RunTiming({}, None, {}, 1, "bf16", None, cpu, "-")
               for r, cpu in ((recipe, "Xeon"), (n_steps, None), (gamma, "Xeon"))}
-    assert reproduce_table1.training_cpus(timing, names) == [
+    assert training_cpus(timing, names) == [
         "- CPUs the runs trained on: Xeon (the recipe, gamma_095); not recorded (n_steps)."]
 
 
 def test_a_table_of_mixed_protocols_says_how_each_task_count_trained():
     args = argparse.Namespace(seeds=[0, 1, 2], frames=1_300_000, minutes=None, tasks=[2, 3, 4], paper_preset=[4])
     one = {("table1", 2): 1, ("table1", 3): 1, ("table1", 4): 1, ("paper", 4): 1}
-    assert reproduce_table1.mixed_protocols(args, one) == []  # one protocol: the command says it
-    assert reproduce_table1.mixed_protocols(args, {**one, ("table1", 2): 2, ("table1", 3): 2}) == [
+    assert mixed_protocols(args, one) == []  # one protocol: the command says it
+    assert mixed_protocols(args, {**one, ("table1", 2): 2, ("table1", 3): 2}) == [
         "- Trained under different protocols (the threads column): 2, 3 tasks with `--jobs 2`; 4 tasks and the "
         "`experiment=paper` row at 4 tasks with `--jobs 1`. To train them so: `--tasks 2 3 --seeds 0 1 2 --frames "
         "1300000 --jobs 2 --no-ship`, then `--tasks 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --paper-preset 4 "
         "--no-ship`, then the command above with `--no-train`."]
     # this repository's table: the preset shared the cores with 3 tasks' seed 2, not 4 tasks' protocol
-    assert reproduce_table1.mixed_protocols(args, {**one, ("table1", 3): 2, ("paper", 4): 2}) == [
+    assert mixed_protocols(args, {**one, ("table1", 3): 2, ("paper", 4): 2}) == [
         "- Trained under different protocols (the threads column): 2, 4 tasks with `--jobs 1`; 3 tasks and the "
         "`experiment=paper` row at 4 tasks with `--jobs 2`. To train them so: `--tasks 2 4 --seeds 0 1 2 --frames "
         "1300000 --jobs 1 --no-ship`, then `--tasks 3 --seeds 0 1 2 --frames 1300000 --jobs 2 --paper-preset 4 "
         "--no-ship`, then the command above with `--no-train`."]
     # only the preset differs: its step comes last, when the 4-task seeds it names are trained and kept
-    assert reproduce_table1.mixed_protocols(args, {**one, ("paper", 4): 2})[0].endswith(
+    assert mixed_protocols(args, {**one, ("paper", 4): 2})[0].endswith(
         "To train them so: `--tasks 2 3 4 --seeds 0 1 2 --frames 1300000 --jobs 1 --no-ship`, then `--tasks 4 --seeds "
         "0 1 2 --frames 1300000 --jobs 2 --paper-preset 4 --no-ship`, then the command above with `--no-train`.")
-    note = reproduce_table1.mixed_protocols(args, {("table1", 2): None, ("table1", 3): 2, ("table1", 4): 2})[0]
+    note = mixed_protocols(args, {("table1", 2): None, ("table1", 3): 2, ("table1", 4): 2})[0]
     assert note.startswith("- Trained under different protocols (the threads column): 2 tasks with mixed or "
                            "unrecorded threads; 3, 4 tasks with `--jobs 2`. To train them so: `--tasks 3 4 ")
 
@@ -473,25 +476,25 @@ def budget_args(*overrides: str, frames=None, minutes=None) -> argparse.Namespac
 
 def test_the_budget_defaults_to_the_recipes_action_steps_for_every_run_the_literal_preset_included(tmp_path):
     args = budget_args()
-    reproduce_table1.resolve_budget(args, "reproduce_table1")
+    resolve_budget(args, "reproduce_table1")
     assert (args.frames, args.minutes) == (1_300_000, None)  # conf/experiment/table1.yaml's train.max_frames
     args.seeds, args.tasks, args.jobs = [0], [4], 1
     for experiment in ("table1", "paper"):
-        command = reproduce_table1.train_command(args, reproduce_table1.Run(4, 0, experiment, tmp_path / experiment))
+        command = train_command(args, Run(4, 0, experiment, tmp_path / experiment))
         assert command[command.index(f"experiment={experiment}") + 3:][:2] == ["train.max_frames=1300000", "train.max_minutes=null"]
-    assert reproduce_table1.budget_flags(args) == "--frames 1300000"
-    assert reproduce_table1.budget_text(args.frames, args.minutes) == "1,300,000 action steps"
+    assert budget_flags(args) == "--frames 1300000"
+    assert budget_text(args.frames, args.minutes) == "1,300,000 action steps"
 
 
 def test_the_budget_follows_an_override_or_the_options():
     overridden = budget_args("train.max_frames=5000", "train.max_minutes=2")
-    reproduce_table1.resolve_budget(overridden, "reproduce_table1")
+    resolve_budget(overridden, "reproduce_table1")
     assert (overridden.frames, overridden.minutes) == (5000, 2.0)
-    assert reproduce_table1.budget_text(5000, 2.0) == "5,000 action steps or 2 minutes, whichever ended first"
+    assert budget_text(5000, 2.0) == "5,000 action steps or 2 minutes, whichever ended first"
     minutes = budget_args(minutes=30.0)
-    reproduce_table1.resolve_budget(minutes, "reproduce_table1")  # an option given: the recipe's frames do not apply
-    assert (minutes.frames, minutes.minutes, reproduce_table1.budget_flags(minutes)) == (None, 30.0, "--minutes 30")
-    assert reproduce_table1.budget_overrides(minutes) == ["train.max_frames=null", "train.max_minutes=30.0"]
+    resolve_budget(minutes, "reproduce_table1")  # an option given: the recipe's frames do not apply
+    assert (minutes.frames, minutes.minutes, budget_flags(minutes)) == (None, 30.0, "--minutes 30")
+    assert budget_overrides(minutes) == ["train.max_frames=null", "train.max_minutes=30.0"]
 
 
 @pytest.mark.parametrize("options, message", [
@@ -500,7 +503,7 @@ def test_the_budget_follows_an_override_or_the_options():
 ])
 def test_a_bad_budget_is_one_clear_error(options, message):
     with pytest.raises(SystemExit, match=f"^{message}$"):
-        reproduce_table1.resolve_budget(budget_args(**options), "reproduce_table1")
+        resolve_budget(budget_args(**options), "reproduce_table1")
 
 
 @pytest.mark.parametrize("override, message", [
@@ -509,7 +512,7 @@ def test_a_bad_budget_is_one_clear_error(options, message):
 ])
 def test_a_bad_override_is_one_clear_error_before_anything_trains(override, message):
     with pytest.raises(SystemExit) as stop:
-        reproduce_table1.resolve_budget(budget_args(override), "reproduce_table1")
+        resolve_budget(budget_args(override), "reproduce_table1")
     assert str(stop.value).startswith(message)
 
 

@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
-from wh_rl.dispatch_learned import PairValue, save_model  # noqa: E402
+
+from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
        "hungarian_urgency", "learned", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",

@@ -25,17 +25,15 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance, shown  # noqa: E402
-
-from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.checkpoint import load_checkpoint  # noqa: E402
-from wh_rl.cli import absolute_path, at_least_one, read_json  # noqa: E402
-from wh_rl.config import EvaluateConfig  # noqa: E402
-from wh_rl.evaluate import evaluate_on, format_stat, policy_config  # noqa: E402
-from wh_rl.layout import load_layout  # noqa: E402
-from wh_rl.suite import heldout_layouts  # noqa: E402
+from wh_rl.common.atomic import write_text
+from wh_rl.common.cli import absolute_path, at_least_one, read_json
+from wh_rl.common.provenance import provenance, shown
+from wh_rl.config import EvaluateConfig
+from wh_rl.evaluate import evaluate_on, format_stat, policy_config
+from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.suite import heldout_layouts
 
 ROWS = {
     "dqn": [],

@@ -24,23 +24,29 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
-
-from provenance import provenance  # noqa: E402
-from reproduce_table1 import (  # noqa: E402
-    Run, add_budget_arguments, add_path_arguments, budget_flags, budget_text, check_replications, check_task_counts,
-    evaluate_runs, evaluation, minutes_to_paper, path_flags, planned_run, resolve_budget, resolve_records, run_timing, scored, train_all,
-    training_cpus)
-
-from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.cli import at_least_one  # noqa: E402
-from wh_rl.config import Config, compose_config  # noqa: E402
-from wh_rl.env import resolve_device  # noqa: E402
-from wh_rl.evaluate import PAPER_TABLE1, format_stat  # noqa: E402
-from wh_rl.models import with_resolved_precision  # noqa: E402
+from wh_rl.common.atomic import write_text
+from wh_rl.common.cli import at_least_one
+from wh_rl.common.provenance import provenance
+from wh_rl.config import Config, compose_config
+from wh_rl.evaluate import PAPER_TABLE1, format_stat
+from wh_rl.learner.models import with_resolved_precision
+from wh_rl.learner.records import Run, budget_text, evaluation, minutes_to_paper, run_timing, scored
+from wh_rl.learner.table1 import (
+    add_budget_arguments,
+    add_path_arguments,
+    budget_flags,
+    check_replications,
+    check_task_counts,
+    evaluate_runs,
+    path_flags,
+    planned_run,
+    resolve_budget,
+    resolve_records,
+    train_all,
+)
+from wh_rl.learner.table1_report import training_cpus
+from wh_rl.warehouse.env import resolve_device
 
 LEVERS = {
     "bf16": "model.precision=fp32",  # the recipe's auto is fp32 already on a CPU without native bf16

@@ -3,13 +3,13 @@
 The paper argues its search is cheaper than A*-type path planning. Each method
 answers the same question for the same scenarios (which task is closest?):
 
-- ``dqn search``: ``wh_rl.decision.TaskSelector`` (greedy Q-network steps in the
+- ``dqn search``: ``wh_rl.decision.selector.TaskSelector`` (greedy Q-network steps in the
   virtual warehouse until a task is reached; a batch runs until its longest search ends);
-- ``bfs wavefront``: ``wh_rl.oracle.shortest_distances`` (exact distances to every task
+- ``bfs wavefront``: ``wh_rl.warehouse.oracle.shortest_distances`` (exact distances to every task
   from one breadth-first wavefront, as batched tensor ops);
 - ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
   each task in turn, one scenario at a time: what a dispatcher with a path planner runs;
-- ``table lookup``: a precomputed all-pairs table (``wh_rl.oracle.distance_table``;
+- ``table lookup``: a precomputed all-pairs table (``wh_rl.warehouse.oracle.distance_table``;
   its one-off build time is printed separately; not built above ``TABLE_MAX_CELLS`` cells,
   where it would hold hundreds of MB).
 
@@ -31,14 +31,14 @@ import time
 from dataclasses import replace
 
 import torch
+from wh_rl.decision.selector import TaskSelector
 
-from wh_rl.checkpoint import CheckpointError
-from wh_rl.cli import at_least_one
+from wh_rl.common.cli import at_least_one
 from wh_rl.config import ConfigError
-from wh_rl.decision import TaskSelector
-from wh_rl.env import make_env
-from wh_rl.layout import LayoutError, load_layout, parse_layout
-from wh_rl.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances
+from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.layout import LayoutError, load_layout, parse_layout
+from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances
 
 
 def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> int:

@@ -21,16 +21,16 @@ from pathlib import Path
 
 import torch
 
-from wh_rl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from wh_rl.learner.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 
 
 def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     """Milliseconds per update and per Adam step from ``checkpoint``'s state (this process)."""
     torch.set_flush_denormal(flush)
     from wh_rl.config import config_from_saved
-    from wh_rl.env import make_env
-    from wh_rl.models import make_actor
-    from wh_rl.train import make_advantage_learning, make_loss, make_optimizer, one_update
+    from wh_rl.learner.loss import make_advantage_learning, make_loss, make_optimizer, one_update
+    from wh_rl.learner.models import make_actor
+    from wh_rl.warehouse.env import make_env
 
     saved = load_checkpoint(checkpoint)
     cfg = config_from_saved(saved["config"], source=str(checkpoint))

@@ -1,6 +1,6 @@
 """Shift simulation speed: an 8-hour shift, 10 vehicles, exactly 1,000 tasks, every rule,
 with vehicles that pass through each other (``congestion`` off) and that block each other
-(on, ``wh_rl.shift_traffic``).
+(on, ``wh_rl.fleet.traffic``).
 
 Goals: congestion off, under 10 s with ``nearest`` and ``dqn`` within 5 times that
 (issue 12); congestion on, under 30 s with ``nearest`` and the learned dispatcher under
@@ -13,7 +13,7 @@ tasks are the first 1,000 arrivals of replication 0's Poisson stream at 125 an h
 - ``busy``: slower vehicles (``--busy-cell-seconds``, ``--busy-handling-seconds``):
   queues form, so nearly every choice is a real one (and a dqn search).
 
-Times are the wall time of ``wh_rl.shift.run_shift`` (events and choices), not the
+Times are the wall time of ``wh_rl.fleet.shift.run_shift`` (events and choices), not the
 start-up (imports, distance table, model load: printed apart), ``torch.get_num_threads()``
 threads.
 
@@ -29,17 +29,17 @@ import time
 from dataclasses import replace
 
 import torch
+from wh_rl.decision.search import first_reached
 
-from wh_rl import dispatch
-from wh_rl.checkpoint import CheckpointError
-from wh_rl.dispatch import make_rule
-from wh_rl.layout import LayoutError
-from wh_rl.shift import run_shift
-from wh_rl.shift_config import RULES, ShiftConfig, ShiftError, SimulateConfig
-from wh_rl.shift_metrics import replication_metrics
-from wh_rl.shift_search import first_reached
-from wh_rl.shift_tasks import draw_tasks
+from wh_rl.fleet import rules as dispatch
+from wh_rl.config.fleet import RULES, ShiftConfig, ShiftError, SimulateConfig
+from wh_rl.fleet.metrics import replication_metrics
+from wh_rl.fleet.rules import make_rule
+from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.tasks import draw_tasks
+from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.simulate import prepare
+from wh_rl.warehouse.layout import LayoutError
 
 TASKS, HOURS, VEHICLES, RATE = 1000, 8.0, 10, 125.0
 NEAREST_GOAL_S, DQN_FACTOR = 10.0, 5.0

@@ -1,10 +1,10 @@
-"""Cost of recording traces: greedy replications with and without ``wh_rl.trace``, in one run.
+"""Cost of recording traces: greedy replications with and without ``wh_rl.traces``, in one run.
 
 The paper layout (``--layout`` another), 4 tasks, a randomly initialised actor of the paper's
 CNN (``--model planner``: the layout-general planner, which takes any map size), ``--envs``
 replications at a time. Each round plays the same scenarios twice (the env is
-reseeded): ``wh_rl.rollouts.play_blocks`` (an evaluation as the trainer runs it), then
-``wh_rl.trace.record_replications`` into a temporary file. Prints both times (the
+reseeded): ``wh_rl.warehouse.rollouts.play_blocks`` (an evaluation as the trainer runs it), then
+``wh_rl.traces.record.record_replications`` into a temporary file. Prints both times (the
 fastest round of each, the least disturbed on a shared machine), their ratio (the
 budget is 1.5x), the time spent inside the trace writer (encoding and writing, the
 cost recording adds) and the trace's bytes per action step.
@@ -26,10 +26,11 @@ from pathlib import Path
 import torch
 
 from wh_rl.config import Config, LayoutConfig, ModelConfig
-from wh_rl.env import make_env
-from wh_rl.models import make_actor
-from wh_rl.rollouts import play_blocks
-from wh_rl.trace import TraceWriter, record_replications
+from wh_rl.learner.models import make_actor
+from wh_rl.traces.record import record_replications
+from wh_rl.traces.writer import TraceWriter
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.rollouts import play_blocks
 
 
 class WriterClock:

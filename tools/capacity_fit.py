@@ -15,7 +15,7 @@ by the recipe's epsilon-greedy exploration of the network being fitted (``cfg.ex
 stepped per action step as the training loop does) instead of the optimal move, so that the
 states and moves trained are those a DQN's replay would hold, with exact targets. ``--save``
 writes the fitted network as a model file at every evaluation (its config's ``loss.gamma`` and
-``loss.advantage_learning`` the fit's), for ``tools/value_errors.py`` and ``wh_rl.evaluate``.
+``loss.advantage_learning`` the fit's), for ``tools/diagnose.py value-errors`` and ``wh_rl.evaluate``.
 
     python tools/capacity_fit.py --minutes 20                         # paper layout, 4 tasks
     python tools/capacity_fit.py --minutes 20 --lr 1e-3 model.precision=bf16
@@ -31,19 +31,18 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
-from wh_rl.cli import at_least_one
+from wh_rl.common.cli import at_least_one
 from wh_rl.config import ConfigError, compose_config
-from wh_rl.decision import save_model
-from wh_rl.env import make_env
-from wh_rl.layout import LayoutError
-from wh_rl.metrics import block_report
-from wh_rl.models import make_actor, make_exploration_policy, resolve_precision
-from wh_rl.oracle import advantage_learning_values
-from wh_rl.rollouts import play_blocks
+from wh_rl.decision.selector import save_model
+from wh_rl.learner.models import make_actor, make_exploration_policy, resolve_precision
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.layout import LayoutError
+from wh_rl.warehouse.metrics import block_report
+from wh_rl.warehouse.oracle import advantage_learning_values
+from wh_rl.warehouse.rollouts import play_blocks
 
 
 def behaviour_actions(td, q_star: torch.Tensor, optimal: float, generator: torch.Generator) -> torch.Tensor:

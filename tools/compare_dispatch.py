@@ -41,18 +41,16 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance, shown  # noqa: E402
-
-from wh_rl.atomic import atomic_output, write_text  # noqa: E402
-from wh_rl.checkpoint import CheckpointError  # noqa: E402
-from wh_rl.cli import absolute_path  # noqa: E402
-from wh_rl.config import ConfigError  # noqa: E402
-from wh_rl.layout import LayoutError  # noqa: E402
-from wh_rl.shift_config import ShiftError  # noqa: E402
-from wh_rl.shift_report import format_value  # noqa: E402
-from wh_rl.simulate import compose, prepare, run  # noqa: E402
+from wh_rl.common.atomic import atomic_output, write_text
+from wh_rl.common.cli import absolute_path
+from wh_rl.common.provenance import provenance, shown
+from wh_rl.config import ConfigError
+from wh_rl.config.fleet import ShiftError
+from wh_rl.fleet.report import format_value
+from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.simulate import compose, prepare, run
+from wh_rl.warehouse.layout import LayoutError
 
 BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency", "rolling_horizon"]
 TUNED = {"hungarian_urgency": {"urgency_weight_s": (0.0, 2000.0)},
@@ -216,7 +214,7 @@ def markdown(result: dict) -> str:
              f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; this run took "
              f"{setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} of its "
              f"{setup['job_count']} jobs already kept under the sweep folder. {setup['provenance']}.", "",
-             f"Setup: congestion on (`wh_rl.shift_traffic`: one vehicle a cell, trips planned around each other, "
+             f"Setup: congestion on (`wh_rl.fleet.traffic`: one vehicle a cell, trips planned around each other, "
              f"idle vehicles parked at homes off the aisles), the `shift` options {', '.join(setup['maps'])} "
              f"(`conf/shift/`), Poisson arrivals for {setup['hours']:g} h then every task delivered, priority classes, "
              f"due times and loading times as those files say. {setup['replications']} replications a point on "

@@ -23,14 +23,10 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
-
-from reproduce_table1 import (Run, checked_config, evaluate_runs, evaluation, paper_timing, scored,  # noqa: E402
-                              train_summary, training_evaluations)
-
-from wh_rl.cli import at_least_one  # noqa: E402
-from wh_rl.evaluate import format_stat  # noqa: E402
+from wh_rl.common.cli import at_least_one
+from wh_rl.evaluate import format_stat
+from wh_rl.learner.records import Run, checked_config, evaluation, paper_timing, scored, train_summary, training_evaluations
+from wh_rl.learner.table1 import evaluate_runs
 
 COMMON = {"train.progress=false"}
 """Overrides every scripted run passes, left out of the table."""

@@ -1,7 +1,7 @@
 """One selector for every layout: the shipped model scored on maps it never saw, beside the rules.
 
 For each map (the held-out suite, the paper layout zero-shot, the maps larger than any in
-training: ``wh_rl.suite``) and each task count (``--tasks``), ``--replications`` greedy
+training: ``wh_rl.warehouse.suite``) and each task count (``--tasks``), ``--replications`` greedy
 replications of ``--model`` (by default ``models/general.pt``) in blocks of 100, and the exact,
 rectilinear and random rules on the same scenarios; on the paper layout also the paper's network
 trained on that very map (``models/paper-<k>tasks.pt``, 2-4 tasks), on the same scenarios (checked).
@@ -24,18 +24,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance, shown  # noqa: E402
-
-from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.checkpoint import CheckpointError  # noqa: E402
-from wh_rl.cli import absolute_path, at_least_one  # noqa: E402
-from wh_rl.config import ConfigError, EvaluateConfig  # noqa: E402
-from wh_rl.evaluate import evaluate_on, format_stat, policy_config  # noqa: E402
-from wh_rl.layout import LayoutError, load_layout  # noqa: E402
-from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
-from wh_rl.suite import ZERO_SHOT, heldout_layouts, large_layouts  # noqa: E402
+from wh_rl.common.atomic import write_text
+from wh_rl.common.cli import absolute_path, at_least_one
+from wh_rl.common.provenance import provenance, shown
+from wh_rl.config import ConfigError, EvaluateConfig
+from wh_rl.evaluate import evaluate_on, format_stat, policy_config
+from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.metrics import FT_THRESHOLDS
+from wh_rl.warehouse.suite import ZERO_SHOT, heldout_layouts, large_layouts
 
 RULES = ("shortest_path", "rectilinear", "random")
 GENERAL = "general"

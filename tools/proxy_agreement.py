@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wh_rl.cli import read_json
+from wh_rl.common.cli import read_json
 
 RECIPE = "none (the recipe)"  # tools/ablate_recipe.py's row of the recipe's own run
 

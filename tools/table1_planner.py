@@ -20,17 +20,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
 
-from provenance import provenance, shown  # noqa: E402
-
-from wh_rl.atomic import write_text  # noqa: E402
-from wh_rl.checkpoint import CheckpointError  # noqa: E402
-from wh_rl.cli import at_least_one, read_json  # noqa: E402
-from wh_rl.config import ConfigError, EvaluateConfig  # noqa: E402
-from wh_rl.evaluate import PAPER_TABLE1, evaluate_on, format_stat, policy_config  # noqa: E402
-from wh_rl.layout import LayoutError, load_layout  # noqa: E402
-from wh_rl.metrics import FT_THRESHOLDS  # noqa: E402
+from wh_rl.common.atomic import write_text
+from wh_rl.common.cli import at_least_one, read_json
+from wh_rl.common.provenance import provenance, shown
+from wh_rl.config import ConfigError, EvaluateConfig
+from wh_rl.evaluate import PAPER_TABLE1, evaluate_on, format_stat, policy_config
+from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.learner.table1 import check_replications
+from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 TASKS = ("2", "3", "4")
 DEFAULT_MODELS = {"planner trained on paper": ROOT / "models" / "planner-paper.pt",
@@ -53,8 +52,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="our paper-network Table 1 (tools/reproduce_table1.py)")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     args = parser.parse_args(argv)
-    if args.replications % 100:
-        parser.error(f"--replications {args.replications}: give whole blocks of 100")
+    check_replications("table1_planner", {"--replications": args.replications})
     ours = read_json(args.reproduction, "table1_planner", "tools/reproduce_table1.py writes it")
     paper = load_layout("paper")
     started = time.monotonic()
