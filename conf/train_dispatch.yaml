@@ -1,5 +1,5 @@
 # python -m wh_rl.train_dispatch [key=value ...]: the learned dispatcher (shift.rule=learned), trained by a
-# double DQN in the SimPy shift (wh_rl.dispatch_env). Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig.
+# double DQN in the SimPy shift (wh_rl.fleet.dispatch_env). Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig.
 # Each scenario is a line of wh_rl.simulate overrides; the arrival rates are 0.7, 0.85 and 1.0 times each fleet's
 # capacity as tools/compare_dispatch.py measured it (docs/results/shift.md, "Capacity"), congestion on.
 defaults:
@@ -33,7 +33,7 @@ hidden: 64
 prior_weight_s: 1000.0  # the prior's urgency weight (hungarian_urgency's cost, before training)
 max_tasks: 8            # tasks offered a step: half the nearest, half the most urgent
 cost_scale_s: 1000.0    # reward = -(wait^2 / wait_scale_s + lateness_weight x class weight x lateness) / this,
-wait_scale_s: 300.0     #   per delivered task (wh_rl.dispatch_env)
+wait_scale_s: 300.0     #   per delivered task (wh_rl.fleet.dispatch_env)
 lateness_weight: 10.0
 seed: 0
 save_every_steps: 5000

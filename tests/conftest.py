@@ -9,7 +9,7 @@ import sys
 import pytest
 import torch
 
-from wh_rl.layout import parse_layout
+from wh_rl.warehouse.layout import parse_layout
 
 # A 5x6 map: one rack block, one marked candidate per side.
 #   col 012345
@@ -68,14 +68,14 @@ def run_main(monkeypatch, capsys):
 @pytest.fixture(scope="session")
 def exact_planner_model(tmp_path_factory):
     """A model file of ``experiment=generalize``'s planner with its weights set by hand to value
-    iteration (``wh_rl.planner.set_value_iteration``): an exact selector on any map, in no time."""
+    iteration (``wh_rl.learner.planner.set_value_iteration``): an exact selector on any map, in no time."""
     from omegaconf import OmegaConf
+    from wh_rl.decision.selector import save_model
 
     from wh_rl.config import compose_config
-    from wh_rl.decision import save_model
-    from wh_rl.env import make_env
-    from wh_rl.models import make_actor
-    from wh_rl.planner import set_value_iteration
+    from wh_rl.learner.models import make_actor
+    from wh_rl.learner.planner import set_value_iteration
+    from wh_rl.warehouse.env import make_env
 
     cfg = compose_config(["experiment=generalize", "layout.generator.count=2", "device=cpu"])
     actor = make_actor(cfg, make_env(cfg, num_envs=1))

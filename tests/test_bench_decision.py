@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from test_decision import always_down_checkpoint
 
-from wh_rl.checkpoint import save_checkpoint
+from wh_rl.learner.checkpoint import save_checkpoint
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import bench_decision  # noqa: E402

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from wh_rl.checkpoint import save_checkpoint
+from wh_rl.learner.checkpoint import save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))

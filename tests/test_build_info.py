@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 
-from wh_rl.build_info import code_commit, cpu_name, cpuinfo_value
+from wh_rl.common.build_info import code_commit, cpu_name, cpuinfo_value
 
 
 def git(*args, cwd):

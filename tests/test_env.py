@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import TINY
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from wh_rl.config import Config, LayoutConfig, RewardsConfig
-from wh_rl.env import WarehouseEnv, make_env
-from wh_rl.layout import available_layouts, load_layout, parse_layout
-
-from conftest import TINY
+from wh_rl.warehouse.env import WarehouseEnv, make_env
+from wh_rl.warehouse.layout import available_layouts, load_layout, parse_layout
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 

@@ -7,8 +7,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from wh_rl.config import RewardsConfig
-from wh_rl.env import MOVES, WarehouseEnv
-from wh_rl.layout import LayoutError, parse_layout
+from wh_rl.warehouse.env import MOVES, WarehouseEnv
+from wh_rl.warehouse.layout import LayoutError, parse_layout
 
 # Distinct reward values, so that each reward names exactly one event.
 REWARDS = RewardsConfig(task=1.0, obstacle=-1.0, revisit=-0.05, step=-0.01)

@@ -79,7 +79,7 @@ def test_other_task_count_and_errors(smoke_run, tmp_path, evaluate):
 
 
 def test_trace_replications_records_the_first_batches_without_changing_results(smoke_run, tmp_path, evaluate):
-    from wh_rl.replay import check_trace, read_trace
+    from wh_rl.traces.reader import check_trace, read_trace
 
     plain = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=3", f"hydra.run.dir={tmp_path / 'plain'}")
     traced = evaluate(f"checkpoint={smoke_run}", "replications=200", "seed=3", "trace.replications=100",
@@ -111,7 +111,7 @@ def test_revisit_fallback_is_its_own_row_and_only_adds_selections(smoke_run, tmp
 
 
 def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, tmp_path, evaluate):
-    from wh_rl.checkpoint import load_checkpoint
+    from wh_rl.learner.checkpoint import load_checkpoint
 
     assert load_checkpoint(smoke_run / "checkpoint.pt")["config"]["model"]["precision"] == "fp32"
     runs = {name: evaluate(f"checkpoint={smoke_run}", "replications=100", "seed=5", *extra, f"hydra.run.dir={tmp_path / name}")

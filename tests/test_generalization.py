@@ -9,15 +9,25 @@ import sys
 
 import pytest
 
-from wh_rl.config import (HELDOUT_SEEDS, LARGE_SEEDS, RESERVED_SEEDS, Config, ConfigError, EnvConfig, EvaluateConfig, EvaluateTraceConfig,
-                          GeneratorConfig, LayoutConfig)
-from wh_rl.env import input_frame, make_env
+from wh_rl.config import (
+    HELDOUT_SEEDS,
+    LARGE_SEEDS,
+    RESERVED_SEEDS,
+    Config,
+    ConfigError,
+    EnvConfig,
+    EvaluateConfig,
+    EvaluateTraceConfig,
+    GeneratorConfig,
+    LayoutConfig,
+)
 from wh_rl.evaluate import evaluate_checkpoint, evaluate_suite
 from wh_rl.evaluate import main as evaluate_main
-from wh_rl.generate import generate_layout
-from wh_rl.layout import LayoutError, load_layout
-from wh_rl.suite import heldout_layouts
 from wh_rl.train import main as train_main
+from wh_rl.warehouse.env import input_frame, make_env
+from wh_rl.warehouse.generator import generate_layout
+from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.suite import heldout_layouts
 
 SUITE_NAMES = [f"generated-{seed}" for seed in range(1_000_000, 1_000_008)] + ["small", "crossdock"]
 SUITE_SHA256 = "cc7c97e3e62e7df17bf7a66ae88ac072ba4c018b0b2599698a82a3f1d052013c"

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from wh_rl.config import EvaluateConfig, compose_config
 from wh_rl.evaluate import evaluate_on, policy_config
-from wh_rl.suite import heldout_layouts
 from wh_rl.train import train
+from wh_rl.warehouse.suite import heldout_layouts
 
 TOY = ["experiment=generalize", "train.progress=false", "layout.generator.count=60", "layout.generator.height=[10,16]",
        "layout.generator.width=[10,16]", "env.frame=[16,16]", "train.max_frames=15000", "eval.interval_replications=0",

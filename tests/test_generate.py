@@ -7,10 +7,11 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wh_rl.config import ConfigError, Config, GeneratorConfig, LayoutConfig
-from wh_rl.env import make_env
-from wh_rl.generate import generate_layout, main, write_layout
-from wh_rl.layout import load_layout, parse_layout
+from wh_rl.config import Config, ConfigError, GeneratorConfig, LayoutConfig
+from wh_rl.generate import main
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.generator import generate_layout, write_layout
+from wh_rl.warehouse.layout import load_layout, parse_layout
 
 
 def test_same_seed_same_map_other_seed_other_map():
@@ -93,7 +94,7 @@ def test_train_and_errors_from_the_command_line(tmp_path, run_main):
     import subprocess
     import sys
 
-    from wh_rl.checkpoint import load_checkpoint
+    from wh_rl.learner.checkpoint import load_checkpoint
     from wh_rl.train import main as train_main
 
     common = ["experiment=smoke", "layout=generated", "train.progress=false"]

@@ -6,14 +6,14 @@ from collections import deque
 from dataclasses import replace
 
 import torch
+from wh_rl.decision.selector import TaskSelector
 
 from wh_rl.config import compose_config
-from wh_rl.decision import TaskSelector
-from wh_rl.env import MOVES, make_env
-from wh_rl.layout import load_layout
-from wh_rl.oracle import UNREACHABLE, shortest_distances
-from wh_rl.replay import check_trace, read_trace
-from wh_rl.trace import record_replications
+from wh_rl.traces.reader import check_trace, read_trace
+from wh_rl.traces.record import record_replications
+from wh_rl.warehouse.env import MOVES, make_env
+from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.oracle import UNREACHABLE, shortest_distances
 
 WAREHOUSE = load_layout("warehouse")
 
@@ -102,8 +102,8 @@ def test_the_planner_trains_on_the_warehouse(tmp_path):
 
 
 def test_the_large_suite_is_fixed_and_the_warehouse_file_is_its_generator_draw():
-    from wh_rl.generate import generate_layout
-    from wh_rl.suite import LARGE_WAREHOUSE, large_layouts, suite_layouts
+    from wh_rl.warehouse.generator import generate_layout
+    from wh_rl.warehouse.suite import LARGE_WAREHOUSE, large_layouts, suite_layouts
 
     layouts = large_layouts()
     assert [(each.name, each.height, each.width) for each in layouts] == [

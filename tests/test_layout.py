@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from wh_rl.layout import MAX_SIDE, LayoutError, available_layouts, load_layout, parse_layout
+from wh_rl.warehouse.layout import MAX_SIDE, LayoutError, available_layouts, load_layout, parse_layout
 
 
 def test_paper_layout_counts():
@@ -22,7 +22,7 @@ def test_paper14_is_a_cut_of_the_paper_layout_the_paper_network_takes_unpadded()
     """Rows 0-9 and 22-25 of the paper's map (its top cross aisle, the racks' first six rows, its
     bottom cross aisle), first 13 columns, closed by a wall column."""
     from wh_rl.config import ModelConfig
-    from wh_rl.models import min_input_side
+    from wh_rl.learner.models import min_input_side
 
     cut, paper = load_layout("paper14"), load_layout("paper")
     rows = [*range(10), *range(22, 26)]

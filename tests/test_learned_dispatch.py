@@ -11,11 +11,12 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from wh_rl.dispatch import class_weight, make_rule
-from wh_rl.dispatch_env import DispatchEnv
-from wh_rl.dispatch_learned import PairValue, load_model, save_model
-from wh_rl.shift import run_shift
-from wh_rl.simulate import compose, main as simulate_main, prepare, run
+from wh_rl.fleet.dispatch_env import DispatchEnv
+from wh_rl.fleet.learned import PairValue, load_model, save_model
+from wh_rl.fleet.rules import class_weight, make_rule
+from wh_rl.fleet.shift import run_shift
+from wh_rl.simulate import compose, prepare, run
+from wh_rl.simulate import main as simulate_main
 from wh_rl.train_dispatch import TrainDispatchConfig, make_plans, train
 
 ROOT = Path(__file__).resolve().parents[1]

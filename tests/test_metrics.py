@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from wh_rl.metrics import block_report, regret_cells, within_ft
-from wh_rl.oracle import baseline_selection
+from wh_rl.warehouse.metrics import block_report, regret_cells, within_ft
+from wh_rl.warehouse.oracle import baseline_selection
 
 
 def test_within_ft_arithmetic_ties_and_no_selection():

@@ -8,8 +8,8 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy
 
 from wh_rl.config import Config, EnvConfig, LayoutConfig
-from wh_rl.env import make_env
-from wh_rl.train import NStepTransitions
+from wh_rl.learner.loss import NStepTransitions
+from wh_rl.warehouse.env import make_env
 
 
 @pytest.mark.parametrize("steps_per_batch", [1, 4])

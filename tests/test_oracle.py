@@ -6,8 +6,8 @@ from collections import deque
 
 import torch
 
-from wh_rl.layout import load_layout
-from wh_rl.oracle import UNREACHABLE, closest_mask, distances_on, shortest_distances
+from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.oracle import UNREACHABLE, closest_mask, distances_on, shortest_distances
 
 
 def brute_force(pathway: torch.Tensor, source, target) -> int:

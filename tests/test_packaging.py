@@ -24,7 +24,7 @@ def test_wheel_ships_the_config(tmp_path):
     )
     env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
     where = subprocess.run(
-        [sys.executable, "-c", "import wh_rl, wh_rl.paths as p; print(wh_rl.__file__); print(p.config_dir())"],
+        [sys.executable, "-c", "import wh_rl, wh_rl.common.paths as p; print(wh_rl.__file__); print(p.config_dir())"],
         cwd=tmp_path, env=env, capture_output=True, text=True, check=True,
     ).stdout.split()
     assert where == [str(site / "wh_rl" / "__init__.py"), str(site / "wh_rl" / "conf")]

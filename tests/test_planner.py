@@ -6,15 +6,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from wh_rl.config import CodesConfig, ModelConfig, compose_config
-from wh_rl.env import make_env
-from wh_rl.generate import generate_layout
-from wh_rl.config import GeneratorConfig
-from wh_rl.layout import load_layout
-from wh_rl.models import make_actor
-from wh_rl.oracle import UNREACHABLE, distance_fields
-from wh_rl.planner import ValuePropagationQ, _neighbours, propagate, set_value_iteration
-from wh_rl.symmetry import COUNT, action_permutation, transform_grid
+from wh_rl.config import CodesConfig, GeneratorConfig, ModelConfig, compose_config
+from wh_rl.learner.models import make_actor
+from wh_rl.learner.planner import ValuePropagationQ, _neighbours, propagate, set_value_iteration
+from wh_rl.learner.symmetry import COUNT, action_permutation, transform_grid
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.generator import generate_layout
+from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.oracle import UNREACHABLE, distance_fields
 
 CODES = CodesConfig()
 
@@ -129,7 +128,7 @@ def test_planner_is_equivariant_under_the_eight_symmetries():
 
 
 def test_the_value_cache_is_reused_within_a_search_and_dropped_when_the_weights_change(monkeypatch):
-    import wh_rl.planner as module
+    import wh_rl.learner.planner as module
 
     calls = []
     real = module.propagate

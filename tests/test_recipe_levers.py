@@ -8,18 +8,35 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
+from test_models import LinearQ
 from torchrl.collectors import Collector
 from torchrl.modules import QValueActor
 
-from wh_rl.config import Config, ConfigError, ExplorationConfig, LayoutConfig, LossConfig, ModelConfig, OptimConfig, PolicyConfig, TrainConfig
-from wh_rl import models
-from wh_rl.env import WarehouseEnv, make_env
-from wh_rl.models import PaperCNN, make_actor, make_exploration_policy
-from wh_rl.train import (AdvantageLearning, BudgetBar, NStepTransitions, Progress, TrainingDiverged, make_loss,
-                         make_optimizer, one_update, scheduled_lr)
-
-from test_env import DOWN, LEFT, RIGHT, UP, scenario, step
-from test_models import LinearQ
+from wh_rl.learner import models
+from wh_rl.config import (
+    Config,
+    ConfigError,
+    ExplorationConfig,
+    LayoutConfig,
+    LossConfig,
+    ModelConfig,
+    OptimConfig,
+    PolicyConfig,
+    TrainConfig,
+)
+from wh_rl.learner.loss import (
+    AdvantageLearning,
+    NStepTransitions,
+    TrainingDiverged,
+    make_loss,
+    make_optimizer,
+    one_update,
+    scheduled_lr,
+)
+from wh_rl.learner.models import PaperCNN, make_actor, make_exploration_policy
+from wh_rl.learner.progress import BudgetBar, Progress
+from wh_rl.warehouse.env import WarehouseEnv, make_env
 
 
 def masks(td) -> tuple[list[bool], list[bool]]:

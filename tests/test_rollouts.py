@@ -1,4 +1,4 @@
-"""wh_rl.rollouts: whole replications, network work only for the replications still searching."""
+"""wh_rl.warehouse.rollouts: whole replications, network work only for the replications still searching."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
-from wh_rl import rollouts
+from wh_rl.warehouse import rollouts
 from wh_rl.config import Config, LayoutConfig
-from wh_rl.env import make_env
-from wh_rl.models import make_actor
+from wh_rl.learner.models import make_actor
+from wh_rl.warehouse.env import make_env
 
 CFG = Config(task_count=2, layout=LayoutConfig(name="small"))
 

@@ -1,5 +1,5 @@
-"""Vehicles that block each other (wh_rl.shift_traffic) and the assignment rules
-(wh_rl.dispatch.AssignmentRule): a head-on meeting in a one-cell aisle worked out by
+"""Vehicles that block each other (wh_rl.fleet.traffic) and the assignment rules
+(wh_rl.fleet.rules.AssignmentRule): a head-on meeting in a one-cell aisle worked out by
 hand, a saturated map, the homes, Hungarian against brute force, the rolling horizon,
 and the bad inputs of a congested shift."""
 
@@ -12,19 +12,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from test_simulate import assert_one_vehicle_a_cell_and_no_swaps, positions
 from test_simulate_trace import cell_of, read
+
+from wh_rl.fleet import traffic as shift_traffic
 from wh_rl.config import ConfigError, LayoutConfig
-from wh_rl.dispatch import AssignmentRule, make_rule, urgency
-from wh_rl.layout import load_layout
-from wh_rl.shift_config import ShiftConfig, ShiftError, SimulateConfig
-from wh_rl.shift_tasks import Task
-from wh_rl.shift_trace import write_shift_trace
-from wh_rl import shift_traffic
-from wh_rl.shift_traffic import choose_homes, cut_off_cell
+from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
+from wh_rl.fleet.rules import AssignmentRule, make_rule, urgency
+from wh_rl.fleet.tasks import Task
+from wh_rl.fleet.trace import write_shift_trace
+from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
 from wh_rl.simulate import prepare, run
+from wh_rl.warehouse.layout import load_layout
 
 ROOT = Path(__file__).resolve().parents[1]
 # Two rooms joined by a one-cell aisle (row 2, columns 3-7):

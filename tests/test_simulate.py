@@ -1,4 +1,4 @@
-"""The fleet shift (wh_rl.shift, wh_rl.dispatch, python -m wh_rl.simulate): a scripted shift
+"""The fleet shift (wh_rl.fleet.shift, wh_rl.fleet.rules, python -m wh_rl.simulate): a scripted shift
 worked out by hand, the rules' choices, common random numbers, determinism and bad input."""
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ from pathlib import Path
 import pytest
 
 from wh_rl.config import ConfigError, LayoutConfig
-from wh_rl.dispatch import make_rule
-from wh_rl.shift import run_shift
-from wh_rl.shift_config import ShiftConfig, ShiftError, SimulateConfig
-from wh_rl.shift_metrics import replication_metrics
-from wh_rl.shift_site import build_site
-from wh_rl.shift_tasks import Task, read_tasks_csv
+from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
+from wh_rl.fleet.metrics import replication_metrics
+from wh_rl.fleet.rules import make_rule
+from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.site import build_site
+from wh_rl.fleet.tasks import Task, read_tasks_csv
 from wh_rl.simulate import main as simulate_main
 from wh_rl.simulate import prepare, run
 

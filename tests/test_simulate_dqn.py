@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from wh_rl.decision.search import first_reached
 
-from wh_rl.dispatch import DqnRule, load_selector
-from wh_rl.env import make_env
-from wh_rl.shift_config import ShiftConfig, SimulateConfig
-from wh_rl.shift_search import first_reached
-from wh_rl.shift_tasks import Task
+from wh_rl.config.fleet import ShiftConfig, SimulateConfig
+from wh_rl.fleet.rules import DqnRule, load_selector
+from wh_rl.fleet.tasks import Task
 from wh_rl.simulate import prepare, run
+from wh_rl.warehouse.env import make_env
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = str(ROOT / "models" / "paper-2tasks.pt")
@@ -75,7 +75,7 @@ def test_fewer_open_cells_than_k_are_searched_as_they_are(plan, monkeypatch):
         seen.append(tuple(tasks.shape))
         return real(selector, vehicles, tasks)
 
-    monkeypatch.setattr("wh_rl.dispatch.first_reached", spy)
+    monkeypatch.setattr("wh_rl.fleet.rules.first_reached", spy)
     open_tasks = tasks_at(plan, [(22, 6), (22, 10), (4, 1)])
     rule.k = 4  # as a 4-task model would: three open cells are offered as three tasks
     choices = rule.choose([plan.site.stations[0], plan.site.stations[1]], open_tasks)

@@ -7,10 +7,10 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.config import GeneratorConfig, compose_config
-from wh_rl.env import make_env
-from wh_rl.generate import generate_layout
-from wh_rl.layout import parse_layout
-from wh_rl.symmetry import COUNT, action_permutation, augment, transform_batch, transform_grid
+from wh_rl.learner.symmetry import COUNT, action_permutation, augment, transform_batch, transform_grid
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.generator import generate_layout
+from wh_rl.warehouse.layout import parse_layout
 
 
 def turned_layout(layout, g):

@@ -12,11 +12,18 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from wh_rl.build_info import code_commit, cpu_name
-from wh_rl.checkpoint import load_checkpoint
-from wh_rl.paths import config_dir
-from wh_rl.replay import check_trace, read_trace
+from wh_rl.common.build_info import code_commit, cpu_name
+from wh_rl.common.paths import config_dir
+from wh_rl.config import compose_config
+from wh_rl.decision.selector import load_actor
+from wh_rl.learner.checkpoint import CheckpointError, load_buffer, load_checkpoint, policy_state, save_buffer
+from wh_rl.learner.loss import make_loss
+from wh_rl.learner.models import make_actor
+from wh_rl.warehouse.env import make_env
+from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.train import main as train_main
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
@@ -194,17 +201,83 @@ def test_resume_refills_the_replay_buffer_before_updating(tmp_path):
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 2 * (50 - 15)
     resumed = run_train(f"resume={tmp_path}", "train.max_frames=1920", "train.progress=false",
                         f"hydra.run.dir={tmp_path / 'resumed'}")
-    assert "the replay buffer is not saved: 500 new transitions before the next update" in resumed.stderr
+    assert "the replay buffer is not restored (checkpoint.buffer=false): 500 new transitions before the next update" in resumed.stderr
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 70  # 10 batches, 320 transitions: still refilling
     scalars = tmp_path / "logs" / "scalars" / "train"
     assert len(read_csv(scalars / "loss.csv")) == len(read_csv(scalars / "lr.csv")) == 35  # one row a batch that updated
     # a buffer smaller than the warm-up refills to its size: 400 transitions, full at the 13th batch
     again = run_train(f"resume={tmp_path}", "train.max_frames=2560", "buffer.size=400", "train.progress=false",
                       f"hydra.run.dir={tmp_path / 'resumed_again'}")
-    assert "the replay buffer is not saved: 400 new transitions before the next update" in again.stderr
+    assert "the replay buffer is not restored (checkpoint.buffer=false): 400 new transitions before the next update" in again.stderr
     assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * (20 - 12)
     losses = [loss for _, loss in read_csv(scalars / "loss.csv")]
     assert len(losses) == 35 + 8 and all(loss == loss for loss in losses)  # no NaN row from a refill
+
+
+def _saved_buffer(folder: Path) -> TensorDictReplayBuffer:
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), batch_size=64)
+    buffer.loads(folder)
+    return buffer
+
+
+def test_resume_restores_the_saved_replay_buffer_and_goes_on_from_it(tmp_path):
+    # smoke as above, with checkpoint.buffer=true: the final checkpoint dumps the 1,600 transitions beside it
+    run_train(*QUICK, "train.replications=100000", "train.max_frames=1600", "eval.at_end=false",
+              "checkpoint.buffer=true", f"hydra.run.dir={tmp_path}")
+    saved = _saved_buffer(tmp_path / "replay_buffer")
+    assert len(saved) == 1600 and saved.writer._cursor == 1600
+    snapshot = saved.storage[:1600].clone()
+    resumed = run_train(f"resume={tmp_path}", "train.max_frames=1920", "train.progress=false",
+                        f"hydra.run.dir={tmp_path / 'resumed'}")
+    assert "wh_rl.train: restored the replay buffer (1,600 transitions)" in resumed.stderr
+    assert load_checkpoint(tmp_path)["progress"]["updates"] == 70 + 2 * 10  # no refill: every batch updates
+    after = _saved_buffer(tmp_path / "replay_buffer")
+    assert len(after) == 1920
+    assert (after.storage[:1600] == snapshot).all()  # the same data, with the resumed batches after it
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("replay_buffer")) == ["replay_buffer"]
+
+
+def test_a_buffer_from_another_moment_than_its_checkpoint_is_refused(tmp_path):
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10), batch_size=2)
+    buffer.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+    save_buffer(buffer, tmp_path, frames=4)
+    fresh = TensorDictReplayBuffer(storage=LazyTensorStorage(10), batch_size=2)
+    assert load_buffer(fresh, tmp_path, frames=8) == (f"{tmp_path / 'replay_buffer'}: holds the buffer at 4 action "
+                                                      "steps, the checkpoint is at 8")
+    assert len(fresh) == 0
+    assert load_buffer(fresh, tmp_path / "none", frames=4) == f"{tmp_path / 'none' / 'replay_buffer'}: no saved replay buffer"
+    assert load_buffer(fresh, tmp_path, frames=4) is None and fresh.storage[:4]["x"].tolist() == [0.0, 1.0, 2.0, 3.0]
+    # killed between save_buffer's two renames: the previous dump is the checkpoint's
+    (tmp_path / "replay_buffer").rename(tmp_path / "replay_buffer.previous")
+    again = TensorDictReplayBuffer(storage=LazyTensorStorage(10), batch_size=2)
+    assert load_buffer(again, tmp_path, frames=4) is None and len(again) == 4
+    (tmp_path / "replay_buffer.previous" / "wh_rl_frames.json").write_text("{")
+    assert load_buffer(again, tmp_path, frames=4).startswith(
+        f"{tmp_path / 'replay_buffer.previous' / 'wh_rl_frames.json'}: unreadable (JSONDecodeError: ")
+
+
+def test_the_policy_is_read_from_a_checkpoint_without_the_loss():
+    cfg = compose_config(["experiment=smoke", "device=cpu"])
+    env = make_env(cfg, num_envs=2)
+    trained = make_actor(cfg, env)
+    loss_module, _ = make_loss(cfg, trained)
+    with torch.no_grad():
+        for param in trained.parameters():
+            param.normal_()
+    state = policy_state({"loss_module": loss_module.state_dict()})
+    assert state.keys() == trained.state_dict().keys()
+    assert all(torch.equal(state[key], value) for key, value in trained.state_dict().items())
+
+
+def test_a_network_that_does_not_fit_the_map_is_one_checkpoint_error():
+    cfg = compose_config(["experiment=smoke", "device=cpu"])
+    actor = make_actor(cfg, make_env(cfg, num_envs=1))
+    paper = compose_config(["device=cpu"])
+    with pytest.raises(CheckpointError) as err:
+        load_actor({"actor": actor.state_dict()}, paper, make_env(paper, num_envs=1))
+    message = str(err.value)
+    assert message.startswith("the checkpoint's network does not fit layout 'paper' (26x26): size mismatch for ")
+    assert "\n" not in message
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -336,13 +409,13 @@ def test_learning_beats_random_choice(tmp_path):
     """Within about a minute of CPU, the greedy policy beats random task choice widely.
 
     Small layout, 2 tasks, the smoke recipe for 60,000 action steps (about 90 s here).
-    Numbers seen here are in docs/recipe.md ("Learning test").
+    Numbers seen here are in docs/recipe.md ("The smoke recipe and the learning test").
     """
     from wh_rl.config import compose_config
-    from wh_rl.env import make_env
-    from wh_rl.metrics import block_report
-    from wh_rl.oracle import baseline_selection
     from wh_rl.train import train
+    from wh_rl.warehouse.env import make_env
+    from wh_rl.warehouse.metrics import block_report
+    from wh_rl.warehouse.oracle import baseline_selection
 
     overrides = ["experiment=smoke", "train.progress=false", "train.replications=100000", "train.max_frames=60000",
                  "eval.interval_replications=0", "eval.blocks=3", "seed=0"]
@@ -391,9 +464,9 @@ def test_training_flushes_denormals_to_zero_in_every_thread_as_configured(flush,
 def test_a_run_keeps_the_precision_auto_became_in_its_checkpoint_and_summary(monkeypatch, tmp_path, flags, precision):
     """``model.precision=auto`` is resolved once, on the machine that trains: the checkpoint (and
     so the exported model) and ``train_summary.json`` name the precision that ran."""
-    from wh_rl import models
-    from wh_rl.checkpoint import load_checkpoint
+    from wh_rl.learner import models
     from wh_rl.config import compose_config
+    from wh_rl.learner.checkpoint import load_checkpoint
     from wh_rl.train import train
 
     monkeypatch.setattr(models, "cpu_flags", lambda: flags)

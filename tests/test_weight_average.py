@@ -8,13 +8,13 @@ import shutil
 import pytest
 import torch
 from torch import nn
+from wh_rl.decision.selector import export_model
 
-from wh_rl.checkpoint import load_checkpoint
 from wh_rl.config import Config, ConfigError, OptimConfig
-from wh_rl.decision import export_model
 from wh_rl.evaluate import main as evaluate_main
+from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.learner.loss import make_weight_average
 from wh_rl.train import main as train_main
-from wh_rl.train import make_weight_average
 
 
 def test_the_average_copies_the_first_update_then_moves_a_tenth_of_the_way_each_update():

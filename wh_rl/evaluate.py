@@ -3,7 +3,7 @@
     python -m wh_rl.evaluate checkpoint=<run dir or .pt> [task_count=4] [replications=10000] [seed=0]
                              [trace.replications=N]   # record the first N to traces/eval.mcap
                              [layout=crossdock]       # another map than the checkpoint's
-                             [suite=heldout]          # each held-out map (wh_rl.suite), pooled
+                             [suite=heldout]          # each held-out map (wh_rl.warehouse.suite), pooled
                              [suite=large]            # maps larger than any in training (48x48 to 63x161)
                              [revisit_fallback=true]  # leave loops by the next-best move (own row)
                              [precision=fp32]         # another precision than the model trained in (marked)
@@ -29,19 +29,20 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
-from wh_rl.checkpoint import CheckpointError, load_checkpoint
-from wh_rl.cli import fail
-from wh_rl.decision import load_actor, on_other_maps, with_fixed_task_count
+from wh_rl.common.cli import fail
+from wh_rl.common.paths import config_dir
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved, register_schemas
-from wh_rl.env import make_env, resolve_device
-from wh_rl.layout import Layout, LayoutError, layout_from_config
-from wh_rl.metrics import FT_THRESHOLDS, block_report
-from wh_rl.models import resolve_precision
-from wh_rl.oracle import baseline_selection
-from wh_rl.paths import config_dir
-from wh_rl.rollouts import play_replications
-from wh_rl.suite import suite_layouts
-from wh_rl.trace import record_replications
+from wh_rl.decision.selector import load_actor, on_other_maps, with_fixed_task_count
+from wh_rl.learner.checkpoint import CheckpointError, load_checkpoint
+from wh_rl.learner.models import resolve_precision
+from wh_rl.traces.live import LiveError
+from wh_rl.traces.record import record_replications
+from wh_rl.warehouse.env import make_env, resolve_device
+from wh_rl.warehouse.layout import Layout, LayoutError, layout_from_config
+from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report
+from wh_rl.warehouse.oracle import baseline_selection
+from wh_rl.warehouse.rollouts import play_replications
+from wh_rl.warehouse.suite import suite_layouts
 
 PAPER_TABLE1 = {
     "2": {"0": (89.76, 1.44), "5": (92.89, 1.22), "10": (95.02, 1.07), "15": (96.46, 0.92)},
@@ -57,7 +58,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tup
 
     Returns the task count evaluated (``run.task_count`` or the checkpoint's) and
     ``{"dqn": report, "<rule>": report, ...}`` with reports as in
-    ``wh_rl.metrics.block_report``. With ``run.trace.replications`` > 0 the first
+    ``wh_rl.warehouse.metrics.block_report``. With ``run.trace.replications`` > 0 the first
     batches are recorded to ``<out_dir>/traces/eval.mcap`` (same scenarios, same results).
     """
     checkpoint, cfg = policy_config(run)
@@ -68,7 +69,7 @@ def evaluate_checkpoint(run: EvaluateConfig, out_dir: Path | None = None) -> tup
 
 
 def evaluate_suite(run: EvaluateConfig) -> tuple[int, dict, dict]:
-    """Score a checkpoint on each map of ``run.suite`` (``wh_rl.suite``), an equal share
+    """Score a checkpoint on each map of ``run.suite`` (``wh_rl.warehouse.suite``), an equal share
     of ``run.replications`` on each, the baselines on the same scenarios.
 
     Returns the task count, the reports pooled over the suite's blocks and
@@ -112,7 +113,7 @@ def policy_config(run: EvaluateConfig):
         cfg.task_count = run.task_count
     cfg = with_fixed_task_count(cfg)
     cfg.device = run.device
-    if run.precision is not None:  # auto is resolved where the network is built (wh_rl.models.make_q_network)
+    if run.precision is not None:  # auto is resolved where the network is built (wh_rl.learner.models.make_q_network)
         cfg.model = replace(cfg.model, precision=run.precision)
     if run.num_envs % run.block_size and run.block_size % run.num_envs:
         raise ConfigError(f"num_envs={run.num_envs}: must be a multiple or divisor of block_size={run.block_size}")
@@ -122,7 +123,7 @@ def policy_config(run: EvaluateConfig):
 def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | None, replications: int,
           trace_path: Path | None = None) -> tuple[TensorDict, float]:
     """Greedy replications of the checkpoint's policy, on ``layout`` when given
-    (``wh_rl.decision.on_other_maps``). Returns the rows and the cell size."""
+    (``wh_rl.decision.selector.on_other_maps``). Returns the rows and the cell size."""
     if layout is not None:
         cfg = on_other_maps(cfg)
     if replications % run.num_envs:
@@ -136,7 +137,7 @@ def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | N
     if traced:
         trace_path.parent.mkdir(parents=True, exist_ok=True)
         played.append(record_replications(env, actor, trace_path, replications=traced * run.num_envs, config=cfg,
-                                          epsilon=0.0))
+                                          epsilon=0.0, live_port=run.trace.port if run.trace.live else None))
     played += [play_replications(env, actor, skip_finished=True, stop_loops=not run.revisit_fallback,
                                  revisit_fallback=run.revisit_fallback) for _ in range(batches - traced)]
     return torch.cat(played), env.base_env.cell_ft
@@ -209,7 +210,7 @@ def main(dict_cfg: DictConfig) -> None:
             task_count, reports, per_map = evaluate_suite(run)
         else:
             task_count, reports = evaluate_checkpoint(run, out)
-    except (ConfigError, LayoutError, CheckpointError) as err:
+    except (ConfigError, LayoutError, CheckpointError, LiveError) as err:
         fail(f"wh_rl.evaluate: error: {err}")
     if run.revisit_fallback:  # marked in every file, so the fallback's figure is never read as the greedy one
         reports["dqn"]["revisit_fallback"] = True

@@ -7,11 +7,12 @@
     python -m wh_rl.simulate shift.tasks=my_tasks.csv shift.vehicles=4 shift.start_cells=[[1,1],[1,2],[1,3],[1,4]]
     python -m wh_rl.simulate -m shift.rule=nearest,rectilinear,fcfs   # the rules side by side
     python -m wh_rl.simulate shift.trace=true                  # replication 0 to traces/shift.mcap
+    python -m wh_rl.simulate trace.live=true                   # ... served live on ws://localhost:8765
 
 Every input is checked before the first replication runs (the map, the stations and
 start cells, the task CSV, the model), so bad input stops with one line and leaves no
 output. Writes ``shift.json`` (``rule``, ``replications``, ``metrics``: mean and std of
-each figure of ``wh_rl.shift_metrics``, ``per_replication``, ``overrides``, ``config``)
+each figure of ``wh_rl.fleet.metrics``, ``per_replication``, ``overrides``, ``config``)
 and ``shift.md`` to the run directory, each written whole or not at all.
 """
 
@@ -26,21 +27,22 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from wh_rl.atomic import write_text
-from wh_rl.checkpoint import CheckpointError
-from wh_rl.cli import fail
+from wh_rl.common.atomic import write_text
+from wh_rl.common.cli import fail
+from wh_rl.common.paths import config_dir
 from wh_rl.config import ConfigError
-from wh_rl.dispatch import load_selector, make_rule
-from wh_rl.dispatch_learned import load_model
-from wh_rl.layout import LayoutError, layout_from_config
-from wh_rl.paths import config_dir
-from wh_rl.shift import ShiftRecord, run_shift
-from wh_rl.shift_config import ShiftError, SimulateConfig, register_schemas
-from wh_rl.shift_metrics import replication_metrics, summarize
-from wh_rl.shift_report import run_markdown
-from wh_rl.shift_site import Site, build_site
-from wh_rl.shift_tasks import Task, draw_tasks, read_tasks_csv
-from wh_rl.shift_trace import write_shift_trace
+from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
+from wh_rl.fleet.learned import load_model
+from wh_rl.fleet.metrics import replication_metrics, summarize
+from wh_rl.fleet.report import run_markdown
+from wh_rl.fleet.rules import load_selector, make_rule
+from wh_rl.fleet.shift import ShiftRecord, run_shift
+from wh_rl.fleet.site import Site, build_site
+from wh_rl.fleet.tasks import Task, draw_tasks, read_tasks_csv
+from wh_rl.fleet.trace import serve_shift, write_shift_trace
+from wh_rl.traces.live import LiveError, check_port
+from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.warehouse.layout import LayoutError, layout_from_config
 
 
 @dataclass
@@ -118,7 +120,9 @@ def main(dict_cfg: DictConfig) -> None:
     try:
         cfg = OmegaConf.to_object(dict_cfg)
         plan = prepare(cfg)
-    except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
+        if cfg.trace.live:
+            check_port(cfg.trace.port)
+    except (ConfigError, LayoutError, CheckpointError, ShiftError, LiveError) as err:
         fail(f"wh_rl.simulate: error: {err}")
     out = Path(HydraConfig.get().runtime.output_dir)
     records, figures = run(plan, progress=True)
@@ -130,6 +134,15 @@ def main(dict_cfg: DictConfig) -> None:
     write_text(out / "shift.md", markdown)
     print(markdown)
     print(f"wh_rl.simulate: wrote shift.json and shift.md to {out}", file=sys.stderr)
+    if cfg.trace.live:  # after the results are written: Ctrl-C while watching loses nothing
+        print(f"wh_rl.simulate: serving replication 0 live on ws://localhost:{cfg.trace.port} "
+              f"({cfg.trace.speed:g} simulated seconds a second; Ctrl-C stops)", file=sys.stderr)
+        try:
+            serve_shift(cfg.trace.port, plan.site, cfg, records[0])
+        except LiveError as err:
+            fail(f"wh_rl.simulate: error: {err}")
+        except KeyboardInterrupt:
+            sys.exit(130)
 
 
 if __name__ == "__main__":

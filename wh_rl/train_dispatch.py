@@ -1,5 +1,5 @@
 """``python -m wh_rl.train_dispatch``: train the learned dispatcher (``shift.rule=learned``)
-with a double DQN in the SimPy shift itself (``wh_rl.dispatch_env.DispatchEnv``).
+with a double DQN in the SimPy shift itself (``wh_rl.fleet.dispatch_env.DispatchEnv``).
 
     python -m wh_rl.train_dispatch                          # conf/train_dispatch.yaml -> models/dispatch.pt
     python -m wh_rl.train_dispatch steps=2000 out=/tmp/d.pt # a short run
@@ -31,14 +31,14 @@ from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from wh_rl.cli import fail
-from wh_rl.config import ConfigError, _require
-from wh_rl.dispatch_env import DispatchEnv
-from wh_rl.dispatch_learned import PairValue, save_model
-from wh_rl.layout import LayoutError
-from wh_rl.paths import config_dir
-from wh_rl.shift_config import ShiftError
+from wh_rl.common.cli import fail
+from wh_rl.common.paths import config_dir
+from wh_rl.config.checks import ConfigError, require
+from wh_rl.config.fleet import ShiftError
+from wh_rl.fleet.dispatch_env import DispatchEnv
+from wh_rl.fleet.learned import PairValue, save_model
 from wh_rl.simulate import compose, prepare
+from wh_rl.warehouse.layout import LayoutError
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
 
@@ -73,16 +73,16 @@ class TrainDispatchConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        _require(bool(self.scenarios), "scenarios", self.scenarios, "must list at least one line of overrides")
+        require(bool(self.scenarios), "scenarios", self.scenarios, "must list at least one line of overrides")
         for key in ("steps", "frames_per_batch", "batch_size", "buffer_size", "hidden", "save_every_steps"):
-            _require(getattr(self, key) >= 1, key, getattr(self, key), "must be at least 1")
-        _require(self.max_tasks >= 2, "max_tasks", self.max_tasks, "must be at least 2 (a choice)")
-        _require(0 < self.gamma < 1, "gamma", self.gamma, "must be in (0, 1)")
-        _require(0 < self.tau <= 1, "tau", self.tau, "must be in (0, 1]")
+            require(getattr(self, key) >= 1, key, getattr(self, key), "must be at least 1")
+        require(self.max_tasks >= 2, "max_tasks", self.max_tasks, "must be at least 2 (a choice)")
+        require(0 < self.gamma < 1, "gamma", self.gamma, "must be in (0, 1)")
+        require(0 < self.tau <= 1, "tau", self.tau, "must be in (0, 1]")
         for key in ("lr", "hours", "cost_scale_s", "wait_scale_s"):
-            _require(getattr(self, key) > 0, key, getattr(self, key), "must be positive")
-        _require(self.lateness_weight >= 0, "lateness_weight", self.lateness_weight, "must be >= 0")
-        _require(0 <= self.eps_end <= self.eps_start <= 1, "eps_start/eps_end", (self.eps_start, self.eps_end),
+            require(getattr(self, key) > 0, key, getattr(self, key), "must be positive")
+        require(self.lateness_weight >= 0, "lateness_weight", self.lateness_weight, "must be >= 0")
+        require(0 <= self.eps_end <= self.eps_start <= 1, "eps_start/eps_end", (self.eps_start, self.eps_end),
                  "must satisfy 0 <= eps_end <= eps_start <= 1")
 
 

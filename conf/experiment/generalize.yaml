@@ -1,11 +1,11 @@
 # @package _global_
 # The layout-general selector (docs/results/generalization.md, tools/generalization.py): the planner
-# network (wh_rl.planner) trained by the double DQN across 400 generated warehouses of 10-40 cells a
+# network (wh_rl.learner.planner) trained by the double DQN across 400 generated warehouses of 10-40 cells a
 # side (seeds 0-399; docks, aisles 1-3 wide, diagonal cross aisles, blocked cells, internal walls),
 # a new map and 1-6 tasks at every reset, padded to a 40x40 frame. The Table 1 recipe's levers that
 # carry over (masked moves, unvisited-first random moves, 3-step targets, batch 64, two updates per
 # batch); gamma 0.99 so that a move's value still differs from its neighbours' 60 cells from a task.
-# The held-out suite (wh_rl.suite) uses seeds from 1,000,000 up, which training refuses.
+# The held-out suite (wh_rl.warehouse.suite) uses seeds from 1,000,000 up, which training refuses.
 defaults:
   - override /layout: generated
   - override /model: planner

@@ -1,5 +1,5 @@
 # A 63x161 warehouse, the size of the public multi-agent path-finding benchmarks' warehouse maps (not one of them):
-# 2-deep racks of 10 cells, 2-cell aisles and cross aisles, a 4-row dock. Generated: wh_rl.suite.LARGE_WAREHOUSE (seed 1000010).
+# 2-deep racks of 10 cells, 2-cell aisles and cross aisles, a 4-row dock. Generated: wh_rl.warehouse.suite.LARGE_WAREHOUSE (seed 1000010).
 name: warehouse
 cell_ft: 5.0
 path: null

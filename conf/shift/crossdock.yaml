@@ -1,7 +1,7 @@
 # @package _global_
 # A shift on the crossdock map (this option picks layout=crossdock): tasks at its marked dock
 # positions ('T'), drop-off at two stations in its right-hand dock area. Global package, so
-# that the option can choose the layout; every shift key is typed by wh_rl.shift_config.ShiftConfig.
+# that the option can choose the layout; every shift key is typed by wh_rl.config.fleet.ShiftConfig.
 defaults:
   - override /layout: crossdock
 

@@ -1,7 +1,7 @@
 # A shift on the paper's warehouse (layout=paper). The paper's map has no stations, so this
 # option places two drop-off stations on its bottom aisle, row 24 (rows and columns count
 # from 0 at the map's top left), under the third and the fourth rack columns' gaps.
-# Every key is typed by wh_rl.shift_config.ShiftConfig.
+# Every key is typed by wh_rl.config.fleet.ShiftConfig.
 stations: [[24, 7], [24, 18]]
 start_cells: null       # null: vehicle i starts at station i mod len(stations)
 vehicles: 10

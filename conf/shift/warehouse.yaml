@@ -2,7 +2,7 @@
 # A shift on the 63x161 warehouse (this option picks layout=warehouse): three drop-off stations on
 # the top dock's first row, the vehicles parked along the dock's wall (congestion on: homes near the
 # stations). Global package, so that the option can choose the layout; every shift key is typed by
-# wh_rl.shift_config.ShiftConfig.
+# wh_rl.config.fleet.ShiftConfig.
 defaults:
   - override /layout: warehouse
 
