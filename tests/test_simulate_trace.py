@@ -5,18 +5,18 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
+from test_simulate import ROOT, cli_args, script, simulate  # noqa: F401 (script: the fixture)
+from test_trace import messages, node, run_node  # noqa: F401 (node: the fixture)
 
-from test_simulate import cli_args, script, simulate  # noqa: F401 (script: the fixture)
-from test_trace import node, run_node  # noqa: F401 (node: the fixture)
-from wh_rl.atomic import atomic_output, write_text
-from wh_rl.shift_trace import STATUS_SCHEMA, TOPIC_SCHEMAS
-from wh_rl.trace import DISPLAY_FRAME_ID
+from wh_rl.common.atomic import atomic_output, write_text
+from wh_rl.fleet.trace import STATUS_SCHEMA, TOPIC_SCHEMAS
+from wh_rl.traces.scene import DISPLAY_FRAME_ID
 
-ROOT = Path(__file__).resolve().parents[1]
 SHIFT_LAYOUT = ROOT / "conf" / "foxglove" / "wh_rl_shift_layout.json"
 HEIGHT = 5  # the scripted map's rows
 
@@ -30,11 +30,10 @@ def trace(script, tmp_path) -> Path:
 
 
 def read(path: Path) -> dict[str, list[tuple[int, dict]]]:
+    """Each topic's (log time, decoded message), in time order (protobuf by the official decoder)."""
     topics: dict[str, list[tuple[int, dict]]] = {}
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for _, channel, message in reader.iter_messages(log_time_order=True):
-            topics.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+    for topic, log_time, message in sorted(messages(path), key=lambda m: m[1]):
+        topics.setdefault(topic, []).append((log_time, message))
     return topics
 
 
@@ -114,3 +113,29 @@ def test_outputs_appear_whole_or_not_at_all(tmp_path):
     finally:
         os.umask(umask)
     assert target.read_text() == "new\n" and target.stat().st_mode & 0o777 == 0o644  # as open() makes it
+
+
+def test_the_shift_is_served_live_after_its_results_are_written(script, tmp_path):  # noqa: F811
+    """trace.live=true: shift.json is written first, then replication 0 is served paced (24 simulated
+    seconds at 4x: about 6 s), the map sent again every second for a client that joins late."""
+    from test_live import advertised, client, free_port, received, subscribe
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "wh_rl.simulate",
+                             *cli_args(script, tmp_path / "run", "trace.live=true", f"trace.port={port}",
+                                       "trace.speed=4", "shift.trace_step_s=1")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        with client(port) as ws:
+            assert (tmp_path / "run" / "shift.json").is_file()  # the results before the live view
+            channels = advertised(ws)
+            assert {topic: channel["schemaName"] for topic, channel in channels.items()} == TOPIC_SCHEMAS
+            subscriptions = subscribe(ws, channels, ["/layout", "/scene", "/wh_rl/shift"])
+            got = received(ws, subscriptions, lambda m: sum(topic == "/layout" for topic, *_ in m) >= 2, timeout=60)
+    finally:
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert f"serving replication 0 live on ws://localhost:{port}" in err
+    scenes = [t for topic, t, _ in got if topic == "/scene"]
+    assert scenes == sorted(scenes) and len(scenes) >= 3  # paced, in simulated-time order
+    assert not (tmp_path / "run" / "traces").exists()  # live only: no file without shift.trace=true

@@ -1,10 +1,13 @@
-"""Episode traces: recording (wh_rl.trace), reading back and replay (wh_rl.replay).
+"""Episode traces: recording (wh_rl.traces), reading back and replay (wh_rl.replay).
 
+Foxglove's topics are protobuf (foxglove-sdk); ``messages`` decodes them with the official
+Python decoder (mcap-protobuf-support) into the JSON shape Foxglove's JSON schemas describe.
 The Foxglove checks run Node helpers in tests/js (the official @foxglove/schemas, ajv,
-and the TypeScript reader @mcap/core); npm installs them on first use. They skip where
-node or npm is missing, and fail instead when WH_RL_REQUIRE_NPM=1 (CI).
+protobufjs and the TypeScript reader @mcap/core); npm installs them on first use. They skip
+where node or npm is missing, and fail instead when WH_RL_REQUIRE_NPM=1 (CI).
 
-``python tests/test_trace.py`` re-records the shipped tests/data/small_trace.mcap.
+tests/data/small_trace.mcap is a version-1 trace (the Foxglove topics in JSON, written before
+foxglove-sdk), kept as shipped so that every reading test proves old traces still read.
 """
 
 from __future__ import annotations
@@ -22,9 +25,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from google.protobuf.message import Message
 from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
@@ -32,23 +37,18 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import DQNLoss
 
-import wh_rl.trace as wh_trace
+import wh_rl
+import wh_rl.traces.writer as wh_trace
 from wh_rl.config import Config, EnvConfig, LayoutConfig
-from wh_rl.env import make_env
-from wh_rl.models import make_actor
-from wh_rl.replay import TraceError, check_trace, load_replay_buffer, main, read_trace, show
-from wh_rl.rollouts import play_replications
-from wh_rl.trace import (
-    DISPLAY_FRAME_ID,
-    SCHEMAS,
-    STEP_NS,
-    TOPIC_SCHEMAS,
-    TRACE_FORMAT_VERSION,
-    TraceSpec,
-    TraceWriter,
-    play_steps,
-    record_replications,
-)
+from wh_rl.learner.models import make_actor
+from wh_rl.replay import main
+from wh_rl.traces.reader import TraceError, check_trace, load_replay_buffer, read_trace, show
+from wh_rl.traces.record import play_steps, record_replications
+from wh_rl.traces.scene import DISPLAY_FRAME_ID
+from wh_rl.traces.spec import SCHEMAS, STEP_NS, TOPIC_SCHEMAS, TRACE_FORMAT_VERSION, TraceSpec
+from wh_rl.traces.writer import TraceWriter
+from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.rollouts import play_replications
 
 ROOT = Path(__file__).resolve().parents[1]
 JS_DIR = ROOT / "tests" / "js"
@@ -120,14 +120,36 @@ def env_transitions() -> list[TensorDict]:
     return [stacked[b, :len(plan)] for b, plan in enumerate(PLANS)]
 
 
+def as_json(message: Message):
+    """A decoded protobuf message in the shape of Foxglove's JSON schemas: every field (defaults
+    included), enums as numbers, bytes as base64, times as {"sec", "nsec"}."""
+    if message.DESCRIPTOR.full_name in ("google.protobuf.Timestamp", "google.protobuf.Duration"):
+        return {"sec": message.seconds, "nsec": message.nanos}
+    value = {}
+    for field in message.DESCRIPTOR.fields:
+        item = getattr(message, field.name)
+        convert = (as_json if field.message_type is not None else
+                   (lambda b: base64.b64encode(b).decode()) if field.type == field.TYPE_BYTES else
+                   int if field.enum_type is not None else (lambda x: x))
+        value[field.name] = [convert(x) for x in item] if field.is_repeated else convert(item)
+    return value
+
+
 def messages(path: Path) -> list[tuple[str, int, dict]]:
-    """Every message as (topic, log time, decoded JSON), NaN and Infinity refused."""
+    """Every message as (topic, log time, decoded): JSON with NaN and Infinity refused, protobuf
+    with the official decoder."""
     def refuse(constant):
         raise ValueError(f"{constant} in a message")
 
+    decoders, decoded = DecoderFactory(), []
     with open(path, "rb") as stream:
-        return [(channel.topic, message.log_time, json.loads(message.data, parse_constant=refuse))
-                for _, channel, message in make_reader(stream, validate_crcs=True).iter_messages()]
+        for schema, channel, message in make_reader(stream, validate_crcs=True).iter_messages():
+            if channel.message_encoding == "json":
+                decoded.append((channel.topic, message.log_time, json.loads(message.data, parse_constant=refuse)))
+            else:
+                decode = decoders.decoder_for(channel.message_encoding, schema)
+                decoded.append((channel.topic, message.log_time, as_json(decode(message.data))))
+    return decoded
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -242,9 +264,15 @@ def test_mcap_is_chunked_indexed_zstd_and_crc_checked(small_trace, tmp_path):
         assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count == 90
     assert counts == {"/layout": 3, "/tf": 3, "/visited": 25, "/scene": 25, "/log": 6, "/wh_rl/replication": 3,
                       "/wh_rl/step": 22, "/wh_rl/outcome": 3}
-    assert {summary.schemas[c.schema_id].name for c in summary.channels.values()} == set(TOPIC_SCHEMAS.values())
-    assert all(c.message_encoding == "json" for c in summary.channels.values())
-    assert all(s.encoding == "jsonschema" for s in summary.schemas.values())
+    # every topic but the training curve (a channel with no message is not written)
+    assert {summary.schemas[c.schema_id].name for c in summary.channels.values()} == set(TOPIC_SCHEMAS.values()) - {
+        "wh_rl.Training"}
+    foxglove = {c.topic for c in summary.channels.values() if summary.schemas[c.schema_id].name.startswith("foxglove.")}
+    assert foxglove == {"/layout", "/tf", "/visited", "/scene", "/log"}  # foxglove-sdk's typed messages
+    assert {(c.message_encoding, summary.schemas[c.schema_id].encoding) for c in summary.channels.values()
+            if c.topic in foxglove} == {("protobuf", "protobuf")}
+    assert {(c.message_encoding, summary.schemas[c.schema_id].encoding) for c in summary.channels.values()
+            if c.topic not in foxglove} == {("json", "jsonschema")}
     assert summary.chunk_indexes and all(chunk.compression == "zstd" and chunk.message_index_offsets
                                          for chunk in summary.chunk_indexes)
     # A chunk whose stored CRC is wrong is refused, by the reader and by read_trace.
@@ -262,8 +290,9 @@ def test_mcap_is_chunked_indexed_zstd_and_crc_checked(small_trace, tmp_path):
 def test_metadata_makes_the_trace_self_describing(small_trace):
     with open(small_trace, "rb") as stream:
         records = {r.name: dict(r.metadata) for r in make_reader(stream).iter_metadata()}
-    assert records["wh_rl.trace"] == {"format_version": str(TRACE_FORMAT_VERSION), "step_ns": "100000000",
-                                      "frame_id": "map"}
+    assert TRACE_FORMAT_VERSION == 2
+    assert records["wh_rl.trace"] == {"format_version": "2", "step_ns": "100000000", "frame_id": "map",
+                                      "writer": f"wh_rl {wh_rl.__version__}"}
     layout = small_env().base_env.layout
     assert records["wh_rl.layout"] == {"name": "small", "map": layout.ascii_map, "cell_ft": "5.0", "height": "10",
                                        "width": "10"}
@@ -497,22 +526,6 @@ def test_missing_node_skips_or_fails_when_required(monkeypatch, required):
         require_node()
 
 
-def strip_annotations(node):
-    if isinstance(node, dict):
-        return {k: strip_annotations(v) for k, v in node.items() if k not in ("description", "$comment")}
-    if isinstance(node, list):
-        return [strip_annotations(v) for v in node]
-    return node
-
-
-def test_registered_foxglove_schemas_are_the_official_ones(node):
-    ours = [name.removeprefix("foxglove.") for name in SCHEMAS if name.startswith("foxglove.")]
-    assert sorted(ours) == ["FrameTransform", "Grid", "Log", "SceneUpdate"]
-    official = run_node(node, "foxglove_schemas.mjs", *ours)  # ajv compiles each
-    for name, schema in official.items():
-        assert SCHEMAS[f"foxglove.{name}"] == strip_annotations(schema), name
-
-
 def test_typescript_reader_and_official_schemas_accept_every_message(node, small_trace):
     report = run_node(node, "check_trace.mjs", small_trace)
     assert report["invalid"] == []
@@ -522,11 +535,23 @@ def test_typescript_reader_and_official_schemas_accept_every_message(node, small
         digests.setdefault(topic, hashlib.sha256()).update(f"{t}\n".encode() + raw + b"\n")
     assert report["digests"] == {topic: digest.hexdigest() for topic, digest in digests.items()}
     assert report["messages"] == 90 and report["statisticsMessageCount"] == "90"
+    recorded = {topic: name for topic, name in TOPIC_SCHEMAS.items() if topic != "/wh_rl/training"}
     assert {topic: (s["name"], s["official"]) for topic, s in report["schemas"].items()} == {
-        topic: (name, name.startswith("foxglove.")) for topic, name in TOPIC_SCHEMAS.items()}
-    assert {topic: s["stored"] for topic, s in report["schemas"].items()} == {
-        topic: SCHEMAS[name] for topic, name in TOPIC_SCHEMAS.items()}
+        topic: (name, name.startswith("foxglove.")) for topic, name in recorded.items()}
+    for topic, schema in report["schemas"].items():
+        if schema["official"]:  # foxglove-sdk's protobuf schema has exactly the official message's fields
+            assert (schema["encoding"], schema["messageEncoding"]) == ("protobuf", "protobuf"), topic
+            assert sorted(schema["stored"]["protobufFields"]) == sorted(schema["officialFields"]), topic
+        else:
+            assert schema["stored"] == SCHEMAS[recorded[topic]], topic
     assert report["metadata"]["wh_rl.end"] == {"status": "complete", "replications": "3", "steps": "22"}
+
+
+def test_typescript_reader_reads_the_version_1_trace(node):
+    """The shipped version-1 trace (Foxglove's topics as JSON) still validates as it did."""
+    report = run_node(node, "check_trace.mjs", SMALL_TRACE)
+    assert report["invalid"] == [] and report["messages"] == 90
+    assert {s["encoding"] for s in report["schemas"].values()} == {"jsonschema"}
 
 
 def raw_messages(path: Path) -> list[tuple[str, int, bytes]]:
@@ -535,15 +560,16 @@ def raw_messages(path: Path) -> list[tuple[str, int, bytes]]:
 
 
 def test_schema_check_reports_an_invalid_message(node, tmp_path):
-    """The ajv check is not vacuous: a Grid without data and a Log with a wrong level are reported."""
+    """The ajv check is not vacuous: a Grid without data and a Log with a wrong level are reported
+    (checked against the official schemas, whatever schema the file stores)."""
     path = tmp_path / "bad.mcap"
     with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start()
         grid = writer.register_channel("/g", "json", writer.register_schema(
-            "foxglove.Grid", "jsonschema", json.dumps(SCHEMAS["foxglove.Grid"]).encode()))
+            "foxglove.Grid", "jsonschema", b'{"type":"object"}'))
         log = writer.register_channel("/l", "json", writer.register_schema(
-            "foxglove.Log", "jsonschema", json.dumps(SCHEMAS["foxglove.Log"]).encode()))
+            "foxglove.Log", "jsonschema", b'{"type":"object"}'))
         writer.add_message(grid, 0, b'{"timestamp":{"sec":0,"nsec":0},"frame_id":"map"}', 0)
         writer.add_message(log, 1, b'{"timestamp":{"sec":0,"nsec":1},"level":9,"message":"x","name":"n",'
                                    b'"file":"","line":0}', 1)
@@ -627,8 +653,9 @@ def test_an_exception_still_finishes_the_file(tmp_path):
 KILLED_WRITER = """
 import sys, time, torch
 from wh_rl.config import Config, EnvConfig, LayoutConfig
-from wh_rl.env import make_env
-from wh_rl.trace import TraceWriter, play_steps
+from wh_rl.warehouse.env import make_env
+from wh_rl.traces.writer import TraceWriter
+from wh_rl.traces.record import play_steps
 cfg = Config(task_count=2, layout=LayoutConfig(name="small"), env=EnvConfig(max_steps=12), device="cpu")
 env = make_env(cfg, num_envs=1, seed=0)
 with TraceWriter(sys.argv[1], env) as trace:
@@ -751,7 +778,7 @@ def test_cli_errors_are_one_line_naming_the_file(tmp_path, capsys):
         tmp_path / "notes.mcap": "not an MCAP file",
         tmp_path / "cut.mcap": "unfinished trace: the file ends without the MCAP footer (its writer was killed "
                                "before finishing); record it again",
-        tmp_path / "future.mcap": f"incompatible trace format version 99 (this wh_rl reads version {TRACE_FORMAT_VERSION})",
+        tmp_path / "future.mcap": "incompatible trace format version 99 (this wh_rl reads versions 1 and 2)",
         tmp_path / "other.mcap": "not a wh_rl trace (no 'wh_rl.trace' metadata record)",
     }
     for path, why in cases.items():
@@ -820,8 +847,3 @@ def test_module_entry_point(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 2 and run.stderr == f"wh_rl.replay: error: {tmp_path / 'nothing.mcap'}: no such trace file\n"
 
-
-if __name__ == "__main__":
-    SMALL_TRACE.parent.mkdir(parents=True, exist_ok=True)
-    record_small_trace(SMALL_TRACE)
-    print(f"wrote {SMALL_TRACE} ({SMALL_TRACE.stat().st_size} bytes)")

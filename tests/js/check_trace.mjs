@@ -1,7 +1,10 @@
 // Reads a wh_rl trace with the TypeScript MCAP reader that Foxglove uses (@mcap/core, chunk
 // CRCs checked, zstd from @mcap/support) and validates every message with ajv against the
 // official Foxglove JSON schemas (@foxglove/schemas) or, for wh_rl's own topics, the schema
-// stored in the file. Prints one JSON report on stdout for tests/test_trace.py.
+// stored in the file. Protobuf messages (foxglove-sdk) are decoded with protobufjs from the
+// FileDescriptorSet the file stores, into the JSON shape (times as {sec, nsec}, enums as
+// numbers, bytes as base64), and their fields are compared with the official schema's.
+// Prints one JSON report on stdout for tests/test_trace.py.
 //
 //     node tests/js/check_trace.mjs FILE.mcap
 import { createHash } from "node:crypto";
@@ -15,8 +18,28 @@ import { loadDecompressHandlers } from "@mcap/support";
 const require = createRequire(import.meta.url);
 const Ajv = require("ajv");
 const foxglove = require("@foxglove/schemas/jsonschema");
+const protobuf = require("protobufjs");
+const descriptor = require("protobufjs/ext/descriptor");
 
 const MAX_REPORTED = 5;
+
+// A decoded protobuf message as the JSON schemas describe it.
+function asJson(value) {
+  if (Array.isArray(value)) return value.map(asJson);
+  if (value === null || typeof value !== "object") return value;
+  const keys = Object.keys(value);
+  if (keys.length === 2 && keys.includes("seconds") && keys.includes("nanos")) {
+    return { sec: Number(value.seconds), nsec: value.nanos };
+  }
+  return Object.fromEntries(keys.map((key) => [key, asJson(value[key])]));
+}
+
+function protobufDecoder(schema) {
+  const root = protobuf.Root.fromDescriptor(descriptor.FileDescriptorSet.decode(schema.data));
+  const type = root.lookupType(schema.name);
+  const options = { longs: Number, enums: Number, bytes: String, defaults: true, arrays: true };
+  return { fields: Object.keys(type.fields), decode: (data) => asJson(type.toObject(type.decode(data), options)) };
+}
 
 function officialSchema(name) {
   const short = name.startsWith("foxglove.") ? name.slice("foxglove.".length) : undefined;
@@ -33,17 +56,21 @@ async function main(path) {
     const ajv = new Ajv({ strict: false, allErrors: true });
     const decoder = new TextDecoder();
     const validators = new Map();
+    const decoders = new Map();
     const schemas = {};
     for (const [id, channel] of reader.channelsById) {
       const schema = reader.schemasById.get(channel.schemaId);
-      const stored = JSON.parse(decoder.decode(schema.data));
       const official = officialSchema(schema.name);
+      const proto = schema.encoding === "protobuf" ? protobufDecoder(schema) : undefined;
+      const stored = proto ? { protobufFields: proto.fields } : JSON.parse(decoder.decode(schema.data));
       validators.set(id, ajv.compile(official ?? stored));
+      decoders.set(id, proto ? proto.decode : (data) => JSON.parse(decoder.decode(data)));
       schemas[channel.topic] = {
         name: schema.name,
         encoding: schema.encoding,
         messageEncoding: channel.messageEncoding,
         official: official !== undefined,
+        officialFields: official ? Object.keys(official.properties) : undefined,
         stored,
       };
     }
@@ -53,13 +80,12 @@ async function main(path) {
     let messages = 0;
     for await (const message of reader.readMessages({ validateCrcs: true })) {
       const topic = reader.channelsById.get(message.channelId).topic;
-      const text = decoder.decode(message.data);
       counts[topic] = (counts[topic] ?? 0) + 1;
-      (digests[topic] ??= createHash("sha256")).update(`${message.logTime}\n${text}\n`);
+      (digests[topic] ??= createHash("sha256")).update(`${message.logTime}\n`).update(message.data).update("\n");
       messages += 1;
       let value;
       try {
-        value = JSON.parse(text);
+        value = decoders.get(message.channelId)(message.data);
       } catch (error) {
         invalid.push({ topic, logTime: String(message.logTime), errors: [String(error)] });
         continue;
