@@ -65,10 +65,10 @@ def label(centre: tuple[float, float], z: float, text: str) -> TextPrimitive:
                          color=TEXT_COLOR, text=text)
 
 
-def path_lines(points: list[tuple[float, float]], color: Color) -> LinePrimitive:
-    """A line list (pairs of points: one segment each) just above the floor."""
+def path_lines(points: list[Point3], color: Color) -> LinePrimitive:
+    """A line list (pairs of points: one segment each; ``MapGeometry.floor_point``)."""
     return LinePrimitive(type=LinePrimitiveLineType.LineList, pose=pose(0.0, 0.0, 0.0), thickness=0.15,
-                         scale_invariant=False, points=[Point3(x=x, y=y, z=0.05) for x, y in points], color=color)
+                         scale_invariant=False, points=points, color=color)
 
 
 def entity(entity_id: str, ns: int, **primitives) -> SceneEntity:
@@ -94,10 +94,19 @@ class MapGeometry:
         self.height, self.width = layout.height, layout.width
         self.centres = [(c + 0.5, self.height - 1 - r + 0.5) for r in range(self.height) for c in range(self.width)]
         self.layout_rgba = _layout_rgba(layout)
+        self._points: dict[int, Point3] = {}
 
     def centre(self, cell: int) -> tuple[float, float]:
         """The centre of flat cell ``row * width + col``."""
         return self.centres[cell]
+
+    def floor_point(self, cell: int) -> Point3:
+        """A cell's centre just above the floor, made once per cell (a path's points, every step)."""
+        point = self._points.get(cell)
+        if point is None:
+            x, y = self.centres[cell]
+            point = self._points[cell] = Point3(x=x, y=y, z=0.05)
+        return point
 
     def grid_offset(self, cell: int) -> int:
         """Where flat cell ``cell``'s RGBA bytes are in a grid's data (rows flipped)."""

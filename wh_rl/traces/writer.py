@@ -92,6 +92,7 @@ class _Encoder:
         self.map = MapGeometry(spec.layout)
         self.cell_ft = spec.layout.cell_ft
         self.blank_rgba = bytes(4 * spec.layout.height * spec.layout.width)
+        self._vehicles: dict = {}
 
     def messages(self, rep: "_Replication", index: int, t0: int):
         """``(topic, log_time, message)`` in time order, replication ``index`` starting at ``t0``."""
@@ -105,8 +106,9 @@ class _Encoder:
         yield LOG_TOPIC, t0, log(t0, False, rep.start_text(index))
         rgba = bytearray(self.blank_rgba)
         edges: set[tuple[int, int]] = set()
-        points: list[tuple[float, float]] = []
+        points = []
         last = len(rep.actions)
+        tasks, unselected, selected = self._tasks(rep, t0), entity("selection", t0), self._selection(rep, t0)
         for s in range(last + 1):
             time = t0 + s * STEP_NS
             cell = cells[s]
@@ -115,13 +117,12 @@ class _Encoder:
                 edge = (min(cell, cells[s - 1]), max(cell, cells[s - 1]))
                 if edge[0] != edge[1] and edge not in edges:
                     edges.add(edge)
-                    points += [geometry.centre(edge[0]), geometry.centre(edge[1])]
+                    points += [geometry.floor_point(edge[0]), geometry.floor_point(edge[1])]
             offset = geometry.grid_offset(cell)
             rgba[offset:offset + 4] = _VISITED_RGBA
             yield VISITED_TOPIC, time, geometry.grid(time, bytes(rgba), z=0.01)
             yield SCENE_TOPIC, time, scene(
-                entity("vehicle", time, cubes=[cube(geometry.centre(cell), 0.3, 0.8, 0.6, _VEHICLE_COLOR)]),
-                self._tasks(rep, t0), self._selection(rep, t0, s == last),
+                entity("vehicle", time, cubes=[self._vehicle(cell)]), tasks, selected if s == last else unselected,
                 entity("path", time, lines=[path_lines(points, _PATH_COLOR)]))
         end = t0 + last * STEP_NS
         yield OUTCOME_TOPIC, end, compact_json(rep.outcome(index))
@@ -135,9 +136,16 @@ class _Encoder:
                       texts=[label(centre, 1.0, f"T{k}: {d} cells ({d * self.cell_ft:g} ft)")
                              for k, (centre, d) in enumerate(zip(centres, rep.distances))])
 
-    def _selection(self, rep: "_Replication", ns: int, final: bool):
-        """The selected task's highlight (green: a closest task, red: a miss), at the last step only."""
-        if not final or rep.selected_task < 0:
+    def _vehicle(self, cell: int):
+        """The vehicle's cube on ``cell``, made once per cell."""
+        vehicle = self._vehicles.get(cell)
+        if vehicle is None:
+            vehicle = self._vehicles[cell] = cube(self.map.centre(cell), 0.3, 0.8, 0.6, _VEHICLE_COLOR)
+        return vehicle
+
+    def _selection(self, rep: "_Replication", ns: int):
+        """The selected task's highlight (green: a closest task, red: a miss), shown at the last step."""
+        if rep.selected_task < 0:
             return entity("selection", ns)
         r, c = rep.tasks[rep.selected_task]
         color = _SUCCESS_COLOR if rep.success else _MISS_COLOR
