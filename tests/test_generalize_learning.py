@@ -4,7 +4,7 @@ minutes picks the nearest task on held-out maps it never saw better than the rec
 from __future__ import annotations
 
 from wh_rl.config import EvaluateConfig, compose_config
-from wh_rl.evaluate import evaluate_on, policy_config
+from wh_rl.learner.evaluation import evaluate_on, policy_config
 from wh_rl.train import train
 from wh_rl.warehouse.suite import heldout_layouts
 

@@ -29,7 +29,7 @@ from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import at_least_one
 from wh_rl.common.provenance import provenance
 from wh_rl.config import Config, compose_config
-from wh_rl.evaluate import PAPER_TABLE1, format_stat
+from wh_rl.learner.evaluation import PAPER_TABLE1, format_stat
 from wh_rl.learner.models import with_resolved_precision
 from wh_rl.learner.records import Run, budget_text, evaluation, minutes_to_paper, run_timing, scored
 from wh_rl.learner.table1 import (

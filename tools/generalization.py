@@ -29,7 +29,7 @@ from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import absolute_path, at_least_one
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import ConfigError, EvaluateConfig
-from wh_rl.evaluate import evaluate_on, format_stat, policy_config
+from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
 from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.warehouse.layout import LayoutError, load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS

@@ -25,7 +25,7 @@ from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import at_least_one, read_json
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import ConfigError, EvaluateConfig
-from wh_rl.evaluate import PAPER_TABLE1, evaluate_on, format_stat, policy_config
+from wh_rl.learner.evaluation import PAPER_TABLE1, evaluate_on, format_stat, policy_config
 from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.learner.table1 import check_replications
 from wh_rl.warehouse.layout import LayoutError, load_layout

@@ -13,7 +13,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from wh_rl.common.cli import read_json
-from wh_rl.evaluate import PAPER_TABLE1
+from wh_rl.learner.evaluation import PAPER_TABLE1
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.curves import CurveError, read_scalar, run_config
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
