@@ -15,7 +15,7 @@ from wh_rl.fleet.dispatch_env import DispatchEnv
 from wh_rl.fleet.learned import PairValue, load_model, save_model
 from wh_rl.fleet.rules import class_weight, make_rule
 from wh_rl.fleet.shift import run_shift
-from wh_rl.simulate import compose, prepare, run
+from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.simulate import main as simulate_main
 from wh_rl.train_dispatch import TrainDispatchConfig, make_plans, train
 

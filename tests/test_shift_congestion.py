@@ -23,7 +23,7 @@ from wh_rl.fleet.tasks import Task
 from wh_rl.fleet.trace import write_shift_trace
 from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
-from wh_rl.simulate import prepare, run
+from wh_rl.fleet.simulation import prepare, run
 from wh_rl.warehouse.layout import load_layout
 
 ROOT = Path(__file__).resolve().parents[1]

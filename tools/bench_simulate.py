@@ -38,7 +38,7 @@ from wh_rl.fleet.rules import make_rule
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.tasks import draw_tasks
 from wh_rl.learner.checkpoint import CheckpointError
-from wh_rl.simulate import prepare
+from wh_rl.fleet.simulation import prepare
 from wh_rl.warehouse.layout import LayoutError
 
 TASKS, HOURS, VEHICLES, RATE = 1000, 8.0, 10, 125.0

@@ -49,7 +49,7 @@ from wh_rl.config import ConfigError
 from wh_rl.config.fleet import ShiftError
 from wh_rl.fleet.report import format_value
 from wh_rl.learner.checkpoint import CheckpointError
-from wh_rl.simulate import compose, prepare, run
+from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.warehouse.layout import LayoutError
 
 BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency", "rolling_horizon"]

@@ -37,7 +37,7 @@ from wh_rl.config.checks import ConfigError, require
 from wh_rl.config.fleet import ShiftError
 from wh_rl.fleet.dispatch_env import DispatchEnv
 from wh_rl.fleet.learned import PairValue, save_model
-from wh_rl.simulate import compose, prepare
+from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.warehouse.layout import LayoutError
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
@@ -90,7 +90,7 @@ ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainDispatchConfig)
 
 
 def make_plans(cfg: TrainDispatchConfig) -> list:
-    """Each scenario's checked shift (raises what ``wh_rl.simulate.prepare`` raises)."""
+    """Each scenario's checked shift (raises what ``wh_rl.fleet.simulation.prepare`` raises)."""
     return [prepare(compose([*line.split(), f"shift.hours={cfg.hours}", "shift.replications=1"]))
             for line in cfg.scenarios]
 

@@ -72,7 +72,7 @@ class AgentRule:
 
 
 class DispatchEnv(EnvBase):
-    """One episode = one shift of a plan drawn from ``plans`` (``wh_rl.simulate.Plan``), on
+    """One episode = one shift of a plan drawn from ``plans`` (``wh_rl.fleet.simulation.Plan``), on
     a fresh arrival stream drawn from the env's seed."""
 
     def __init__(self, plans: list, max_tasks: int = 8, cost_scale_s: float = 100.0, seed: int = 0,
