@@ -36,16 +36,16 @@ from pathlib import Path
 from foxglove.channels import FrameTransformChannel, GridChannel, LogChannel, SceneUpdateChannel
 from foxglove.messages import Color
 
-import wh_rl
 from wh_rl.config.fleet import SimulateConfig
 from wh_rl.fleet.shift import Delivery, ShiftRecord
 from wh_rl.fleet.site import Site
 from wh_rl.traces.scene import MapGeometry, cube, entity, label, log, scene
-from wh_rl.traces.sink import TraceSink
+from wh_rl.traces.sink import TraceSink, end_status
 from wh_rl.traces.spec import (
     CONFIG_RECORD,
     LAYOUT_RECORD,
     TRANSFORM_TOPIC,
+    WRITER,
     compact_json,
     config_json,
     layout_record,
@@ -151,10 +151,10 @@ class _Positions:
 class _Scenes:
     """``/scene`` and ``/wh_rl/shift`` messages at given times, in increasing order."""
 
-    def __init__(self, site: Site, cfg: SimulateConfig, record: ShiftRecord):
+    def __init__(self, site: Site, cfg: SimulateConfig, record: ShiftRecord, geometry: MapGeometry):
         self.site, self.record = site, record
         self.positions = _Positions(site, cfg, record)
-        self.centre = MapGeometry(site.layout).centre
+        self.centre = geometry.centre
         self.claims = {d.task.id: d for d in record.deliveries}
         self.done = sorted(d.done_s for d in record.deliveries)
         self.stations = [cube(self.centre(cell), 0.02, 0.9, 0.04, _STATION_COLOR) for cell in site.stations]
@@ -198,8 +198,8 @@ def _decision_logs(site: Site, cfg: SimulateConfig, record: ShiftRecord):
 
 def shift_messages(site: Site, cfg: SimulateConfig, record: ShiftRecord) -> list[tuple[str, int, object]]:
     """Every message of one simulated shift's trace, ``(topic, log_time, message)`` in time order."""
-    scenes = _Scenes(site, cfg, record)
     geometry = MapGeometry(site.layout)
+    scenes = _Scenes(site, cfg, record, geometry)
     end = max(d.done_s for d in record.deliveries)
     step = cfg.shift.trace_step_s
     times = [k * step for k in range(int(end // step) + 1)] + ([end] if end % step else [])
@@ -215,7 +215,7 @@ def _records(site: Site, cfg: SimulateConfig, record: ShiftRecord) -> dict[str, 
     return {LAYOUT_RECORD: layout_record(site.layout),
             SHIFT_RECORD: {"rule": cfg.shift.rule, "replication": "0", "frame_id": "map",
                            "tasks": str(len(record.tasks)), "decisions": str(len(record.decisions)),
-                           "writer": f"wh_rl {wh_rl.__version__}"},
+                           "writer": WRITER},
             CONFIG_RECORD: {"json": config_json(cfg)}}
 
 
@@ -228,7 +228,7 @@ def write_shift_trace(path: Path, site: Site, cfg: SimulateConfig, record: Shift
         for topic, ns, message in shift_messages(site, cfg, record):
             sink.log(topic, message, ns)
     except BaseException as err:
-        status = "interrupted" if isinstance(err, KeyboardInterrupt) else f"failed ({type(err).__name__})"
+        status = end_status(type(err))
         raise
     finally:
         sink.close({"status": status})

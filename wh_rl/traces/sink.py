@@ -18,6 +18,13 @@ from wh_rl.traces.live import serve
 from wh_rl.traces.spec import END_RECORD, PARTIAL_SUFFIX, PROFILE
 
 
+def end_status(error: type[BaseException] | None) -> str:
+    """The ``wh_rl.end`` status of a trace whose writing ended by ``error`` (None: it did not fail)."""
+    if error is None:
+        return "complete"
+    return "interrupted" if issubclass(error, KeyboardInterrupt) else f"failed ({error.__name__})"
+
+
 class TraceSink:
     """One trace's channels (``topics``: topic -> an SDK channel class, or our own JSON schema as a dict),
     logged to ``path`` (None: no file) and, with ``live_port``, served live."""
@@ -46,10 +53,6 @@ class TraceSink:
         except BaseException:
             self.close()
             raise
-
-    @property
-    def live_port(self) -> int | None:
-        return None if self._server is None else self._server.port
 
     def log(self, topic: str, message, ns: int) -> None:
         """Log a typed SDK message, or our own record as JSON text, at simulated time ``ns``."""

@@ -14,9 +14,11 @@ from foxglove.channels import FrameTransformChannel, GridChannel, LogChannel, Sc
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import CatFrames, StepCounter
 
+import wh_rl
 from wh_rl.config import CodesConfig, Config, EnvConfig, LayoutConfig, RewardsConfig
 from wh_rl.warehouse.env import ACTIONS, make_env
 from wh_rl.warehouse.layout import Layout, parse_layout
+from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 TRACE_FORMAT_VERSION = 2
 READABLE_FORMAT_VERSIONS = (1, 2)
@@ -25,6 +27,8 @@ STEP_NS = 100_000_000
 """Simulated duration of one action step: 100 ms."""
 PARTIAL_SUFFIX = ".partial"
 PROFILE = "wh_rl"
+WRITER = f"wh_rl {wh_rl.__version__}"
+"""The ``writer`` field of a trace's own metadata record (``wh_rl.trace``, ``wh_rl.shift``)."""
 
 LAYOUT_TOPIC, VISITED_TOPIC, SCENE_TOPIC, LOG_TOPIC = "/layout", "/visited", "/scene", "/log"
 TRANSFORM_TOPIC = "/tf"
@@ -74,7 +78,7 @@ SCHEMAS: dict[str, dict] = {
                   "regret_cells"]),
     "wh_rl.Training": object_schema("wh_rl.Training", {
         "kind": _STRING, "replications": _INTEGER, "frames": _INTEGER, "epsilon": _NUMBER,
-        "within_0ft": _NUMBER, "within_5ft": _NUMBER, "within_10ft": _NUMBER, "within_15ft": _NUMBER,
+        **{f"within_{ft}ft": _NUMBER for ft in FT_THRESHOLDS},
         "no_selection": _NUMBER, "mean_steps": _NUMBER}, required=["kind", "replications", "frames"]),
 }
 

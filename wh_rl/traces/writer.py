@@ -40,10 +40,9 @@ import torch
 from foxglove.messages import Color
 from tensordict import TensorDictBase
 
-import wh_rl
 from wh_rl.traces.scene import FRAME_ID, MapGeometry, cube, entity, label, log, path_lines, scene
 from wh_rl.traces.signals import _HeldSignals
-from wh_rl.traces.sink import TraceSink
+from wh_rl.traces.sink import TraceSink, end_status
 from wh_rl.traces.spec import (
     CHANNELS,
     CONFIG_RECORD,
@@ -59,12 +58,13 @@ from wh_rl.traces.spec import (
     TRAINING_TOPIC,
     TRANSFORM_TOPIC,
     VISITED_TOPIC,
+    WRITER,
     TraceSpec,
     compact_json,
     config_json,
 )
 from wh_rl.warehouse.env import ACTIONS
-from wh_rl.warehouse.metrics import regret_cells
+from wh_rl.warehouse.metrics import FT_THRESHOLDS, regret_cells
 
 # ----------------------------------------------------------------------------- encoding
 
@@ -293,19 +293,13 @@ class TraceWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            status = "complete"
-        elif issubclass(exc_type, KeyboardInterrupt):
-            status = "interrupted"
-        else:
-            status = f"failed ({exc_type.__name__})"
-        self.close(status)
+        self.close(end_status(exc_type))
 
     def open(self) -> None:
         """Create ``<path>.partial`` (replacing any left by a killed run) with the metadata records, and
         start the live view."""
         records = {TRACE_RECORD: {"format_version": str(TRACE_FORMAT_VERSION), "step_ns": str(STEP_NS),
-                                  "frame_id": FRAME_ID, "writer": f"wh_rl {wh_rl.__version__}"},
+                                  "frame_id": FRAME_ID, "writer": WRITER},
                    **self.spec.metadata(), **({} if self._config is None else {CONFIG_RECORD: {"json": self._config}})}
         self._sink = TraceSink(self.path, CHANNELS, records, live_port=self.live_port)
         self._signals.install()
@@ -334,7 +328,7 @@ class TraceWriter:
         if epsilon is not None:
             record["epsilon"] = float(epsilon)
         if report is not None:
-            record.update({f"within_{ft}ft": report[ft]["mean"] for ft in ("0", "5", "10", "15")})
+            record.update({f"within_{ft}ft": report[str(ft)]["mean"] for ft in FT_THRESHOLDS})
             record.update(no_selection=report["no_selection"], mean_steps=report["mean_steps"])
         with self._signals.held():
             self._sink.log(TRAINING_TOPIC, compact_json(record), self._clock)
