@@ -258,7 +258,8 @@ class CheckpointConfig:
     """``checkpoint.pt`` every ``interval_replications`` training replications (and on Ctrl-C, SIGTERM and at
     the end). ``buffer=true`` also dumps the replay buffer beside it (``replay_buffer/``, TorchRL's storage
     checkpointing), so a resumed run samples from the data it had instead of refilling ``buffer.warmup_frames``
-    new transitions; it costs the buffer's size on disk (100,000 paper-layout transitions: about 0.5 GB)."""
+    new transitions; it costs the buffer's size on disk at every checkpoint (100,000 paper-layout transitions:
+    0.58 GB, ``tools/bench_buffer.py``)."""
 
     interval_replications: int = 5_000
     buffer: bool = False
