@@ -68,7 +68,9 @@ def test_toy_comparison(tmp_path, run_main):
     run_main(compare_dispatch.main, TOOL, *args, cwd=ROOT, check=True)  # a rerun reads every job back
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
     again = json.loads((tmp_path / "out" / "shift.json").read_text())
-    assert again["points"] == points and again["setup"]["reused"] == again["setup"]["job_count"] == len(jobs)
+    # the tuning studies go on from their storage (every trial told), so only scoring looks jobs up again
+    assert again["points"] == points and again["setup"]["reused"] == again["setup"]["job_count"] < len(jobs)
+    assert (tmp_path / "sweep" / "optuna.journal").is_file()
     assert result["setup"]["reused"] == 0
 
 

@@ -4,7 +4,7 @@
    what the fleet can carry (``--overload``); its throughput is the fleet's capacity
    (where throughput saturates against the fleet size).
 2. **Points**: each fleet at ``--loads`` times its capacity.
-3. **Tuning** (Optuna's TPE sampler): the weights of ``hungarian_urgency``
+3. **Tuning** (Optuna's TPE sampler, each study kept in ``--storage``): the weights of ``hungarian_urgency``
    (``urgency_weight_s``) and ``rolling_horizon`` (and its ``horizon_s``), per map,
    fleet and load from ``--tune-from`` up (a lower load takes the lowest tuned load's),
    minimising the mean of weighted tardiness plus p95
@@ -16,6 +16,15 @@
    numbers); per rule the mean and its 95 % t interval, and against the best baseline
    at that point (the lowest mean weighted tardiness, then p95 wait) the paired difference replication
    by replication with its 95 % interval.
+5. **Hindsight** (``shift.rule=hindsight``, ``wh_rl.fleet.hindsight``): at every point a plan
+   made knowing every arrival, warm-started from that point's best baseline with its weights,
+   executed in the same congested shift. A reference, not an online rule: each rule's gap to it
+   (paired, per replication) is the room a dispatcher has there.
+
+Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
+``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
+live in ``--storage`` (default a journal file in the sweep folder; an RDB URL lets drivers on
+several machines share them). See ``docs/dispatch.md`` for a run over several machines.
 
 Writes ``<out>/shift.md``, ``<out>/shift.json`` (the setup once, then per point and rule
 its weights and the per-replication figures the statistics use) and ``<out>/shift_wait.png``
@@ -23,6 +32,7 @@ its weights and the per-replication figures the statistics use) and ``<out>/shif
 Every finished job is kept under ``--sweep`` and reused, so an interrupted run resumes.
 
     tools/run python tools/compare_dispatch.py --jobs 2           # the committed docs/results/shift.md
+    tools/run python tools/compare_dispatch.py --cluster tcp://SCHEDULER:8786 --storage postgresql://...
     tools/run python tools/compare_dispatch.py --maps paper --fleets 3 --loads 0.5 0.9 --replications 4 \\
         --tune-trials 3 --tune-replications 2 --hours 0.25 --out /tmp/cmp --sweep /tmp/cmp/sweep
 """
@@ -35,7 +45,6 @@ import json
 import math
 import sys
 import time
-from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +52,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 from wh_rl.common.atomic import atomic_output, write_text
+from wh_rl.common.engine import check_cluster, optuna_storage, run_jobs
 from wh_rl.common.cli import absolute_path
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import ConfigError
@@ -56,6 +66,11 @@ BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urge
 TUNED = {"hungarian_urgency": {"urgency_weight_s": (0.0, 2000.0)},
          "rolling_horizon": {"urgency_weight_s": (0.0, 2000.0), "horizon_s": (0.0, 120.0)}}
 """The weights each rule is tuned over, and their ranges."""
+REFERENCE = "hindsight"
+"""The full-information reference: scored beside the rules, never a baseline."""
+GAPS = [("wait_s_p95", "p95 wait s"), ("weighted_tardiness_s", "weighted tardiness s"), ("wait_s_mean", "mean wait s"),
+        ("tasks_per_hour", "done/h")]
+"""The figures of each rule's gap to hindsight."""
 KEPT = ("tasks", "wait_s_mean", "wait_s_p95", "weighted_tardiness_s", "blocked_s_per_task", "tasks_per_hour",
         "utilisation", "decision_ms", "nearest_choice_share")
 """The per-replication figures kept in shift.json."""
@@ -69,7 +84,7 @@ SUSTAINED_SHARE = 0.9
 """A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
 
 
-JOBS = {"count": 0, "reused": 0}
+JOBS = {"count": 0, "reused": 0, "started": time.monotonic()}
 """This run's jobs, and how many of them an earlier run had finished."""
 
 
@@ -89,26 +104,46 @@ def simulate(overrides: list[str]) -> list[dict]:
     return run(prepare(cfg))[1]
 
 
-def cached(sweep: Path, overrides: list[str], pool) -> "callable":
-    """The figures of a job, from ``sweep/jobs`` if it ran before, else run (in ``pool``)."""
-    path = sweep / "jobs" / f"{job_key(overrides)}.json"
-    JOBS["count"] += 1
-    if path.is_file():
-        JOBS["reused"] += 1
-        figures = json.loads(path.read_text())["figures"]
-        return lambda: figures
-    pending = pool.apply_async(simulate, (overrides,))
-
-    def result():
-        figures = pending.get()
-        write_text(path, json.dumps({"overrides": overrides, "figures": figures}, allow_nan=False) + "\n")
-        return figures
-    return result
+def figures_of(args, jobs: list[list[str]]) -> list[list[dict]]:
+    """Each job's figures: from ``sweep/jobs`` where it ran before, else run on the engine
+    (``--jobs`` processes or ``--cluster``), each kept as soon as it finishes."""
+    paths = [args.sweep / "jobs" / f"{job_key(overrides)}.json" for overrides in jobs]
+    results: list[list[dict] | None] = [None] * len(jobs)
+    missing = []
+    for i, path in enumerate(paths):
+        JOBS["count"] += 1
+        if path.is_file():
+            JOBS["reused"] += 1
+            results[i] = json.loads(path.read_text())["figures"]
+        elif jobs[i] not in [jobs[j] for j in missing]:
+            missing.append(i)
+    for n, (k, figures) in enumerate(run_jobs(simulate, [jobs[i] for i in missing], args.jobs, args.cluster), 1):
+        write_text(paths[missing[k]], json.dumps({"overrides": jobs[missing[k]], "figures": figures},
+                                                  allow_nan=False) + "\n")
+        results[missing[k]] = figures
+        print(f"compare_dispatch: {n}/{len(missing)} jobs of this batch done "
+              f"({(time.monotonic() - JOBS['started']) / 60:.1f} min)", file=sys.stderr, flush=True)
+    for i, path in enumerate(paths):  # a job asked for twice in one batch ran once
+        if results[i] is None:
+            results[i] = json.loads(path.read_text())["figures"]
+    return results
 
 
 def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, replications: int) -> list[str]:
     return [f"shift={shift}", f"shift.vehicles={vehicles}", f"shift.arrivals_per_hour={rate:.6g}",
             f"shift.hours={args.hours}", f"shift.replications={replications}", f"shift.seed={seed}", *args.overrides]
+
+
+def point_overrides(args, point: dict) -> list[str]:
+    """A scored point's shift: its map, fleet and rate on the held-out streams."""
+    return base_overrides(args, point["map"], point["vehicles"], point["rate"], args.seed, args.replications)
+
+
+def hindsight_overrides(args, point: dict) -> list[str]:
+    """The hindsight job of a scored point: warm-started from its best baseline, with that rule's weights."""
+    best = best_baseline(point)
+    return rule_overrides(REFERENCE, point["weights"].get(best, {})) + [
+        f"shift.hindsight_start={best}", f"shift.hindsight_seconds={args.hindsight_seconds:g}"]
 
 
 def rule_overrides(rule: str, params: dict, dispatch_model: str | None = None) -> list[str]:
@@ -126,31 +161,51 @@ def objective(figures: list[dict]) -> float:
     return mean_of(figures, "weighted_tardiness_s") + mean_of(figures, "wait_s_p95")
 
 
-def capacities(args, pool) -> dict[tuple[str, int], float]:
+def capacities(args) -> dict[tuple[str, int], float]:
     """``nearest``'s throughput at ``--overload`` arrivals an hour, per map and fleet."""
-    jobs = {(shift, v): cached(args.sweep, base_overrides(args, shift, v, args.overload, args.seed + TRAINING_SEED_OFFSET,
-                                                          args.capacity_replications) + rule_overrides("nearest", {}),
-                               pool)
-            for shift, fleets in args.fleets_by_map.items() for v in fleets}
-    return {key: mean_of(result(), "tasks_per_hour") for key, result in jobs.items()}
+    keys = [(shift, v) for shift, fleets in args.fleets_by_map.items() for v in fleets]
+    jobs = [base_overrides(args, shift, v, args.overload, args.seed + TRAINING_SEED_OFFSET, args.capacity_replications)
+            + rule_overrides("nearest", {}) for shift, v in keys]
+    return {key: mean_of(figures, "tasks_per_hour") for key, figures in zip(keys, figures_of(args, jobs))}
 
 
-def tune(args, pool, shift: str, vehicles: int, rate: float) -> dict[str, dict[str, float]]:
-    """Optuna TPE per tuned rule: the weights with the lowest ``objective`` on training streams."""
+def tune(args, targets: list[tuple[str, int, float, float]]) -> dict[tuple[str, int, float], dict[str, dict]]:
+    """Optuna TPE per (map, fleet, load, tuned rule): the weights with the lowest ``objective``
+    on training streams. The studies advance together, one trial each a round, so that a
+    round's jobs run side by side; each study lives in ``--storage`` under a name that holds
+    its setup, so a resumed run (or another driver on the same storage) goes on with it."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    best = {}
-    base = base_overrides(args, shift, vehicles, rate, args.seed + TRAINING_SEED_OFFSET, args.tune_replications)
-    for rule, space in TUNED.items():
-        study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed))
-        study.enqueue_trial({key: 0.0 if key == "urgency_weight_s" else high / 2 for key, (_, high) in space.items()})
-        for _ in range(args.tune_trials):
-            trial = study.ask()
-            params = {key: round(trial.suggest_float(key, low, high), 1) for key, (low, high) in space.items()}
-            figures = cached(args.sweep, base + rule_overrides(rule, params), pool)()
+    studies = {}
+    for shift, vehicles, load, rate in targets:
+        base = base_overrides(args, shift, vehicles, rate, args.seed + TRAINING_SEED_OFFSET, args.tune_replications)
+        for rule, space in TUNED.items():
+            name = "compare_dispatch:" + job_key(base + [f"tuned={rule}", f"tune_seed={args.seed}"])
+            study = optuna.create_study(study_name=name, storage=args.storage, load_if_exists=True,
+                                        sampler=optuna.samplers.TPESampler(seed=args.seed))
+            if not study.trials:
+                study.enqueue_trial({key: 0.0 if key == "urgency_weight_s" else high / 2
+                                     for key, (_, high) in space.items()})
+            studies[shift, vehicles, load, rule] = (study, base, space)
+
+    def done(study) -> int:
+        return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+
+    while True:
+        asked = []
+        for key, (study, base, space) in studies.items():
+            if done(study) < args.tune_trials:
+                trial = study.ask()
+                params = {k: round(trial.suggest_float(k, low, high), 1) for k, (low, high) in space.items()}
+                asked.append((study, trial, base + rule_overrides(key[3], params)))
+        if not asked:
+            break
+        for (study, trial, _), figures in zip(asked, figures_of(args, [job for _, _, job in asked])):
             study.tell(trial, objective(figures))
-        best[rule] = {key: round(value, 1) for key, value in study.best_params.items()}
+    best: dict[tuple[str, int, float], dict[str, dict]] = {}
+    for (shift, vehicles, load, rule), (study, _, _) in studies.items():
+        best.setdefault((shift, vehicles, load), {})[rule] = {k: round(v, 1) for k, v in study.best_params.items()}
     return best
 
 
@@ -240,6 +295,7 @@ def markdown(result: dict) -> str:
             parts = [f"{name} {difference_text(*compare(point, rule, best, key))}"
                      for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait"))]
             lines.append(f"  - {rule} against {best}: " + "; ".join(parts) + ".")
+    lines += room(result)
     lines += goals(result)
     lines += ["", "## Sustained arrival rates", "",
               f"The highest rate at which the fleet delivered at least {100 * SUSTAINED_SHARE:.0f} % of the window's "
@@ -258,6 +314,46 @@ def markdown(result: dict) -> str:
                   for rule in point["rules"]]
         lines.append("")
     return "\n".join(lines)
+
+
+def room(result: dict) -> list[str]:
+    """Each point's hindsight check (at or below every online rule's mean p95 wait and weighted
+    tardiness) and every rule's gap to hindsight: the paired difference rule - hindsight, its
+    95 % interval and its share of the rule's mean."""
+    points = [p for p in result["points"] if REFERENCE in p["rules"]]
+    if not points:
+        return []
+    lines = ["", "## Room: the gap to hindsight", "",
+             f"`{REFERENCE}` is a plan made knowing every arrival of the replication (OR-Tools routing, "
+             f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, warm-started from the point's best "
+             "baseline; `wh_rl.fleet.hindsight`), executed in the same congested shift. It is a reference, not an "
+             "online rule: no dispatcher knows the future. A rule's gap is its mean minus hindsight's, paired by "
+             "replication (± the 95 % interval; the share is of the rule's mean).", "",
+             "| map | vehicles | load | best baseline | hindsight at or below every rule | "
+             + " | ".join(f"best's gap: {h}" for _, h in GAPS) + " |", "|---|---:|---:|---|---|" + "---:|" * len(GAPS)]
+    for point in points:
+        best = best_baseline(point)
+        means = {rule: {key: float(np.mean([v for v in r["per_replication"][key] if v is not None] or [0.0]))
+                        for key in ("wait_s_p95", "weighted_tardiness_s")} for rule, r in point["rules"].items()}
+        above = [f"{rule} ({key.split('_s')[0].replace('_', ' ')})" for rule in means if rule != REFERENCE
+                 for key in means[rule] if means[REFERENCE][key] > means[rule][key] + 1e-9]
+        lines.append(f"| {point['map']} | {point['vehicles']} | {point['load']:g} | {best} | "
+                     + ("yes" if not above else "no: above " + ", ".join(above)) + " | "
+                     + " | ".join(gap_text(point, best, key) for key, _ in GAPS) + " |")
+    for point in points:
+        lines += ["", f"### {point['map']}, {point['vehicles']} vehicles, load {point['load']:g}: every rule's gap", "",
+                  "| rule | " + " | ".join(h for _, h in GAPS) + " |", "|---" + "|---:" * len(GAPS) + "|"]
+        lines += [f"| {rule} | " + " | ".join(gap_text(point, rule, key) for key, _ in GAPS) + " |"
+                  for rule in point["rules"] if rule != REFERENCE]
+    return lines
+
+
+def gap_text(point: dict, rule: str, key: str) -> str:
+    """``rule``'s paired gap to hindsight on ``key``: ``mean ± half-width (share of rule's mean)``."""
+    mu, half, _ = compare(point, rule, REFERENCE, key)
+    base = float(np.mean([v for v in point["rules"][rule]["per_replication"][key] if v is not None] or [0.0]))
+    share = f" ({100 * mu / base:+.1f} %)" if abs(base) >= 1.0 else ""
+    return f"{format_value(mu)} ± {format_value(half)}{share}"
 
 
 def goals(result: dict, rule: str = "learned") -> list[str]:
@@ -326,9 +422,14 @@ def parse(argv):
     parser.add_argument("--maps", nargs="+", default=["paper", "warehouse"], help="shift options (conf/shift/)")
     parser.add_argument("--fleets", nargs="+", type=int, default=[3, 10, 20], help="fleet sizes on the first map")
     parser.add_argument("--other-fleets", nargs="+", type=int, default=[10], help="fleet sizes on the other maps")
-    parser.add_argument("--loads", nargs="+", type=float, default=[0.5, 0.85, 1.0], help="arrivals / capacity")
-    parser.add_argument("--other-loads", nargs="+", type=float, default=[0.85], help="loads on the other maps")
-    parser.add_argument("--rules", nargs="+", default=[*BASELINES, "learned"], help="rules scored")
+    parser.add_argument("--loads", nargs="+", type=float, default=[0.5, 0.85, 0.95, 1.0], help="arrivals / capacity")
+    parser.add_argument("--other-loads", nargs="+", type=float, default=[0.85, 0.95, 1.0],
+                        help="loads on the other maps")
+    parser.add_argument("--rules", nargs="+", default=[*BASELINES, "learned", REFERENCE],
+                        help=f"rules scored ({REFERENCE}: the full-information reference, warm-started from each "
+                             "point's best baseline)")
+    parser.add_argument("--hindsight-seconds", type=float, default=5.0,
+                        help="the hindsight solver's time a replication (shift.hindsight_seconds)")
     parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,
                         help="the learned rule's model (default: shift.model's, models/dispatch.pt)")
     parser.add_argument("--hours", type=float, default=1.0)
@@ -340,14 +441,22 @@ def parse(argv):
                         help="tune the weights at every load from this one up (lower loads take the lowest's)")
     parser.add_argument("--tune-trials", type=int, default=8)
     parser.add_argument("--tune-replications", type=int, default=5)
-    parser.add_argument("--skip", nargs="*", default=["paper:20:1"],
-                        help="points left out, as map:vehicles:load (default: 20 vehicles at load 1 on the paper map, "
-                             "about 45 min of a 2-core host for its 180 overloaded shifts)")
-    parser.add_argument("--jobs", type=int, default=1, help="processes (at most two on this project's machines)")
+    parser.add_argument("--skip", nargs="*", default=[], help="points left out, as map:vehicles:load")
+    parser.add_argument("--jobs", type=int, default=1, help="local processes (at most two on this project's machines)")
+    parser.add_argument("--cluster", default=None,
+                        help="a Dask scheduler's address (tcp://HOST:8786): run the jobs on its workers instead")
+    parser.add_argument("--storage", default=None,
+                        help="the Optuna storage of the tuning studies: an RDB URL (sqlite:///..., postgresql://...) "
+                             "or a journal file path (default: <sweep>/optuna.journal)")
     parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "compare_dispatch")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides for every job")
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: give at least one process")
+    if not (math.isfinite(args.hindsight_seconds) and 0 < args.hindsight_seconds <= 3600):
+        parser.error(f"--hindsight-seconds {args.hindsight_seconds:g}: give the solver's seconds a replication, "
+                     "in (0, 3600]")
     args.fleets_by_map = {shift: args.fleets if i == 0 else args.other_fleets for i, shift in enumerate(args.maps)}
     args.loads_by_map = {shift: args.loads if i == 0 else args.other_loads for i, shift in enumerate(args.maps)}
     return args
@@ -371,36 +480,51 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
+    try:
+        args.storage = optuna_storage(args.storage, args.sweep / "optuna.journal")
+        if args.cluster is not None:
+            check_cluster(args.cluster)
+    except (OSError, ValueError) as err:
+        print(f"compare_dispatch: {err}", file=sys.stderr)
+        return 1
     started = time.monotonic()
-    JOBS.update(count=0, reused=0)
-    with Pool(args.jobs) as pool:
-        capacity = capacities(args, pool)
-        print(f"compare_dispatch: capacities {capacity}", file=sys.stderr, flush=True)
-        tuned, points = [], []
-        for shift in args.maps:
-            for vehicles in args.fleets_by_map[shift]:
-                top = capacity[shift, vehicles]
-                loads = [load for load in args.loads_by_map[shift] if f"{shift}:{vehicles}:{load:g}" not in args.skip]
-                tune_loads = [load for load in loads if load >= args.tune_from] or [max(loads)]
-                by_load = {load: tune(args, pool, shift, vehicles, load * top) for load in tune_loads}
-                for load, weights in by_load.items():
-                    tuned.append({"map": shift, "vehicles": vehicles, "load": load, "rules": weights})
-                    print(f"compare_dispatch: {shift}, {vehicles} vehicles, load {load:g}: tuned {weights}",
-                          file=sys.stderr, flush=True)
-                for load in loads:
-                    weights = by_load[min(tune_loads, key=lambda tuned_at: (abs(tuned_at - load), tuned_at))]
-                    rate = round(load * top, 1)
-                    base = base_overrides(args, shift, vehicles, rate, args.seed, args.replications)
-                    jobs = {rule: (weights.get(rule, {}), cached(args.sweep, base + rule_overrides(
-                        rule, weights.get(rule, {}), args.dispatch_model), pool)) for rule in args.rules}
-                    rules = {rule: {"params": params, "per_replication": per_replication(result())}
-                             for rule, (params, result) in jobs.items()}
-                    points.append({"map": shift, "vehicles": vehicles, "load": load, "rate": rate, "rules": rules})
-                    print(f"compare_dispatch: {shift}, {vehicles} vehicles, {rate:g}/h done "
-                          f"({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
+    JOBS.update(count=0, reused=0, started=started)
+    capacity = capacities(args)
+    print(f"compare_dispatch: capacities {capacity}", file=sys.stderr, flush=True)
+    points = [{"map": shift, "vehicles": vehicles, "load": load, "rate": round(load * capacity[shift, vehicles], 1)}
+              for shift in args.maps for vehicles in args.fleets_by_map[shift] for load in args.loads_by_map[shift]
+              if f"{shift}:{vehicles}:{load:g}" not in args.skip]
+    tune_at = {}  # (map, fleet, load) -> the load whose tuned weights it takes
+    for shift, vehicles in {(p["map"], p["vehicles"]) for p in points}:
+        loads = [p["load"] for p in points if (p["map"], p["vehicles"]) == (shift, vehicles)]
+        tune_loads = [load for load in loads if load >= args.tune_from] or [max(loads)]
+        for load in loads:
+            tune_at[shift, vehicles, load] = min(tune_loads, key=lambda tuned_at: (abs(tuned_at - load), tuned_at))
+    by_load = tune(args, sorted({(s, v, load, load * capacity[s, v]) for (s, v, _), load in tune_at.items()}))
+    tuned = [{"map": s, "vehicles": v, "load": load, "rules": weights} for (s, v, load), weights in by_load.items()]
+    online = [rule for rule in args.rules if rule != REFERENCE]
+    jobs = []
+    for point in points:
+        point["weights"] = by_load[point["map"], point["vehicles"], tune_at[point["map"], point["vehicles"], point["load"]]]
+        jobs += [point_overrides(args, point) + rule_overrides(rule, point["weights"].get(rule, {}), args.dispatch_model)
+                 for rule in online]
+    scored = iter(figures_of(args, jobs))
+    for point in points:
+        point["rules"] = {rule: {"params": point["weights"].get(rule, {}), "per_replication": per_replication(next(scored))}
+                          for rule in online}
+    if REFERENCE in args.rules:
+        jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
+        for point, figures in zip(points, figures_of(args, jobs)):
+            best = best_baseline(point)
+            point["rules"][REFERENCE] = {"params": {"start": best, **point["weights"].get(best, {}),
+                                                    "seconds": args.hindsight_seconds},
+                                         "per_replication": per_replication(figures)}
+    for point in points:
+        del point["weights"]
     arguments = " ".join(sys.argv[1:] if argv is None else map(str, argv))
     setup = {"arguments": arguments, "maps": args.maps, "hours": args.hours, "replications": args.replications,
-             "seed": args.seed, "jobs": args.jobs, "minutes": (time.monotonic() - started) / 60,
+             "seed": args.seed, "jobs": args.jobs, "cluster": args.cluster is not None,
+             "hindsight_seconds": args.hindsight_seconds, "minutes": (time.monotonic() - started) / 60,
              "job_count": JOBS["count"], "reused": JOBS["reused"],
              "provenance": provenance(), "overrides": args.overrides}
     result = {"setup": setup,

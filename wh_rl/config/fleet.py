@@ -14,15 +14,20 @@ from typing import Optional
 
 from hydra.core.config_store import ConfigStore
 
-from wh_rl.config.checks import require, require_choice, require_device
+from wh_rl.config.checks import one_of, require, require_choice, require_device
 from wh_rl.config.traces import LiveConfig
 from wh_rl.config.warehouse import LayoutConfig
 
 SIMULATE_SCHEMA_NAME = "wh_rl_simulate_schema"
 
 RULES = ("dqn", "nearest", "rectilinear", "fcfs", "random", "priority_nearest", "hungarian", "hungarian_urgency",
-         "rolling_horizon", "learned")
-"""The dispatching rules (``wh_rl.fleet.rules``)."""
+         "rolling_horizon", "learned", "hindsight")
+"""The dispatching rules (``wh_rl.fleet.rules``); ``hindsight`` is the full-information reference
+(``wh_rl.fleet.hindsight``), not an online rule."""
+HINDSIGHT_STARTS = ("nearest", "rectilinear", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency",
+                    "rolling_horizon")
+"""The online rules a hindsight plan may start from (those that need no model)."""
+MAX_HINDSIGHT_SECONDS = 3600.0
 MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
 
@@ -59,6 +64,10 @@ class ShiftConfig:
     ``rule=dqn`` needs ``model`` (a model file or run directory); ``rule=learned`` reads
     ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.fleet.learned``); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
+    ``rule=hindsight`` plans each replication knowing all its arrivals (OR-Tools, for
+    ``hindsight_seconds``, from the run of the online rule ``hindsight_start`` with this
+    shift's weights; null: from the solver's own first solution) and executes the plan:
+    a reference for the online rules, not one of them (``wh_rl.fleet.hindsight``).
     ``trace`` records replication 0 to ``<run dir>/traces/shift.mcap``, a scene every
     ``trace_step_s`` simulated seconds.
     """
@@ -86,6 +95,8 @@ class ShiftConfig:
     device: str = "cpu"
     trace: bool = False
     trace_step_s: float = 5.0
+    hindsight_seconds: float = 10.0
+    hindsight_start: Optional[str] = "rolling_horizon"
 
     def __post_init__(self) -> None:
         require_choice("shift.rule", self.rule, RULES)
@@ -112,6 +123,11 @@ class ShiftConfig:
                      f"must be a number of seconds in [0, {MAX_WEIGHT_S:g}]")
         require(self.replications >= 1, "shift.replications", self.replications, "must be at least 1")
         require_device("shift.device", self.device)
+        require(math.isfinite(self.hindsight_seconds) and 0 < self.hindsight_seconds <= MAX_HINDSIGHT_SECONDS,
+                 "shift.hindsight_seconds", self.hindsight_seconds,
+                 f"must be the solver's seconds a replication, in (0, {MAX_HINDSIGHT_SECONDS:g}]")
+        require(self.hindsight_start is None or self.hindsight_start in HINDSIGHT_STARTS, "shift.hindsight_start",
+                 self.hindsight_start, f"must be null or an online rule that needs no model: {one_of(HINDSIGHT_STARTS)}")
         require(self.trace_step_s > 0, "shift.trace_step_s", self.trace_step_s, "must be positive")
         _cells("shift.stations", self.stations)
         _cells("shift.start_cells", self.start_cells)

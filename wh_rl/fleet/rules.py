@@ -7,7 +7,9 @@ dispatcher (``wh_rl.fleet.shift``) accepts the answers in the vehicles' order un
 depends on a task claimed before it, and asks again for the rest, so the choices are
 exactly those made one vehicle at a time; a rule that is not ``batchable`` is asked
 for one vehicle at a time. A ``joint`` rule (the assignments) decides for all free
-vehicles together, and may keep a vehicle free (a None answer).
+vehicles together, and may keep a vehicle free (a None answer). A rule whose
+``by_vehicle`` is true is also given the free vehicles' ids (``vehicles=``): the
+hindsight plan's executor (``wh_rl.fleet.hindsight.PlanRule``) follows each vehicle's route.
 
 Rules (ties go to the oldest task, then the lowest id):
 
@@ -27,6 +29,8 @@ Rules (ties go to the oldest task, then the lowest id):
   task it gives to one of those stays open for now;
 - ``learned``: the learned dispatcher (``wh_rl.fleet.learned``): learned pair
   values fed into the assignment;
+- ``hindsight``: not an online rule but the reference for them: a plan made knowing
+  every arrival of the replication (``wh_rl.fleet.hindsight``), then executed;
 - ``dqn``: a trained ``wh_rl.decision.selector.TaskSelector`` searches toward the ``K``
   (its training ``task_count``) open pickup cells nearest by Manhattan distance and
   takes the task it reaches; see ``DqnRule`` for the cases it does not search.
@@ -203,9 +207,10 @@ def load_selector(shift: ShiftConfig, site: Site) -> TaskSelector:
     return selector
 
 
-def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None):
+def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, tasks: Sequence[Task] | None = None):
     """The rule ``shift.rule`` for one replication (``model``: the loaded ``dqn`` selector or
-    ``learned`` network; loaded here when None)."""
+    ``learned`` network; loaded here when None; ``tasks``: the replication's, which only
+    ``hindsight`` reads, planning with them all)."""
     distance = site.distance
     if shift.rule == "nearest":
         return KeyRule(lambda cell, task: (distance[cell, task.pickup], task.arrival_s, task.id))
@@ -226,4 +231,8 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None):
         from wh_rl.fleet.learned import LearnedRule, load_model
 
         return LearnedRule(site, shift, model if model is not None else load_model(shift))
+    if shift.rule == "hindsight":
+        from wh_rl.fleet.hindsight import hindsight_rule
+
+        return hindsight_rule(site, shift, tasks)
     raise ShiftError(f"shift.rule={shift.rule!r}: unknown rule")

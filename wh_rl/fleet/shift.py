@@ -125,8 +125,9 @@ class _Dispatcher:
         while self.free and self.open:
             asked = self.free if self.batch else self.free[:1]
             start = time.perf_counter()
+            by_vehicle = {"vehicles": [v for _, v, _, _ in asked]} if getattr(self.rule, "by_vehicle", False) else {}
             choices = self.rule.choose([cell for _, _, cell, _ in asked], self.open, self.env.now,
-                                       list(self.busy.values()))
+                                       list(self.busy.values()), **by_vehicle)
             self.rule_seconds += time.perf_counter() - start
             claimed: set[int] = set()
             answered = 0

@@ -60,7 +60,7 @@ def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dic
     shift = plan.cfg.shift
     records, figures = [], []
     for r, tasks in enumerate(plan.tasks):
-        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.model)))
+        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.model, tasks)))
         figures.append(replication_metrics(records[-1], shift, plan.site.layout.cell_ft))
         if progress:
             print(f"wh_rl.simulate: replication {r + 1}/{len(plan.tasks)}: {len(tasks)} tasks, "

@@ -118,4 +118,4 @@ def build_site(layout: Layout, shift: ShiftConfig, *, layout_path: str | None = 
                        for i, cell in enumerate(shift.start_cells[:shift.vehicles]))
         if shift.congestion:
             _check_homes(layout, starts, set(station_cells) | task_cells)
-    return Site(layout, station_cells, starts, DistanceRows(layout))
+    return Site(layout, station_cells, starts, DistanceRows.shared(layout))

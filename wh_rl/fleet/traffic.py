@@ -91,7 +91,7 @@ def choose_homes(layout: Layout, count: int, near: tuple[int, ...], avoid: set[i
     neighbours = _neighbours(layout)
     width = layout.width
     candidate = layout.task_candidate.flatten().numpy()
-    rows = DistanceRows(layout)
+    rows = DistanceRows.shared(layout)
     to_station = np.min(np.stack([rows[cell] for cell in near]), axis=0)
     order = sorted((cell for cell in range(len(neighbours)) if neighbours[cell] and cell not in avoid
                     and not candidate[cell]), key=lambda cell: (len(neighbours[cell]) == 4, int(to_station[cell]), cell))

@@ -117,6 +117,9 @@ def distance_table(layout: Layout) -> torch.Tensor:
     return table
 
 
+_SHARED_ROWS: dict[tuple[int, int, bytes], "DistanceRows"] = {}
+
+
 class DistanceRows:
     """Exact path lengths between flat cells of ``layout``, one BFS row per source cell, computed
     when first asked for and kept: ``rows[a]`` (``[H*W]`` int32; the grid is undirected, so it is also
@@ -127,12 +130,23 @@ class DistanceRows:
         self.layout = layout
         self._rows: dict[int, "numpy.ndarray"] = {}
 
+    @classmethod
+    def shared(cls, layout: Layout) -> "DistanceRows":
+        """The rows of ``layout``'s pathway, one set per process for every layout with the same
+        pathway (a study runs hundreds of shifts on one map in each worker: each row is found once)."""
+        key = (layout.height, layout.width, layout.pathway.numpy().tobytes())
+        found = _SHARED_ROWS.get(key)
+        if found is None:
+            found = _SHARED_ROWS[key] = cls(layout)
+        return found
+
     def row(self, cell: int):
         cell = int(cell)
         found = self._rows.get(cell)
         if found is None:
             source = torch.tensor([divmod(cell, self.layout.width)])
             found = self._rows[cell] = distance_fields(self.layout.pathway, source).flatten().numpy()
+            found.setflags(write=False)  # shared by every site on this map (``shared``)
         return found
 
     def __getitem__(self, index):

@@ -1,0 +1,232 @@
+"""The hindsight reference (``shift.rule=hindsight``): a plan made knowing every arrival of
+the shift, then executed in the SimPy shift. It is not an online rule (no dispatcher can
+know the future); it says how much room any dispatcher has on the same arrival stream.
+
+The plan is a vehicle routing problem with release times, solved by OR-Tools' routing
+solver (guided local search for ``shift.hindsight_seconds`` a replication), chosen because
+it takes each piece as it is: a node per task, one route per vehicle from its start cell,
+a time dimension whose cumul at a task is the moment its vehicle reaches the pickup, and
+soft upper bounds for the costs. PyVRP (HGS) has release times too, but its objective is
+distance and duration, with no per-task cost of waiting or lateness. Per task ``j``:
+
+- transit from ``i`` to ``j``: ``i``'s service (``pickup_seconds`` + its loaded leg +
+  ``dropoff_seconds`` + the congestion allowance) and the empty leg from ``i``'s drop-off
+  to ``j``'s pickup, exact path lengths times ``cell_seconds``;
+- release: the pickup no sooner than the arrival plus the shortest empty leg to it from
+  any start cell or drop-off (the vehicle sets off when the task arrives; the exact leg
+  depends on the predecessor, which a node's bound cannot name, so the bound is the
+  tightest that holds for every predecessor);
+- cost, the study's figures as sums the solver can take (each a soft upper bound on a
+  copy of the time dimension, with the same transits and bounds): ``WAIT_WEIGHT`` a
+  second of wait (pickup - arrival; the mean wait), ``TAIL_WEIGHT`` a second of wait
+  past the warm start's ``TAIL_QUANTILE`` percentile (the p95 wait), and ``LATE_WEIGHT``
+  times the class weight a second of lateness (done - due; ``weighted_tardiness_s``).
+
+The congestion allowance is the warm start's mean ``blocked_s`` a task: the model knows
+no other vehicle, and a route of a hundred tasks adds up the small hold-ups of each.
+
+Warm start: the online rule ``shift.hindsight_start`` (with the shift's ``urgency_weight_s``
+and ``horizon_s``) runs on the same stream, and its vehicles' orders are the solver's first
+solution. The solver's plan is then executed (``PlanRule``: each vehicle takes the tasks of
+its route in order, each as soon as it has arrived and the vehicle is free, with congestion
+as in every shift); where its executed p95 wait plus weighted tardiness is worse than the
+warm start's, the warm start's orders are the plan (executing them repeats that rule's run
+exactly: a vehicle takes each task as soon as the rule gave it). Choosing between executed
+plans is open to a planner that knows the future; it keeps the reference at or below the
+rule it starts from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+import numpy as np
+
+from wh_rl.config.fleet import ShiftConfig, ShiftError
+from wh_rl.fleet.metrics import replication_metrics
+from wh_rl.fleet.rules import Choice, class_weight, make_rule
+from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.site import Site
+from wh_rl.fleet.tasks import Task
+
+WAIT_WEIGHT, TAIL_WEIGHT, LATE_WEIGHT = 1, 10, 10
+"""The model's cost of a second of wait, of wait past the tail threshold, of weighted lateness."""
+TICKS_PER_SECOND = 10
+"""The model's integer time unit: 0.1 s."""
+TAIL_QUANTILE = 80.0
+"""The warm start's wait percentile (in the model) from which ``TAIL_WEIGHT`` applies."""
+NO_BOUND = np.iinfo(np.int64).max // 4
+
+
+@dataclass(frozen=True)
+class Model:
+    """The routing model's data, in ticks of 1 / ``TICKS_PER_SECOND`` s: per task its release
+    (earliest pickup), service, due-less-service bound and lateness weight, the empty legs
+    (``empty[a, j]``: from start ``a`` (vehicles first, then tasks' drop-offs) to ``j``'s
+    pickup), and the tail threshold."""
+
+    vehicles: int
+    arrival: np.ndarray
+    release: np.ndarray
+    service: np.ndarray
+    late_after: np.ndarray
+    late_weight: np.ndarray
+    empty: np.ndarray
+    tail_after: np.ndarray
+
+    def schedule(self, orders: Sequence[Sequence[int]]) -> np.ndarray:
+        """Each task's pickup tick in the model when vehicle ``v`` serves ``orders[v]`` in order."""
+        pickup = np.zeros(len(self.arrival), dtype=np.int64)
+        for vehicle, order in enumerate(orders):
+            free, at = 0, vehicle
+            for task in order:
+                pickup[task] = max(self.release[task], free + self.empty[at, task])
+                free, at = pickup[task] + self.service[task], self.vehicles + task
+        return pickup
+
+    def cost(self, orders: Sequence[Sequence[int]]) -> int:
+        """The objective the solver minimises, for a plan (every task in one order)."""
+        pickup = self.schedule(orders)
+        wait = pickup - self.arrival
+        return int(WAIT_WEIGHT * wait.sum() + TAIL_WEIGHT * np.maximum(pickup - self.tail_after, 0).sum()
+                   + (self.late_weight * np.maximum(pickup - self.late_after, 0)).sum())
+
+
+def _ticks(seconds) -> np.ndarray:
+    """Seconds as the model's integer ticks."""
+    return np.rint(np.asarray(seconds, dtype=np.float64) * TICKS_PER_SECOND).astype(np.int64)
+
+
+def build_model(site: Site, shift: ShiftConfig, tasks: Sequence[Task], allowance_s: float = 0.0) -> Model:
+    """The routing model of ``tasks`` on ``site`` (see the module), ``allowance_s`` added to each
+    task's service, with no tail cost yet (``with_tail``)."""
+    cell = shift.cell_seconds
+    pickups = np.array([t.pickup for t in tasks], dtype=np.int64)
+    starts = list(site.start_cells) + [t.dropoff for t in tasks]
+    rows = {c: site.distance[c][pickups] for c in set(starts)}
+    empty = _ticks(np.stack([rows[c] for c in starts]) * cell)
+    from_anywhere = _ticks(np.min(np.stack(list(rows.values())), axis=0) * cell)
+    loaded = np.array([site.distance[t.pickup, t.dropoff] for t in tasks], dtype=np.float64)
+    service = _ticks(shift.pickup_seconds + loaded * cell + shift.dropoff_seconds + allowance_s)
+    arrival = _ticks([t.arrival_s for t in tasks])
+    late_after = np.array([NO_BOUND if t.due_s is None else int(_ticks(t.due_s)) for t in tasks]) - service
+    late_weight = np.array([0 if t.due_s is None else round(LATE_WEIGHT * class_weight(shift, t.priority))
+                            for t in tasks], dtype=np.int64)
+    return Model(len(site.start_cells), arrival, arrival + from_anywhere, service, late_after, late_weight, empty,
+                 np.full(len(tasks), NO_BOUND, dtype=np.int64))
+
+
+def with_tail(model: Model, orders: Sequence[Sequence[int]]) -> Model:
+    """``model`` with the tail cost from the ``TAIL_QUANTILE`` percentile of the waits ``orders`` give in it."""
+    wait = model.schedule(orders) - model.arrival
+    return replace(model, tail_after=model.arrival + int(np.percentile(wait, TAIL_QUANTILE)))
+
+
+def solve(model: Model, seconds: float, start: Sequence[Sequence[int]] | None) -> list[list[int]]:
+    """The orders (task indices per vehicle) OR-Tools finds in ``seconds``, from ``start``'s
+    orders where given (else from its own first solution)."""
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    vehicles, count = model.vehicles, len(model.arrival)
+    end = vehicles + count  # one shared end node: a route ends where its last task does
+    manager = pywrapcp.RoutingIndexManager(end + 1, vehicles, list(range(vehicles)), [end] * vehicles)
+    routing = pywrapcp.RoutingModel(manager)
+    transit = np.zeros((end + 1, end + 1), dtype=np.int64)
+    transit[:end, vehicles:end] = model.empty  # the empty leg to the next pickup
+    transit[vehicles:end, :] += model.service[:, None]  # after the service of the task one leaves
+    callback = routing.RegisterTransitMatrix(transit.tolist())
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(np.zeros_like(transit).tolist()))
+    horizon = int(model.release.max() + transit.max() * (count + 1))
+    costs = [(WAIT_WEIGHT, model.arrival, None), (TAIL_WEIGHT, model.tail_after, None),
+             (None, model.late_after, model.late_weight)]
+    for d, (weight, bound, weights) in enumerate(costs):
+        routing.AddDimension(callback, horizon, horizon, True, f"time{d}")
+        dimension = routing.GetDimensionOrDie(f"time{d}")
+        for task in range(count):
+            index = manager.NodeToIndex(vehicles + task)
+            dimension.CumulVar(index).SetMin(int(model.release[task]))
+            coefficient = weight if weights is None else int(weights[task])
+            if coefficient and bound[task] < NO_BOUND:
+                dimension.SetCumulVarSoftUpperBound(index, int(max(bound[task], 0)), int(coefficient))
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    params.time_limit.FromMilliseconds(max(1, int(seconds * 1000)))
+    if start is not None:
+        routing.CloseModelWithParameters(params)
+        initial = routing.ReadAssignmentFromRoutes([[vehicles + t for t in order] for order in start], True)
+        if initial is None:
+            raise RuntimeError("hindsight: the warm start is not a valid plan (a bug)")
+        solution = routing.SolveFromAssignmentWithParameters(initial, params)
+    else:
+        solution = routing.SolveWithParameters(params)
+    if solution is None:
+        raise RuntimeError("hindsight: OR-Tools found no plan (a bug: release times alone are always feasible)")
+    orders = []
+    for vehicle in range(vehicles):
+        index, order = routing.Start(vehicle), []
+        index = solution.Value(routing.NextVar(index))
+        while not routing.IsEnd(index):
+            order.append(manager.IndexToNode(index) - vehicles)
+            index = solution.Value(routing.NextVar(index))
+        orders.append(order)
+    return orders
+
+
+def executed_orders(record) -> list[list[int]]:
+    """Each vehicle's tasks in the order it took them in a simulated shift (``ShiftRecord``)."""
+    orders: list[list[tuple[float, int]]] = [[] for _ in range(record.vehicles)]
+    for delivery in record.deliveries:
+        orders[delivery.vehicle].append((delivery.assigned_s, delivery.task.id))
+    return [[task for _, task in sorted(order)] for order in orders]
+
+
+def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task]) -> list[list[int]]:
+    """The hindsight plan of ``tasks`` (ids 0..n-1): each vehicle's task ids in order (see the module)."""
+    if shift.hindsight_start is None:
+        return solve(build_model(site, shift, tasks), shift.hindsight_seconds, None)
+    online = replace(shift, rule=shift.hindsight_start)
+    warm = run_shift(site, online, list(tasks), make_rule(online, site, 0))
+    start = executed_orders(warm)
+    model = build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries])))
+    solved = solve(with_tail(model, start), shift.hindsight_seconds, start)
+    executed = run_shift(site, shift, list(tasks), PlanRule(solved))
+    return solved if _score(executed, shift) <= _score(warm, shift) else start
+
+
+def _score(record, shift: ShiftConfig) -> float:
+    """What the choice between executed plans minimises: p95 wait plus weighted tardiness, seconds."""
+    figures = replication_metrics(record, shift, 1.0)
+    return figures["wait_s_p95"] + (figures["weighted_tardiness_s"] or 0.0)
+
+
+class PlanRule:
+    """Executes a plan: a free vehicle takes the next task of its order once that task has
+    arrived (else it stays free: with congestion it heads home and is asked again at the
+    next arrival or release). Answers for every free vehicle at once, by vehicle id."""
+
+    batchable, joint, by_vehicle = True, True, True
+
+    def __init__(self, orders: Sequence[Sequence[int]]):
+        self.orders = [list(order) for order in orders]
+        self.next = [0] * len(self.orders)
+
+    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=(), *,
+               vehicles: Sequence[int]) -> list[Choice | None]:
+        open_tasks = {task.id: task for task in tasks}
+        choices: list[Choice | None] = []
+        for vehicle in vehicles:
+            order, k = self.orders[vehicle], self.next[vehicle]
+            task = open_tasks.get(order[k]) if k < len(order) else None
+            if task is not None:
+                self.next[vehicle] += 1
+            choices.append(None if task is None else Choice(task, frozenset()))
+        return choices
+
+
+def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None) -> PlanRule:
+    """``shift.rule=hindsight`` for one replication's ``tasks``."""
+    if tasks is None:
+        raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
+    return PlanRule(plan(site, shift, tasks))
