@@ -34,7 +34,9 @@ def busy_shift():
 
 def test_the_plan_is_feasible_and_executed_in_each_vehicles_order(busy_shift):
     site, shift, tasks = busy_shift.site, busy_shift.cfg.shift, busy_shift.tasks[0]
-    orders = hindsight.plan(site, shift, tasks)
+    planned = hindsight.plan(site, shift, tasks)
+    orders = planned.orders
+    assert planned.solved_cost <= planned.start_cost  # the solver starts from the warm start
     assert len(orders) == 3 and sorted(t for order in orders for t in order) == list(range(len(tasks)))
     record = run_shift(site, shift, tasks, hindsight.PlanRule(orders))
     assert hindsight.executed_orders(record) == orders  # each vehicle took its route's tasks in order
@@ -69,6 +71,9 @@ def test_the_solver_finds_the_brute_force_optimum_of_a_tiny_instance(busy_shift)
     assert model.cost(solved) == best
     warm = hindsight.solve(model, 1.0, [[4, 3, 2, 1, 0], []])  # from a poor start too
     assert model.cost(warm) == best
+    assert model.cost(hindsight.solve_in_windows(model, 1.0, [[4, 3, 2, 1, 0], []], size=5)) == best  # one window
+    windows = hindsight.solve_in_windows(model, 1.0, [[4, 3, 2, 1, 0], []], size=2)  # a rolling window of two
+    assert sorted(t for order in windows for t in order) == list(range(5))
 
 
 def _plans(tasks: int, vehicles: int):
@@ -84,7 +89,7 @@ def test_the_model_schedule_worked_out_by_hand():
     # task 1's to task 0 7; service 20 each; released at 2 and 12 (arrivals 0 and 10); task 1 late after 15
     model = hindsight.Model(vehicles=1, arrival=_a(0, 10), release=_a(2, 12), service=_a(20, 20),
                             late_after=_a(100, 15), late_weight=_a(10, 30), empty=_a([5, 9], [0, 3], [7, 0]),
-                            tail_after=_a(1000, 1000))
+                            tail_after=_a(1000, 1000), ready=_a(0))
     assert model.schedule([[0, 1]]).tolist() == [5, 28]  # 0 + 5; free at 25, + 3
     assert model.schedule([[1, 0]]).tolist() == [39, 12]  # released at 12; free at 32, + 7
     assert model.cost([[0, 1]]) == (5 - 0) + (28 - 10) + 30 * (28 - 15)

@@ -24,7 +24,7 @@ import compare_dispatch  # noqa: E402
 from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
-       "hungarian_urgency", "learned", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
+       "hungarian_urgency", "learned", "hindsight", "--hindsight-seconds", "0.5", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
        "--capacity-replications", "1", "--overload", "600"]
 
 
@@ -43,10 +43,17 @@ def test_toy_comparison(tmp_path, run_main):
                                                         for load in (0.5, 0.9)]
     for point in points:
         rules = point["rules"]
-        assert list(rules) == ["nearest", "hungarian", "hungarian_urgency", "learned"]
+        assert list(rules) == ["nearest", "hungarian", "hungarian_urgency", "learned", "hindsight"]
         counts = {rule: tuple(r["per_replication"]["tasks"]) for rule, r in rules.items()}
         assert len(set(counts.values())) == 1 and len(counts["nearest"]) == 3  # the same arrivals for every rule
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
+        best = compare_dispatch.best_baseline(point)
+        assert rules["hindsight"]["params"] == {"start": best, **rules[best]["params"], "seconds": 0.5}
+        # warm-started from the best baseline and kept only where better: never worse on a replication
+        score = {rule: [p + w for p, w in zip(rules[rule]["per_replication"]["wait_s_p95"],
+                                              rules[rule]["per_replication"]["weighted_tardiness_s"])]
+                 for rule in (best, "hindsight")}
+        assert all(h <= b for h, b in zip(score["hindsight"], score[best]))
     # the paired difference and its 95 % t interval, by hand
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])
@@ -56,7 +63,8 @@ def test_toy_comparison(tmp_path, run_main):
     assert mu == pytest.approx(d.mean()) and relative == pytest.approx(d.mean() / b.mean())
     assert half == pytest.approx(stats.t.ppf(0.975, 2) * d.std(ddof=1) / math.sqrt(3))
     markdown = (tmp_path / "out" / "shift.md").read_text()
-    for heading in ("## Capacity", "## Tuned weights", "## Findings", "## Sustained arrival rates",
+    for heading in ("## Capacity", "## Tuned weights", "## Findings", "## Room: the gap to hindsight",
+                    "### paper, 2 vehicles, load 0.9: every rule's gap", "## Sustained arrival rates",
                     "## paper, 2 vehicles"):
         assert heading in markdown
     assert "  - hungarian_urgency" not in markdown  # a baseline is not compared with the best baseline
@@ -90,3 +98,28 @@ def test_bad_input_is_refused_before_any_work(tmp_path, run_main):
     alone = run_main(compare_dispatch.main, TOOL, *TOY, "--rules", "learned", "--sweep", tmp_path / "sweep", cwd=ROOT)
     assert alone.returncode == 1 and alone.stderr.startswith("compare_dispatch: --rules learned: name at least one baseline")
     assert not (tmp_path / "sweep").exists() and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--hindsight-seconds", "0", "--hindsight-seconds 0: give the solver's seconds a replication, in (0, 3600]"),
+    ("--jobs", "0", "--jobs 0: give at least one process"),
+])
+def test_bad_engine_values_are_one_line(tmp_path, run_main, flag, value, message):
+    result = run_main(compare_dispatch.main, TOOL, *TOY, flag, value, "--sweep", tmp_path / "sweep", cwd=ROOT)
+    assert result.returncode == 2 and result.stderr.splitlines()[-1] == f"compare_dispatch.py: error: {message}"
+    assert not (tmp_path / "sweep").exists()
+
+
+def test_a_bad_storage_or_cluster_is_refused_before_any_work(tmp_path, run_main, monkeypatch):
+    from wh_rl.common import engine
+
+    storage = run_main(compare_dispatch.main, TOOL, *TOY, "--storage", "nosuchdb://x", "--sweep", tmp_path / "sweep",
+                       cwd=ROOT)
+    assert storage.returncode == 1 and storage.stderr.startswith("compare_dispatch: --storage nosuchdb://x: ")
+    assert len(storage.stderr.splitlines()) == 1
+    monkeypatch.setattr(engine, "CONNECT_SECONDS", 1)
+    cluster = run_main(compare_dispatch.main, TOOL, *TOY, "--cluster", "tcp://127.0.0.1:9", "--sweep",
+                       tmp_path / "sweep2", cwd=ROOT)
+    assert cluster.returncode == 1 and len(cluster.stderr.splitlines()) == 1
+    assert cluster.stderr.startswith("compare_dispatch: --cluster tcp://127.0.0.1:9: no Dask scheduler answered")
+    assert not (tmp_path / "sweep2").exists()

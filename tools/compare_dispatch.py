@@ -481,9 +481,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
     try:
-        args.storage = optuna_storage(args.storage, args.sweep / "optuna.journal")
         if args.cluster is not None:
             check_cluster(args.cluster)
+        args.storage = optuna_storage(args.storage, args.sweep / "optuna.journal")
     except (OSError, ValueError) as err:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1

@@ -3,7 +3,8 @@ the shift, then executed in the SimPy shift. It is not an online rule (no dispat
 know the future); it says how much room any dispatcher has on the same arrival stream.
 
 The plan is a vehicle routing problem with release times, solved by OR-Tools' routing
-solver (guided local search for ``shift.hindsight_seconds`` a replication), chosen because
+solver (guided local search for ``shift.hindsight_seconds`` a replication, over a rolling
+window of ``WINDOW_TASKS`` tasks: ``solve_in_windows``), chosen because
 it takes each piece as it is: a node per task, one route per vehicle from its start cell,
 a time dimension whose cumul at a task is the moment its vehicle reaches the pickup, and
 soft upper bounds for the costs. PyVRP (HGS) has release times too, but its objective is
@@ -38,6 +39,7 @@ rule it starts from.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -57,6 +59,8 @@ TICKS_PER_SECOND = 10
 TAIL_QUANTILE = 80.0
 """The warm start's wait percentile (in the model) from which ``TAIL_WEIGHT`` applies."""
 NO_BOUND = np.iinfo(np.int64).max // 4
+WINDOW_TASKS = 120
+"""Tasks a routing problem holds at once (``solve_in_windows``); a shift with no more is solved whole."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,7 @@ class Model:
     """The routing model's data, in ticks of 1 / ``TICKS_PER_SECOND`` s: per task its release
     (earliest pickup), service, due-less-service bound and lateness weight, the empty legs
     (``empty[a, j]``: from start ``a`` (vehicles first, then tasks' drop-offs) to ``j``'s
-    pickup), and the tail threshold."""
+    pickup), the tail threshold, and the tick each vehicle is free at its start."""
 
     vehicles: int
     arrival: np.ndarray
@@ -74,12 +78,13 @@ class Model:
     late_weight: np.ndarray
     empty: np.ndarray
     tail_after: np.ndarray
+    ready: np.ndarray
 
     def schedule(self, orders: Sequence[Sequence[int]]) -> np.ndarray:
         """Each task's pickup tick in the model when vehicle ``v`` serves ``orders[v]`` in order."""
         pickup = np.zeros(len(self.arrival), dtype=np.int64)
         for vehicle, order in enumerate(orders):
-            free, at = 0, vehicle
+            free, at = int(self.ready[vehicle]), vehicle
             for task in order:
                 pickup[task] = max(self.release[task], free + self.empty[at, task])
                 free, at = pickup[task] + self.service[task], self.vehicles + task
@@ -114,7 +119,7 @@ def build_model(site: Site, shift: ShiftConfig, tasks: Sequence[Task], allowance
     late_weight = np.array([0 if t.due_s is None else round(LATE_WEIGHT * class_weight(shift, t.priority))
                             for t in tasks], dtype=np.int64)
     return Model(len(site.start_cells), arrival, arrival + from_anywhere, service, late_after, late_weight, empty,
-                 np.full(len(tasks), NO_BOUND, dtype=np.int64))
+                 np.full(len(tasks), NO_BOUND, dtype=np.int64), np.zeros(len(site.start_cells), dtype=np.int64))
 
 
 def with_tail(model: Model, orders: Sequence[Sequence[int]]) -> Model:
@@ -137,12 +142,14 @@ def solve(model: Model, seconds: float, start: Sequence[Sequence[int]] | None) -
     transit[vehicles:end, :] += model.service[:, None]  # after the service of the task one leaves
     callback = routing.RegisterTransitMatrix(transit.tolist())
     routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(np.zeros_like(transit).tolist()))
-    horizon = int(model.release.max() + transit.max() * (count + 1))
+    horizon = int(max(model.release.max(), model.ready.max()) + transit.max() * (count + 1))
     costs = [(WAIT_WEIGHT, model.arrival, None), (TAIL_WEIGHT, model.tail_after, None),
              (None, model.late_after, model.late_weight)]
     for d, (weight, bound, weights) in enumerate(costs):
-        routing.AddDimension(callback, horizon, horizon, True, f"time{d}")
+        routing.AddDimension(callback, horizon, horizon, False, f"time{d}")
         dimension = routing.GetDimensionOrDie(f"time{d}")
+        for vehicle in range(vehicles):
+            dimension.CumulVar(routing.Start(vehicle)).SetRange(int(model.ready[vehicle]), int(model.ready[vehicle]))
         for task in range(count):
             index = manager.NodeToIndex(vehicles + task)
             dimension.CumulVar(index).SetMin(int(model.release[task]))
@@ -174,6 +181,48 @@ def solve(model: Model, seconds: float, start: Sequence[Sequence[int]] | None) -
     return orders
 
 
+def solve_in_windows(model: Model, seconds: float, start: Sequence[Sequence[int]], size: int) -> list[list[int]]:
+    """``solve`` over a rolling window of ``size`` tasks (a rolling-horizon decomposition):
+    each window is a small routing problem from where and when the vehicles are free, holding
+    the tasks left from the last window and the next arrivals; of its plan each vehicle keeps
+    the first half of its route, the rest goes on to the next window. Each window is warm-
+    started from ``start``'s orders of its tasks and gets its share of ``seconds``. A whole
+    shift of several hundred tasks moves too slowly in one model."""
+    count = len(model.arrival)
+    share = seconds / max(1, math.ceil(2 * count / size) - 1)  # each window keeps about half its tasks
+    orders: list[list[int]] = [[] for _ in range(model.vehicles)]
+    ready, at = model.ready.copy(), np.arange(model.vehicles)
+    position = {task: (v, k) for v, order in enumerate(start) for k, task in enumerate(order)}
+    pending: list[int] = []
+    following = 0
+    while pending or following < count:
+        take = max(size - len(pending), 0) if following < count else 0
+        window = np.array(sorted(pending + list(range(following, min(following + take, count)))), dtype=np.int64)
+        following = min(following + take, count)
+        last = following >= count
+        rows = np.concatenate([at, model.vehicles + window])
+        sub = Model(model.vehicles, model.arrival[window], model.release[window], model.service[window],
+                    model.late_after[window], model.late_weight[window], model.empty[np.ix_(rows, window)],
+                    model.tail_after[window], ready)
+        warm = [[] for _ in range(model.vehicles)]
+        for k in sorted(range(len(window)), key=lambda k: position[int(window[k])][1]):
+            warm[position[int(window[k])][0]].append(k)
+        solved = solve(sub, share, warm)
+        pickup = sub.schedule(solved)
+        pending = []
+        ready = ready.copy()
+        for vehicle, order in enumerate(solved):
+            kept = order if last else order[:(len(order) + 1) // 2]
+            pending += [int(window[k]) for k in order[len(kept):]]
+            if kept:
+                orders[vehicle] += [int(window[k]) for k in kept]
+                ready[vehicle] = pickup[kept[-1]] + sub.service[kept[-1]]
+                at[vehicle] = model.vehicles + window[kept[-1]]
+        if last and not pending:
+            break
+    return orders
+
+
 def executed_orders(record) -> list[list[int]]:
     """Each vehicle's tasks in the order it took them in a simulated shift (``ShiftRecord``)."""
     orders: list[list[tuple[float, int]]] = [[] for _ in range(record.vehicles)]
@@ -182,17 +231,30 @@ def executed_orders(record) -> list[list[int]]:
     return [[task for _, task in sorted(order)] for order in orders]
 
 
-def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task]) -> list[list[int]]:
-    """The hindsight plan of ``tasks`` (ids 0..n-1): each vehicle's task ids in order (see the module)."""
+@dataclass(frozen=True)
+class HindsightPlan:
+    """A hindsight plan: each vehicle's task ids in order, whether they are the solver's (else the
+    warm start's; None without one), and the model's cost of the warm start and of the solver's plan."""
+
+    orders: list[list[int]]
+    solver_kept: bool | None
+    start_cost: int | None
+    solved_cost: int
+
+
+def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task]) -> HindsightPlan:
+    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module)."""
     if shift.hindsight_start is None:
-        return solve(build_model(site, shift, tasks), shift.hindsight_seconds, None)
+        model = build_model(site, shift, tasks)
+        solved = solve(model, shift.hindsight_seconds, None)
+        return HindsightPlan(solved, None, None, model.cost(solved))
     online = replace(shift, rule=shift.hindsight_start)
     warm = run_shift(site, online, list(tasks), make_rule(online, site, 0))
     start = executed_orders(warm)
-    model = build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries])))
-    solved = solve(with_tail(model, start), shift.hindsight_seconds, start)
-    executed = run_shift(site, shift, list(tasks), PlanRule(solved))
-    return solved if _score(executed, shift) <= _score(warm, shift) else start
+    model = with_tail(build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries]))), start)
+    solved = solve_in_windows(model, shift.hindsight_seconds, start, WINDOW_TASKS)
+    kept = _score(run_shift(site, shift, list(tasks), PlanRule(solved)), shift) <= _score(warm, shift)
+    return HindsightPlan(solved if kept else start, kept, model.cost(start), model.cost(solved))
 
 
 def _score(record, shift: ShiftConfig) -> float:
@@ -229,4 +291,4 @@ def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None)
     """``shift.rule=hindsight`` for one replication's ``tasks``."""
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
-    return PlanRule(plan(site, shift, tasks))
+    return PlanRule(plan(site, shift, tasks).orders)

@@ -1,0 +1,87 @@
+"""How the hindsight reference converges with the solver's time (``shift.hindsight_seconds``).
+
+For one shift (``wh_rl.simulate`` overrides), every replication is planned with each time limit
+of ``--seconds``, warm-started from ``shift.hindsight_start`` (default rolling_horizon with the
+shift's weights); the table gives, per limit, the model's cost against the warm start's, the
+share of replications where the solver's plan was kept (its executed p95 wait plus weighted
+tardiness no worse than the warm start's), and the executed figures, beside the warm start
+rule's own. Replications run on ``--jobs`` processes (``wh_rl.common.engine``).
+
+    tools/run python tools/hindsight_convergence.py --jobs 2 shift=paper shift.vehicles=3 \\
+        shift.arrivals_per_hour=281 shift.hours=1 shift.replications=10 shift.urgency_weight_s=1000 \\
+        shift.horizon_s=80 --seconds 1 2 5 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from wh_rl.common.engine import run_jobs
+from wh_rl.config import ConfigError
+from wh_rl.config.fleet import ShiftError
+from wh_rl.fleet import hindsight
+from wh_rl.fleet.metrics import replication_metrics
+from wh_rl.fleet.rules import make_rule
+from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.simulation import compose, prepare
+from wh_rl.warehouse.layout import LayoutError
+
+FIGURES = ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")
+
+
+def replication(job: tuple[list[str], int, list[float]]) -> dict:
+    """One replication: the warm start rule's figures, and per time limit the plan's (see the module)."""
+    overrides, r, limits = job
+    plan = prepare(compose(overrides))
+    site, shift, tasks = plan.site, plan.cfg.shift, plan.tasks[r]
+    online = replace(shift, rule=shift.hindsight_start)
+    rule = replication_metrics(run_shift(site, online, tasks, make_rule(online, site, r)), online, 1.0)
+    rows = {}
+    for seconds in limits:
+        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks)
+        figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders)), shift, 1.0)
+        rows[seconds] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
+                         **{key: figures[key] or 0.0 for key in FIGURES}}
+    return {"rule": {key: rule[key] or 0.0 for key in FIGURES}, "limits": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", nargs="+", type=float, default=[1.0, 2.0, 5.0, 10.0])
+    parser.add_argument("--jobs", type=int, default=1, help="local processes")
+    parser.add_argument("overrides", nargs="*", help="wh_rl.simulate overrides of the shift (before --seconds)")
+    args = parser.parse_args(argv)
+    if args.jobs < 1 or min(args.seconds) <= 0:
+        parser.error("--jobs must be at least 1 and every --seconds positive")
+    overrides = [*args.overrides, "shift.rule=hindsight"]
+    try:
+        cfg = compose(overrides)
+        prepare(cfg)
+    except (ConfigError, LayoutError, ShiftError) as err:
+        print(f"hindsight_convergence: {err}", file=sys.stderr)
+        return 1
+    started = time.monotonic()
+    jobs = [(overrides, r, args.seconds) for r in range(cfg.shift.replications)]
+    results = [result for _, result in sorted(run_jobs(replication, jobs, args.jobs))]
+    print(f"{cfg.shift.replications} replications, warm start {cfg.shift.hindsight_start}; "
+          f"{(time.monotonic() - started) / 60:.1f} min with {args.jobs} process(es)\n")
+    print("| plan | model cost / warm start's | solver's plan kept | p95 wait s | weighted tardiness s | mean wait s |")
+    print("|---|---:|---:|---:|---:|---:|")
+    mean = {key: np.mean([r["rule"][key] for r in results]) for key in FIGURES}
+    print(f"| {cfg.shift.hindsight_start} (the warm start) | 1 | | "
+          + " | ".join(f"{mean[key]:.1f}" for key in FIGURES) + " |")
+    for seconds in args.seconds:
+        rows = [r["limits"][seconds] for r in results]
+        print(f"| hindsight, {seconds:g} s | {np.mean([row['cost_ratio'] for row in rows]):.4f} | "
+              f"{sum(row['kept'] for row in rows)}/{len(rows)} | "
+              + " | ".join(f"{np.mean([row[key] for row in rows]):.1f}" for key in FIGURES) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
