@@ -17,11 +17,13 @@ SHIFT = ["shift=paper", "shift.vehicles=2", "shift.hours=0.1", "shift.arrivals_p
 
 
 def test_the_convergence_table_has_the_warm_start_and_every_limit(capsys):
-    assert hindsight_convergence.main([*SHIFT, "--seconds", "0.2", "0.5"]) == 0
+    assert hindsight_convergence.main([*SHIFT, "--seconds", "0.2", "0.5", "--windows", "120", "0"]) == 0
     lines = capsys.readouterr().out.splitlines()
     table = [line for line in lines if line.startswith("| ") and not line.startswith("| plan")]
-    assert [row.split(" | ")[0] for row in table] == ["| rolling_horizon (the warm start)", "| hindsight, 0.2 s",
-                                                      "| hindsight, 0.5 s"]
+    assert [row.split(" | ")[0] for row in table] == [
+        "| rolling_horizon (the warm start)", "| hindsight, 0.2 s, a window of 120 tasks",
+        "| hindsight, 0.5 s, a window of 120 tasks", "| hindsight, 0.2 s, the whole shift",
+        "| hindsight, 0.5 s, the whole shift"]
     for row in table[1:]:
         ratio, kept = row.split(" | ")[1:3]
         assert float(ratio) <= 1.0 and kept.endswith("/2")  # the solver never ends above its warm start

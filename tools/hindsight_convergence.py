@@ -1,7 +1,8 @@
-"""How the hindsight reference converges with the solver's time (``shift.hindsight_seconds``).
+"""How the hindsight reference converges with the solver's time (``shift.hindsight_seconds``) and
+its window (``wh_rl.fleet.hindsight.WINDOW_TASKS``; 0: the whole shift in one routing problem).
 
 For one shift (``wh_rl.simulate`` overrides), every replication is planned with each time limit
-of ``--seconds``, warm-started from ``shift.hindsight_start`` (default rolling_horizon with the
+of ``--seconds`` and each window of ``--windows``, warm-started from ``shift.hindsight_start`` (default rolling_horizon with the
 shift's weights); the table gives, per limit, the model's cost against the warm start's, the
 share of replications where the solver's plan was kept (its executed p95 wait plus weighted
 tardiness no worse than the warm start's), and the executed figures, beside the warm start
@@ -9,7 +10,7 @@ rule's own. Replications run on ``--jobs`` processes (``wh_rl.common.engine``).
 
     tools/run python tools/hindsight_convergence.py --jobs 2 shift=paper shift.vehicles=3 \\
         shift.arrivals_per_hour=281 shift.hours=1 shift.replications=10 shift.urgency_weight_s=1000 \\
-        shift.horizon_s=80 --seconds 1 2 5 10
+        shift.horizon_s=80 --seconds 1 2 5 10 --windows 120 0
 """
 
 from __future__ import annotations
@@ -34,18 +35,18 @@ from wh_rl.warehouse.layout import LayoutError
 FIGURES = ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")
 
 
-def replication(job: tuple[list[str], int, list[float]]) -> dict:
-    """One replication: the warm start rule's figures, and per time limit the plan's (see the module)."""
+def replication(job: tuple[list[str], int, list[tuple[float, int]]]) -> dict:
+    """One replication: the warm start rule's figures, and per (time limit, window) the plan's (see the module)."""
     overrides, r, limits = job
     plan = prepare(compose(overrides))
     site, shift, tasks = plan.site, plan.cfg.shift, plan.tasks[r]
     online = replace(shift, rule=shift.hindsight_start)
     rule = replication_metrics(run_shift(site, online, tasks, make_rule(online, site, r)), online, 1.0)
     rows = {}
-    for seconds in limits:
-        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks)
+    for seconds, window in limits:
+        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks, window)
         figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders)), shift, 1.0)
-        rows[seconds] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
+        rows[seconds, window] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
                          **{key: figures[key] or 0.0 for key in FIGURES}}
     return {"rule": {key: rule[key] or 0.0 for key in FIGURES}, "limits": rows}
 
@@ -53,11 +54,13 @@ def replication(job: tuple[list[str], int, list[float]]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", nargs="+", type=float, default=[1.0, 2.0, 5.0, 10.0])
+    parser.add_argument("--windows", nargs="+", type=int, default=[hindsight.WINDOW_TASKS],
+                        help="tasks a routing problem (0: the whole shift)")
     parser.add_argument("--jobs", type=int, default=1, help="local processes")
     parser.add_argument("overrides", nargs="*", help="wh_rl.simulate overrides of the shift (before --seconds)")
     args = parser.parse_args(argv)
-    if args.jobs < 1 or min(args.seconds) <= 0:
-        parser.error("--jobs must be at least 1 and every --seconds positive")
+    if args.jobs < 1 or min(args.seconds) <= 0 or min(args.windows) < 0:
+        parser.error("--jobs must be at least 1, every --seconds positive and every --windows at least 0")
     overrides = [*args.overrides, "shift.rule=hindsight"]
     try:
         cfg = compose(overrides)
@@ -66,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hindsight_convergence: {err}", file=sys.stderr)
         return 1
     started = time.monotonic()
-    jobs = [(overrides, r, args.seconds) for r in range(cfg.shift.replications)]
+    limits = [(seconds, window) for window in args.windows for seconds in args.seconds]
+    jobs = [(overrides, r, limits) for r in range(cfg.shift.replications)]
     results = [result for _, result in sorted(run_jobs(replication, jobs, args.jobs))]
     print(f"{cfg.shift.replications} replications, warm start {cfg.shift.hindsight_start}; "
           f"{(time.monotonic() - started) / 60:.1f} min with {args.jobs} process(es)\n")
@@ -75,9 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     mean = {key: np.mean([r["rule"][key] for r in results]) for key in FIGURES}
     print(f"| {cfg.shift.hindsight_start} (the warm start) | 1 | | "
           + " | ".join(f"{mean[key]:.1f}" for key in FIGURES) + " |")
-    for seconds in args.seconds:
-        rows = [r["limits"][seconds] for r in results]
-        print(f"| hindsight, {seconds:g} s | {np.mean([row['cost_ratio'] for row in rows]):.4f} | "
+    for seconds, window in limits:
+        rows = [r["limits"][seconds, window] for r in results]
+        shape = f"a window of {window} tasks" if window else "the whole shift"
+        print(f"| hindsight, {seconds:g} s, {shape} | {np.mean([row['cost_ratio'] for row in rows]):.4f} | "
               f"{sum(row['kept'] for row in rows)}/{len(rows)} | "
               + " | ".join(f"{np.mean([row[key] for row in rows]):.1f}" for key in FIGURES) + " |")
     return 0

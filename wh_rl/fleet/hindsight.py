@@ -242,17 +242,18 @@ class HindsightPlan:
     solved_cost: int
 
 
-def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task]) -> HindsightPlan:
-    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module)."""
+def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], window: int = WINDOW_TASKS) -> HindsightPlan:
+    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module), ``window`` tasks a routing problem
+    (0: the whole shift in one)."""
     if shift.hindsight_start is None:
         model = build_model(site, shift, tasks)
-        solved = solve(model, shift.hindsight_seconds, None)
+        solved = solve(model, shift.hindsight_seconds, None)  # no warm start to roll a window over
         return HindsightPlan(solved, None, None, model.cost(solved))
     online = replace(shift, rule=shift.hindsight_start)
     warm = run_shift(site, online, list(tasks), make_rule(online, site, 0))
     start = executed_orders(warm)
     model = with_tail(build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries]))), start)
-    solved = solve_in_windows(model, shift.hindsight_seconds, start, WINDOW_TASKS)
+    solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
     kept = _score(run_shift(site, shift, list(tasks), PlanRule(solved)), shift) <= _score(warm, shift)
     return HindsightPlan(solved if kept else start, kept, model.cost(start), model.cost(solved))
 
