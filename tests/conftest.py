@@ -70,9 +70,9 @@ def exact_planner_model(tmp_path_factory):
     """A model file of ``experiment=generalize``'s planner with its weights set by hand to value
     iteration (``wh_rl.learner.planner.set_value_iteration``): an exact selector on any map, in no time."""
     from omegaconf import OmegaConf
-    from wh_rl.decision.selector import save_model
 
     from wh_rl.config import compose_config
+    from wh_rl.decision.selector import save_model
     from wh_rl.learner.models import make_actor
     from wh_rl.learner.planner import set_value_iteration
     from wh_rl.warehouse.env import make_env

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
-from wh_rl.decision.selector import greedy_on_own_map
 
 from wh_rl.common.paths import config_dir
+from wh_rl.decision.selector import greedy_on_own_map
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.warehouse.oracle import advantage_learning_values
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 from omegaconf import OmegaConf
-from wh_rl.decision.selector import TaskSelector, select_task
 
 from wh_rl.config import Config, LayoutConfig
+from wh_rl.decision.selector import TaskSelector, select_task
 from wh_rl.learner.checkpoint import save_checkpoint
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import make_actor

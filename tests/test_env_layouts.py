@@ -81,7 +81,7 @@ def test_given_layout_index_and_errors():
     with pytest.raises(ValueError, match="does not fit the 8x8 frame"):
         pad_layout(SMALL, (8, 8))
     with pytest.raises(ValueError, match="this env has 2 layouts"):
-        env.layout
+        _ = env.layout
 
 
 def test_generated_maps_from_config_feed_the_paper_network():

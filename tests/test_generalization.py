@@ -21,8 +21,8 @@ from wh_rl.config import (
     GeneratorConfig,
     LayoutConfig,
 )
-from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite
 from wh_rl.evaluate import main as evaluate_main
+from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite
 from wh_rl.train import main as train_main
 from wh_rl.warehouse.env import input_frame, make_env
 from wh_rl.warehouse.generator import generate_layout

@@ -6,9 +6,9 @@ from collections import deque
 from dataclasses import replace
 
 import torch
-from wh_rl.decision.selector import TaskSelector
 
 from wh_rl.config import compose_config
+from wh_rl.decision.selector import TaskSelector
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.traces.record import record_replications
 from wh_rl.warehouse.env import MOVES, make_env

@@ -12,8 +12,7 @@ from wh_rl.learner.planner import ValuePropagationQ, _neighbours, propagate, set
 from wh_rl.learner.symmetry import COUNT, action_permutation, transform_grid
 from wh_rl.warehouse.env import make_env
 from wh_rl.warehouse.generator import generate_layout
-from wh_rl.warehouse.layout import load_layout
-from wh_rl.warehouse.oracle import UNREACHABLE, distance_fields
+from wh_rl.warehouse.oracle import UNREACHABLE
 
 CODES = CodesConfig()
 

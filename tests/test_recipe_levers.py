@@ -13,7 +13,6 @@ from test_models import LinearQ
 from torchrl.collectors import Collector
 from torchrl.modules import QValueActor
 
-from wh_rl.learner import models
 from wh_rl.config import (
     Config,
     ConfigError,
@@ -25,6 +24,7 @@ from wh_rl.config import (
     PolicyConfig,
     TrainConfig,
 )
+from wh_rl.learner import models
 from wh_rl.learner.loss import (
     AdvantageLearning,
     NStepTransitions,

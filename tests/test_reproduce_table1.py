@@ -15,8 +15,8 @@ import torch
 from omegaconf import OmegaConf
 
 from wh_rl.common.build_info import code_commit, cpu_name
-from wh_rl.learner.evaluation import format_stat
 from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.learner.evaluation import format_stat
 from wh_rl.learner.models import resolve_precision
 from wh_rl.learner.records import Run, RunTiming, budget_text, write_record
 from wh_rl.learner.table1 import budget_flags, budget_overrides, resolve_budget, train_command

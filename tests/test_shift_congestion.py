@@ -15,15 +15,15 @@ import pytest
 from test_simulate import assert_one_vehicle_a_cell_and_no_swaps, positions
 from test_simulate_trace import cell_of, read
 
-from wh_rl.fleet import traffic as shift_traffic
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
+from wh_rl.fleet import traffic as shift_traffic
 from wh_rl.fleet.rules import AssignmentRule, make_rule, urgency
+from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task
 from wh_rl.fleet.trace import write_shift_trace
 from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
-from wh_rl.fleet.simulation import prepare, run
 from wh_rl.warehouse.layout import load_layout
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,13 +15,10 @@ import pytest
 
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
-from wh_rl.fleet.metrics import replication_metrics
 from wh_rl.fleet.rules import make_rule
-from wh_rl.fleet.shift import run_shift
-from wh_rl.fleet.site import build_site
+from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task, read_tasks_csv
 from wh_rl.simulate import main as simulate_main
-from wh_rl.fleet.simulation import prepare, run
 
 ROOT = Path(__file__).resolve().parents[1]
 # The scripted shift's map: one rack block between two aisles.

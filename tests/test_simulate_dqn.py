@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from wh_rl.decision.search import first_reached
 
 from wh_rl.config.fleet import ShiftConfig, SimulateConfig
+from wh_rl.decision.search import first_reached
 from wh_rl.fleet.rules import DqnRule, load_selector
-from wh_rl.fleet.tasks import Task
 from wh_rl.fleet.simulation import prepare, run
+from wh_rl.fleet.tasks import Task
 from wh_rl.warehouse.env import make_env
 
 ROOT = Path(__file__).resolve().parents[1]

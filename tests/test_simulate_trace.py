@@ -22,7 +22,7 @@ HEIGHT = 5  # the scripted map's rows
 
 
 @pytest.fixture
-def trace(script, tmp_path) -> Path:
+def trace(script, tmp_path) -> Path:  # noqa: F811 (script: the fixture imported above)
     out = simulate(*cli_args(script, tmp_path / "run", "shift.trace=true", "shift.trace_step_s=1"))
     assert out.returncode == 0, out.stderr
     assert sorted(p.name for p in (tmp_path / "run" / "traces").iterdir()) == ["shift.mcap"]  # no temp file left

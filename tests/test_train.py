@@ -22,9 +22,9 @@ from wh_rl.decision.selector import load_actor
 from wh_rl.learner.checkpoint import CheckpointError, load_buffer, load_checkpoint, policy_state, save_buffer
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import make_actor
-from wh_rl.warehouse.env import make_env
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.train import main as train_main
+from wh_rl.warehouse.env import make_env
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
 
@@ -464,8 +464,8 @@ def test_training_flushes_denormals_to_zero_in_every_thread_as_configured(flush,
 def test_a_run_keeps_the_precision_auto_became_in_its_checkpoint_and_summary(monkeypatch, tmp_path, flags, precision):
     """``model.precision=auto`` is resolved once, on the machine that trains: the checkpoint (and
     so the exported model) and ``train_summary.json`` name the precision that ran."""
-    from wh_rl.learner import models
     from wh_rl.config import compose_config
+    from wh_rl.learner import models
     from wh_rl.learner.checkpoint import load_checkpoint
     from wh_rl.train import train
 

@@ -31,13 +31,12 @@ import time
 from dataclasses import replace
 
 import torch
-from wh_rl.decision.selector import TaskSelector
 
 from wh_rl.common.cli import at_least_one
-from wh_rl.config import ConfigError
-from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.common.errors import UserError
+from wh_rl.decision.selector import TaskSelector
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.layout import LayoutError, load_layout, parse_layout
+from wh_rl.warehouse.layout import load_layout, parse_layout
 from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances
 
 
@@ -87,7 +86,7 @@ def main() -> None:
         selector = TaskSelector.from_checkpoint(args.checkpoint, layout=other)
         task_count = args.task_count or selector.cfg.task_count
         layout = selector.env(1, task_count).base_env.layout
-    except (CheckpointError, ConfigError, LayoutError) as err:
+    except UserError as err:
         sys.exit(f"bench_decision: {err}")
     scenarios = make_env(replace(selector.cfg, task_count=task_count), num_envs=args.decisions, seed=12345,
                          layout=other).reset()

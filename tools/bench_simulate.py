@@ -29,17 +29,16 @@ import time
 from dataclasses import replace
 
 import torch
-from wh_rl.decision.search import first_reached
 
-from wh_rl.fleet import rules as dispatch
+from wh_rl.common.errors import UserError
 from wh_rl.config.fleet import RULES, ShiftConfig, ShiftError, SimulateConfig
+from wh_rl.decision.search import first_reached
+from wh_rl.fleet import rules as dispatch
 from wh_rl.fleet.metrics import replication_metrics
 from wh_rl.fleet.rules import make_rule
 from wh_rl.fleet.shift import run_shift
-from wh_rl.fleet.tasks import draw_tasks
-from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.fleet.simulation import prepare
-from wh_rl.warehouse.layout import LayoutError
+from wh_rl.fleet.tasks import draw_tasks
 
 TASKS, HOURS, VEHICLES, RATE = 1000, 8.0, 10, 125.0
 NEAREST_GOAL_S, DQN_FACTOR = 10.0, 5.0
@@ -80,7 +79,7 @@ def main() -> None:
                         replications=1)
     try:
         plan = prepare(SimulateConfig(shift=shift))
-    except (CheckpointError, ShiftError, LayoutError) as err:
+    except UserError as err:
         raise SystemExit(f"bench_simulate: {err}") from None
     print(f"start-up (map, distance table, {args.model}): {time.perf_counter() - start:.1f} s; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")

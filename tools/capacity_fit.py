@@ -35,11 +35,11 @@ from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
 from wh_rl.common.cli import at_least_one
-from wh_rl.config import ConfigError, compose_config
+from wh_rl.common.errors import UserError
+from wh_rl.config import compose_config
 from wh_rl.decision.selector import save_model
 from wh_rl.learner.models import make_actor, make_exploration_policy, resolve_precision
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.layout import LayoutError
 from wh_rl.warehouse.metrics import block_report
 from wh_rl.warehouse.oracle import advantage_learning_values
 from wh_rl.warehouse.rollouts import play_blocks
@@ -109,7 +109,7 @@ def main() -> None:
         cfg = compose_config([f"seed={args.seed}", *args.overrides])
         env = make_env(cfg, num_envs=args.envs)
         eval_env = make_env(cfg, num_envs=100, seed=args.seed + 1_000_003)
-    except (HydraException, ConfigError, LayoutError) as err:
+    except (UserError, HydraException) as err:
         raise SystemExit(f"capacity_fit: {str(err).splitlines()[0]}") from None
     torch.set_flush_denormal(cfg.train.flush_denormal)  # the training loop's two speed settings
     torch.manual_seed(args.seed)

@@ -49,18 +49,15 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from wh_rl.common.atomic import atomic_output, write_text
-from wh_rl.common.engine import check_cluster, optuna_storage, run_jobs
 from wh_rl.common.cli import absolute_path
+from wh_rl.common.engine import check_cluster, optuna_storage, run_jobs
+from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
-from wh_rl.config import ConfigError
-from wh_rl.config.fleet import ShiftError
 from wh_rl.fleet.report import format_value
-from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.fleet.simulation import compose, prepare, run
-from wh_rl.warehouse.layout import LayoutError
+
+ROOT = Path(__file__).resolve().parents[1]
 
 BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency", "rolling_horizon"]
 TUNED = {"hungarian_urgency": {"urgency_weight_s": (0.0, 2000.0)},
@@ -477,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
             for rule in args.rules:
                 prepare(compose(base_overrides(args, shift, max(args.fleets_by_map[shift]), 60.0, args.seed, 1)
                                 + rule_overrides(rule, {}, args.dispatch_model)))
-    except (ConfigError, LayoutError, CheckpointError, ShiftError) as err:
+    except UserError as err:
         print(f"compare_dispatch: {err}", file=sys.stderr)
         return 1
     try:

@@ -25,7 +25,15 @@ import yaml
 
 from wh_rl.common.cli import at_least_one
 from wh_rl.learner.evaluation import format_stat
-from wh_rl.learner.records import Run, checked_config, evaluation, paper_timing, scored, train_summary, training_evaluations
+from wh_rl.learner.records import (
+    Run,
+    checked_config,
+    evaluation,
+    paper_timing,
+    scored,
+    train_summary,
+    training_evaluations,
+)
 from wh_rl.learner.table1 import evaluate_runs
 
 COMMON = {"train.progress=false"}

@@ -23,17 +23,17 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import absolute_path, at_least_one
+from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
-from wh_rl.config import ConfigError, EvaluateConfig
+from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
-from wh_rl.learner.checkpoint import CheckpointError
-from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.layout import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 from wh_rl.warehouse.suite import ZERO_SHOT, heldout_layouts, large_layouts
+
+ROOT = Path(__file__).resolve().parents[1]
 
 RULES = ("shortest_path", "rectilinear", "random")
 GENERAL = "general"
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     try:
         results = collect(args)
-    except (ConfigError, LayoutError, CheckpointError) as err:
+    except UserError as err:
         print(f"generalization: error: {err}", file=sys.stderr)
         return 2
     write_text(args.out / "generalization.json", json.dumps(results, indent=2) + "\n")

@@ -23,14 +23,12 @@ from dataclasses import replace
 import numpy as np
 
 from wh_rl.common.engine import run_jobs
-from wh_rl.config import ConfigError
-from wh_rl.config.fleet import ShiftError
+from wh_rl.common.errors import UserError
 from wh_rl.fleet import hindsight
 from wh_rl.fleet.metrics import replication_metrics
 from wh_rl.fleet.rules import make_rule
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.warehouse.layout import LayoutError
 
 FIGURES = ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")
 
@@ -65,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = compose(overrides)
         prepare(cfg)
-    except (ConfigError, LayoutError, ShiftError) as err:
+    except UserError as err:
         print(f"hindsight_convergence: {err}", file=sys.stderr)
         return 1
     started = time.monotonic()

@@ -19,6 +19,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from wh_rl.common.errors import UserError
 from wh_rl.learner.curves import CurveError, plot_run, run_config
 
 
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
             raise CurveError("two runs share a task count and a seed; plot them separately")
         for run, name in zip(args.runs, names):
             print(plot_run(run, args.out / name))
-    except (CurveError, OSError, KeyError) as err:
+    except (UserError, OSError, KeyError) as err:
         print(f"plot_curves: error: {err}", file=sys.stderr)
         return 2
     return 0

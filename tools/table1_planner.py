@@ -19,17 +19,17 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import at_least_one, read_json
+from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
-from wh_rl.config import ConfigError, EvaluateConfig
+from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import PAPER_TABLE1, evaluate_on, format_stat, policy_config
-from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.learner.table1 import check_replications
-from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.layout import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
+
+ROOT = Path(__file__).resolve().parents[1]
 
 TASKS = ("2", "3", "4")
 DEFAULT_MODELS = {"planner trained on paper": ROOT / "models" / "planner-paper.pt",
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
                 rule[task_count] = reports["rectilinear"]  # the same scenarios for every model
                 print(f"table1_planner: {name}, {task_count} tasks: {reports['dqn']['0']['mean']:.2f}% within 0 ft",
                       file=sys.stderr, flush=True)
-    except (ConfigError, LayoutError, CheckpointError) as err:
+    except UserError as err:
         print(f"table1_planner: error: {err}", file=sys.stderr)
         return 2
     results["paper network (ours, table1.md)"] = {k: {ft: ours[k][ft] for ft in (*map(str, FT_THRESHOLDS), "no_selection")}

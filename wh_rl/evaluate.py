@@ -28,14 +28,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import fail
+from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
-from wh_rl.config import ConfigError, register_schemas
-from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.config import register_schemas
 from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite, per_map_markdown, table1_markdown
 from wh_rl.learner.models import resolve_precision
-from wh_rl.traces.live import LiveError
 from wh_rl.warehouse.env import resolve_device
-from wh_rl.warehouse.layout import LayoutError
 
 register_schemas()
 
@@ -51,7 +49,7 @@ def main(dict_cfg: DictConfig) -> None:
             task_count, reports, per_map = evaluate_suite(run)
         else:
             task_count, reports = evaluate_checkpoint(run, out)
-    except (ConfigError, LayoutError, CheckpointError, LiveError) as err:
+    except UserError as err:
         fail(f"wh_rl.evaluate: error: {err}")
     if run.revisit_fallback:  # marked in every file, so the fallback's figure is never read as the greedy one
         reports["dqn"]["revisit_fallback"] = True

@@ -11,9 +11,9 @@ import sys
 from pathlib import Path
 
 from wh_rl.common.cli import at_least_one
+from wh_rl.common.errors import UserError
 from wh_rl.config import GeneratorConfig
 from wh_rl.warehouse.generator import generate_layout, write_layout
-from wh_rl.warehouse.layout import LayoutError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path}: {layout!r}")
             if args.show:
                 print(layout.ascii_map)
-    except (LayoutError, OSError) as err:
+    except (UserError, OSError) as err:
         print(f"wh_rl.generate: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from wh_rl.common.errors import UserError
 from wh_rl.traces.reader import TraceError, check_trace, describe, find_traces, read_trace, show
 
 
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
                                             f"all {len(trace.replications)} replications replay exactly"))
                 failed |= bool(problems)
         return 1 if failed else 0
-    except TraceError as err:
+    except UserError as err:
         print(f"wh_rl.replay: error: {err}", file=sys.stderr)
         return 2
 

@@ -28,15 +28,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import fail
+from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
-from wh_rl.config import ConfigError
-from wh_rl.config.fleet import ShiftError, register_schemas
+from wh_rl.config.fleet import register_schemas
 from wh_rl.fleet.report import run_markdown
 from wh_rl.fleet.simulation import prepare, report, run
 from wh_rl.fleet.trace import serve_shift, write_shift_trace
-from wh_rl.learner.checkpoint import CheckpointError
 from wh_rl.traces.live import LiveError, check_port
-from wh_rl.warehouse.layout import LayoutError
 
 register_schemas()
 
@@ -48,7 +46,7 @@ def main(dict_cfg: DictConfig) -> None:
         plan = prepare(cfg)
         if cfg.trace.live:
             check_port(cfg.trace.port)
-    except (ConfigError, LayoutError, CheckpointError, ShiftError, LiveError) as err:
+    except UserError as err:
         fail(f"wh_rl.simulate: error: {err}")
     out = Path(HydraConfig.get().runtime.output_dir)
     records, figures = run(plan, progress=True)

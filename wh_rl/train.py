@@ -28,8 +28,9 @@ from torchrl.record.loggers import get_logger
 from wh_rl.common.atomic import write_text
 from wh_rl.common.build_info import code_commit, cpu_name
 from wh_rl.common.cli import fail, move_job_log_to
+from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
-from wh_rl.config import Config, ConfigError, config_from_saved, register_schemas, validate
+from wh_rl.config import Config, config_from_saved, register_schemas, validate
 from wh_rl.learner.checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -61,9 +62,8 @@ from wh_rl.learner.models import make_actor, make_exploration_policy, with_resol
 from wh_rl.learner.progress import BudgetBar, Progress, StopRequest, budget_used
 from wh_rl.learner.symmetry import augment
 from wh_rl.learner.warm_start import WALK_SEED_OFFSET, warm_start
-from wh_rl.traces.live import LiveError, check_port
+from wh_rl.traces.live import check_port
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.layout import LayoutError
 from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report
 from wh_rl.warehouse.rollouts import play_blocks
 
@@ -76,7 +76,6 @@ TRAIN_BLOCK = 100
 """Training replications are scored in blocks of 100, like the paper's curves."""
 
 
-USER_ERRORS = (ConfigError, LayoutError, CheckpointError, LiveError)
 
 
 
@@ -318,7 +317,7 @@ def main(dict_cfg: DictConfig) -> None:
             print(f"wh_rl.train: resuming {path} at {resume_from['progress']['replications']} replications",
                   file=sys.stderr)
         summary = train(cfg, run_dir, resume_from)
-    except USER_ERRORS as err:
+    except UserError as err:
         fail(f"wh_rl.train: error: {err}")
     except TrainingDiverged as err:
         fail(f"wh_rl.train: {err}")

@@ -32,13 +32,12 @@ from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from wh_rl.common.cli import fail
+from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
-from wh_rl.config.checks import ConfigError, require
-from wh_rl.config.fleet import ShiftError
+from wh_rl.config.checks import require
 from wh_rl.fleet.dispatch_env import DispatchEnv
 from wh_rl.fleet.learned import PairValue, save_model
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.warehouse.layout import LayoutError
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
 
@@ -144,7 +143,7 @@ def main(dict_cfg: DictConfig) -> None:
     try:
         cfg = OmegaConf.to_object(dict_cfg)
         plans = make_plans(cfg)
-    except (ConfigError, LayoutError, ShiftError) as err:
+    except UserError as err:
         fail(f"wh_rl.train_dispatch: error: {err}")
     Path(cfg.out).parent.mkdir(parents=True, exist_ok=True)
     train(cfg, plans)

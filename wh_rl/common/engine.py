@@ -10,8 +10,9 @@ command each on every machine (``docs/dispatch.md``).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 CONNECT_SECONDS = 10
 """How long a cluster's scheduler may take to answer before the run gives up."""

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from wh_rl.common.errors import UserError
 
-class ConfigError(ValueError):
+
+class ConfigError(UserError, ValueError):
     """A configuration value out of range; the message names the key."""
 
 

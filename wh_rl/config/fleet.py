@@ -14,6 +14,7 @@ from typing import Optional
 
 from hydra.core.config_store import ConfigStore
 
+from wh_rl.common.errors import UserError
 from wh_rl.config.checks import one_of, require, require_choice, require_device
 from wh_rl.config.traces import LiveConfig
 from wh_rl.config.warehouse import LayoutConfig
@@ -32,7 +33,7 @@ MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
 
 
-class ShiftError(ValueError):
+class ShiftError(UserError, ValueError):
     """A shift input that cannot be used (a cell, the task CSV, the model); the message
     names the file, row or key at fault."""
 

@@ -118,7 +118,7 @@ class TaskSelector:
         self.actor = None
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, **kwargs) -> "TaskSelector":
+    def from_checkpoint(cls, path: str | Path, **kwargs) -> TaskSelector:
         return cls(load_checkpoint(path), source=str(path), **kwargs)
 
     def env(self, batch: int, task_count: int):

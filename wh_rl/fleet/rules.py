@@ -38,8 +38,8 @@ Rules (ties go to the oldest task, then the lowest id):
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 import torch

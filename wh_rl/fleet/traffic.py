@@ -274,8 +274,8 @@ class Traffic:
                 if successor not in closed and when < arrival.get(successor, _FOREVER):
                     arrival[successor] = when
                     parent[successor] = key
-                    c, _, l = successor
-                    push(heap, (when + rows[l][c] + tails[l], -when, successor))
+                    c, _, leg_of = successor
+                    push(heap, (when + rows[leg_of][c] + tails[leg_of], -when, successor))
         self.expansions += expanded
         return None
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from wh_rl.common.atomic import atomic_output
+from wh_rl.common.errors import UserError
 
 CHECKPOINT_NAME = "checkpoint.pt"
 FORMAT_VERSION = 1
@@ -21,7 +22,7 @@ ONLINE_PREFIX = "value_network_params."
 """Where ``DQNLoss``'s state keeps the online network's parameters: the actor's own, under this prefix."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError, ValueError):
     """A checkpoint that is missing or cannot be read; the message names the path."""
 
 

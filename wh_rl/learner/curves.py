@@ -10,12 +10,13 @@ import yaml
 from omegaconf import OmegaConf
 
 from wh_rl.common.atomic import atomic_output
+from wh_rl.common.errors import UserError
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 COLORS = {0: "tab:blue", 5: "tab:orange", 10: "tab:green", 15: "tab:red"}
 
 
-class CurveError(ValueError):
+class CurveError(UserError, ValueError):
     """A run directory without what the plot needs; the message names the path."""
 
 

@@ -20,6 +20,7 @@ from hydra.errors import HydraException
 from wh_rl.common.atomic import atomic_output
 from wh_rl.common.build_info import CHECKOUT
 from wh_rl.common.cli import absolute_path
+from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import shown
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config
 from wh_rl.decision.selector import export_model
@@ -61,7 +62,7 @@ def resolve_budget(args, tool: str) -> None:
         sys.exit(f"{tool}: --minutes {args.minutes:g}: must be positive")
     try:
         train = compose_config(["experiment=table1", *args.overrides]).train
-    except (HydraException, ConfigError) as err:
+    except (UserError, HydraException) as err:
         sys.exit(f"{tool}: {err}" + (f" ({err.__cause__})" if err.__cause__ else ""))
     if args.frames is None and args.minutes is None:
         args.frames, args.minutes = train.max_frames, train.max_minutes

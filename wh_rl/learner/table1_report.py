@@ -11,8 +11,8 @@ import sys
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import read_json
 from wh_rl.common.provenance import provenance, shown
-from wh_rl.learner.evaluation import PAPER_TABLE1, format_stat
 from wh_rl.learner.curves import CurveError, plot_run
+from wh_rl.learner.evaluation import PAPER_TABLE1, format_stat
 from wh_rl.learner.records import (
     STAT_FIELDS,
     Run,

@@ -12,10 +12,12 @@ import socket
 
 import foxglove
 
+from wh_rl.common.errors import UserError
+
 SERVER_NAME = "wh_rl"
 
 
-class LiveError(RuntimeError):
+class LiveError(UserError, RuntimeError):
     """The live view cannot start (its port is taken); one line naming the port and the key to change."""
 
 

@@ -29,6 +29,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import step_mdp
 from zstandard import ZstdError
 
+from wh_rl.common.errors import UserError
 from wh_rl.traces.spec import (
     CONFIG_RECORD,
     END_RECORD,
@@ -48,7 +49,7 @@ STEP_FIELDS = ("step", "row", "col", "action", "reward", "return", "terminated",
 """The columns of a recorded replication's steps (fields of ``/wh_rl/step``)."""
 
 
-class TraceError(ValueError):
+class TraceError(UserError, ValueError):
     """A trace that cannot be read; the message names the file and what is wrong."""
 
 

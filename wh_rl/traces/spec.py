@@ -104,7 +104,7 @@ class TraceSpec:
     rewards: RewardsConfig
 
     @classmethod
-    def from_env(cls, env) -> "TraceSpec":
+    def from_env(cls, env) -> TraceSpec:
         """The spec of a ``make_env`` env (its base env and transforms)."""
         base = env.base_env
         frames = [t for t in env.transform if isinstance(t, CatFrames)]
@@ -126,7 +126,7 @@ class TraceSpec:
         }
 
     @classmethod
-    def from_metadata(cls, records: dict[str, dict[str, str]], source: str) -> "TraceSpec":
+    def from_metadata(cls, records: dict[str, dict[str, str]], source: str) -> TraceSpec:
         """The inverse of ``metadata``; ``source`` names the file in a bad map's error."""
         layout, env = records[LAYOUT_RECORD], records[ENV_RECORD]
         return cls(

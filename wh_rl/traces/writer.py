@@ -94,7 +94,7 @@ class _Encoder:
         self.blank_rgba = bytes(4 * spec.layout.height * spec.layout.width)
         self._vehicles: dict = {}
 
-    def messages(self, rep: "_Replication", index: int, t0: int):
+    def messages(self, rep: _Replication, index: int, t0: int):
         """``(topic, log_time, message)`` in time order, replication ``index`` starting at ``t0``."""
         geometry, width = self.map, self.map.width
         cells = [r * width + c for r, c in rep.positions]
@@ -129,7 +129,7 @@ class _Encoder:
         warning, text = rep.outcome_text(index)
         yield LOG_TOPIC, end, log(end, warning, text)
 
-    def _tasks(self, rep: "_Replication", ns: int):
+    def _tasks(self, rep: _Replication, ns: int):
         """The tasks: cubes labelled with their distances."""
         centres = [self.map.centre(r * self.map.width + c) for r, c in rep.tasks]
         return entity("tasks", ns, cubes=[cube(centre, 0.15, 0.7, 0.3, _TASK_COLOR) for centre in centres],
@@ -143,7 +143,7 @@ class _Encoder:
             vehicle = self._vehicles[cell] = cube(self.map.centre(cell), 0.3, 0.8, 0.6, _VEHICLE_COLOR)
         return vehicle
 
-    def _selection(self, rep: "_Replication", ns: int):
+    def _selection(self, rep: _Replication, ns: int):
         """The selected task's highlight (green: a closest task, red: a miss), shown at the last step."""
         if rep.selected_task < 0:
             return entity("selection", ns)
@@ -208,10 +208,10 @@ class _Replication:
         i = s - 1
         row, col = self.positions[s]
         action = self.actions[i]
-        return ('{"replication":%d,"step":%d,"row":%d,"col":%d,"action":%d,"action_name":"%s","reward":%s,'
-                '"return":%s,"terminated":%s,"truncated":%s,"selected_task":%d%s}' % (
-                    index, s, row, col, action, ACTIONS[action], self.rewards[i], self.returns[i],
-                    _JSON_BOOL[self.terminated[i]], _JSON_BOOL[self.truncated[i]], self.selected[i], self.extra[i]))
+        return (f'{{"replication":{index:d},"step":{s:d},"row":{row:d},"col":{col:d},"action":{action:d},'
+                f'"action_name":"{ACTIONS[action]}","reward":{self.rewards[i]},"return":{self.returns[i]},'
+                f'"terminated":{_JSON_BOOL[self.terminated[i]]},"truncated":{_JSON_BOOL[self.truncated[i]]},'
+                f'"selected_task":{self.selected[i]:d}{self.extra[i]}}}')
 
     def outcome(self, index: int) -> dict:
         """The recorded summary (``/wh_rl/outcome``); ``regret_ft`` only where a task was selected."""
@@ -288,7 +288,7 @@ class TraceWriter:
         self._clock = 0
         self._pending: dict[int, TensorDictBase] = {}  # sub-env -> its unfinished replication's steps
 
-    def __enter__(self) -> "TraceWriter":
+    def __enter__(self) -> TraceWriter:
         self.open()
         return self
 

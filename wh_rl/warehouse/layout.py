@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 import yaml
 
+from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
 from wh_rl.config import MAX_SIDE, ConfigError, GeneratorConfig
 
@@ -26,7 +27,7 @@ DEFAULT_CELL_FT = 5.0
 MAP_SUFFIXES = (".yaml", ".yml", ".txt", ".map")
 
 
-class LayoutError(ValueError):
+class LayoutError(UserError, ValueError):
     """A map that cannot be used; the message names the file and what is wrong."""
 
 

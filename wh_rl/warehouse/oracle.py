@@ -9,6 +9,7 @@ which the paper used to score.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from wh_rl.warehouse.layout import Layout
@@ -117,7 +118,7 @@ def distance_table(layout: Layout) -> torch.Tensor:
     return table
 
 
-_SHARED_ROWS: dict[tuple[int, int, bytes], "DistanceRows"] = {}
+_SHARED_ROWS: dict[tuple[int, int, bytes], DistanceRows] = {}
 
 
 class DistanceRows:
@@ -128,10 +129,10 @@ class DistanceRows:
 
     def __init__(self, layout: Layout):
         self.layout = layout
-        self._rows: dict[int, "numpy.ndarray"] = {}
+        self._rows: dict[int, np.ndarray] = {}
 
     @classmethod
-    def shared(cls, layout: Layout) -> "DistanceRows":
+    def shared(cls, layout: Layout) -> DistanceRows:
         """The rows of ``layout``'s pathway, one set per process for every layout with the same
         pathway (a study runs hundreds of shifts on one map in each worker: each row is found once)."""
         key = (layout.height, layout.width, layout.pathway.numpy().tobytes())
