@@ -72,9 +72,9 @@ def exact_planner_model(tmp_path_factory):
     from omegaconf import OmegaConf
 
     from wh_rl.config import compose_config
-    from wh_rl.decision.selector import save_model
     from wh_rl.learner.models import make_actor
     from wh_rl.learner.planner import set_value_iteration
+    from wh_rl.learner.policy import save_model
     from wh_rl.warehouse.env import make_env
 
     cfg = compose_config(["experiment=generalize", "layout.generator.count=2", "device=cpu"])

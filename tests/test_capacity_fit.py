@@ -10,8 +10,8 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.common.paths import config_dir
-from wh_rl.decision.selector import greedy_on_own_map
 from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.learner.policy import greedy_on_own_map
 from wh_rl.warehouse.oracle import advantage_learning_values
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))

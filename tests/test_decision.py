@@ -12,7 +12,8 @@ from wh_rl.learner.checkpoint import save_checkpoint
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import make_actor
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.layout import LayoutError, load_layout, parse_layout
+from wh_rl.warehouse.layout import LayoutError, parse_layout
+from wh_rl.warehouse.maps import load_layout
 
 DOWN = 1
 
@@ -75,7 +76,7 @@ def test_another_map_of_the_same_size_and_errors():
 
 
 def test_exported_model_is_small_and_selects_like_the_checkpoint(tmp_path):
-    from wh_rl.decision.selector import export_model
+    from wh_rl.learner.policy import export_model
 
     checkpoint = always_down_checkpoint()
     source = save_checkpoint(tmp_path / "run" / "checkpoint.pt", {**checkpoint, "optimizer": {"big": torch.zeros(10**6)}})

@@ -13,8 +13,8 @@ import torch
 from tensordict import TensorDict
 from test_decision import always_down_checkpoint
 
-from wh_rl.decision.selector import greedy_on_own_map
 from wh_rl.learner.checkpoint import save_checkpoint
+from wh_rl.learner.policy import greedy_on_own_map
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import diagnose  # noqa: E402

@@ -10,7 +10,8 @@ from torchrl.envs.utils import check_env_specs
 
 from wh_rl.config import Config, LayoutConfig, RewardsConfig
 from wh_rl.warehouse.env import WarehouseEnv, make_env
-from wh_rl.warehouse.layout import available_layouts, load_layout, parse_layout
+from wh_rl.warehouse.layout import parse_layout
+from wh_rl.warehouse.maps import available_layouts, load_layout
 
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 

@@ -10,7 +10,8 @@ from wh_rl.config import Config, EnvConfig, GeneratorConfig, LayoutConfig
 from wh_rl.learner.models import make_actor
 from wh_rl.warehouse.env import WarehouseEnv, make_env, pad_layout
 from wh_rl.warehouse.generator import generate_layouts
-from wh_rl.warehouse.layout import load_layout, parse_layout
+from wh_rl.warehouse.layout import parse_layout
+from wh_rl.warehouse.maps import load_layout
 
 UP, DOWN, LEFT, RIGHT = range(4)
 SMALL = load_layout("small")  # 10x10

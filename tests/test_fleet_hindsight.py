@@ -15,8 +15,8 @@ pytest.importorskip("ortools", reason="shift.rule=hindsight needs OR-Tools (a de
 from wh_rl.config import ConfigError  # noqa: E402
 from wh_rl.config.fleet import ShiftConfig, ShiftError  # noqa: E402
 from wh_rl.fleet import hindsight  # noqa: E402
+from wh_rl.fleet.factory import make_rule  # noqa: E402
 from wh_rl.fleet.metrics import replication_metrics  # noqa: E402
-from wh_rl.fleet.rules import make_rule  # noqa: E402
 from wh_rl.fleet.shift import run_shift  # noqa: E402
 from wh_rl.fleet.simulation import compose, prepare, run  # noqa: E402
 from wh_rl.fleet.tasks import Task  # noqa: E402
@@ -34,7 +34,7 @@ def busy_shift():
 
 def test_the_plan_is_feasible_and_executed_in_each_vehicles_order(busy_shift):
     site, shift, tasks = busy_shift.site, busy_shift.cfg.shift, busy_shift.tasks[0]
-    planned = hindsight.plan(site, shift, tasks)
+    planned = hindsight.plan(site, shift, tasks, make_rule(replace(shift, rule="rolling_horizon"), site, 0))
     orders = planned.orders
     assert planned.solved_cost <= planned.start_cost  # the solver starts from the warm start
     assert len(orders) == 3 and sorted(t for order in orders for t in order) == list(range(len(tasks)))

@@ -26,7 +26,8 @@ from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite
 from wh_rl.train import main as train_main
 from wh_rl.warehouse.env import input_frame, make_env
 from wh_rl.warehouse.generator import generate_layout
-from wh_rl.warehouse.layout import LayoutError, load_layout
+from wh_rl.warehouse.layout import LayoutError
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.suite import heldout_layouts
 
 SUITE_NAMES = [f"generated-{seed}" for seed in range(1_000_000, 1_000_008)] + ["small", "crossdock"]

@@ -11,7 +11,8 @@ from wh_rl.config import Config, ConfigError, GeneratorConfig, LayoutConfig
 from wh_rl.generate import main
 from wh_rl.warehouse.env import make_env
 from wh_rl.warehouse.generator import generate_layout, write_layout
-from wh_rl.warehouse.layout import load_layout, parse_layout
+from wh_rl.warehouse.layout import parse_layout
+from wh_rl.warehouse.maps import load_layout
 
 
 def test_same_seed_same_map_other_seed_other_map():

@@ -12,7 +12,7 @@ from wh_rl.decision.selector import TaskSelector
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.traces.record import record_replications
 from wh_rl.warehouse.env import MOVES, make_env
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.oracle import UNREACHABLE, shortest_distances
 
 WAREHOUSE = load_layout("warehouse")

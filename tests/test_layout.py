@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from wh_rl.warehouse.layout import MAX_SIDE, LayoutError, available_layouts, load_layout, parse_layout
+from wh_rl.warehouse.layout import MAX_SIDE, LayoutError, parse_layout
+from wh_rl.warehouse.maps import available_layouts, load_layout
 
 
 def test_paper_layout_counts():

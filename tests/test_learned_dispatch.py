@@ -12,8 +12,9 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from wh_rl.fleet.dispatch_env import DispatchEnv
+from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.learned import PairValue, load_model, save_model
-from wh_rl.fleet.rules import class_weight, make_rule
+from wh_rl.fleet.rules import class_weight
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.simulate import main as simulate_main

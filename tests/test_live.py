@@ -14,9 +14,9 @@ from test_trace import SCENARIOS, planned_policy, small_env
 from websockets.sync.client import connect
 
 from wh_rl.traces.live import LiveError
-from wh_rl.traces.record import play_steps
 from wh_rl.traces.spec import TOPIC_SCHEMAS
-from wh_rl.traces.writer import TraceWriter
+from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
+from wh_rl.warehouse.rollouts import play_steps
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
@@ -72,7 +72,7 @@ def received(ws, subscriptions: dict[int, str], until, timeout: float = 60.0) ->
 def test_a_client_sees_the_channels_and_receives_the_replications(tmp_path):
     port = free_port()
     env = small_env()
-    steps, lengths = play_steps(env, planned_policy(env), SCENARIOS)
+    steps, lengths = play_steps(env, planned_policy(env), SCENARIOS, BATCH_KEYS)
     with TraceWriter(tmp_path / "live.mcap", env, live_port=port) as trace:
         with client(port) as ws:
             channels = advertised(ws)

@@ -6,7 +6,7 @@ from collections import deque
 
 import torch
 
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.oracle import UNREACHABLE, closest_mask, distances_on, shortest_distances
 
 

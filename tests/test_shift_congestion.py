@@ -18,13 +18,14 @@ from test_simulate_trace import cell_of, read
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.fleet import traffic as shift_traffic
-from wh_rl.fleet.rules import AssignmentRule, make_rule, urgency
+from wh_rl.fleet.factory import make_rule
+from wh_rl.fleet.rules import AssignmentRule, urgency
 from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task
 from wh_rl.fleet.trace import write_shift_trace
 from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 
 ROOT = Path(__file__).resolve().parents[1]
 # Two rooms joined by a one-cell aisle (row 2, columns 3-7):

@@ -15,7 +15,7 @@ import pytest
 
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
-from wh_rl.fleet.rules import make_rule
+from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task, read_tasks_csv
 from wh_rl.simulate import main as simulate_main

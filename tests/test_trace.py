@@ -43,12 +43,12 @@ from wh_rl.config import Config, EnvConfig, LayoutConfig
 from wh_rl.learner.models import make_actor
 from wh_rl.replay import main
 from wh_rl.traces.reader import TraceError, check_trace, load_replay_buffer, read_trace, show
-from wh_rl.traces.record import play_steps, record_replications
+from wh_rl.traces.record import record_replications
 from wh_rl.traces.scene import DISPLAY_FRAME_ID
 from wh_rl.traces.spec import SCHEMAS, STEP_NS, TOPIC_SCHEMAS, TRACE_FORMAT_VERSION, TraceSpec
-from wh_rl.traces.writer import TraceWriter
+from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.rollouts import play_replications
+from wh_rl.warehouse.rollouts import play_replications, play_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 JS_DIR = ROOT / "tests" / "js"
@@ -310,7 +310,7 @@ def test_metadata_makes_the_trace_self_describing(small_trace):
 
 
 def test_writer_refuses_what_is_not_one_replication(tmp_path):
-    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS)
+    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS, BATCH_KEYS)
     with TraceWriter(tmp_path / "t.mcap", small_env()) as trace:
         with pytest.raises(ValueError, match=r"transitions lack \[\('next', 'reward'\)\]"):
             trace.add_replication(steps[0, :5].exclude(("next", "reward")))
@@ -617,7 +617,7 @@ def test_replay_buffer_from_a_folder_skips_unfinished_files(small_trace, tmp_pat
 
 
 def test_sigterm_mid_replication_is_held_then_the_file_is_finished(tmp_path, monkeypatch):
-    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS)
+    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS, BATCH_KEYS)
     original = wh_trace._Encoder.messages
 
     def signalled(self, rep, index, t0):
@@ -654,12 +654,12 @@ KILLED_WRITER = """
 import sys, time, torch
 from wh_rl.config import Config, EnvConfig, LayoutConfig
 from wh_rl.warehouse.env import make_env
-from wh_rl.traces.writer import TraceWriter
-from wh_rl.traces.record import play_steps
+from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
+from wh_rl.warehouse.rollouts import play_steps
 cfg = Config(task_count=2, layout=LayoutConfig(name="small"), env=EnvConfig(max_steps=12), device="cpu")
 env = make_env(cfg, num_envs=1, seed=0)
 with TraceWriter(sys.argv[1], env) as trace:
-    steps, lengths = play_steps(env, lambda td: td.set("action", torch.zeros(1, dtype=torch.long)))
+    steps, lengths = play_steps(env, lambda td: td.set("action", torch.zeros(1, dtype=torch.long)), keys=BATCH_KEYS)
     trace.add_replication(steps[0, :int(lengths[0])])
     print("written", flush=True)
     time.sleep(120)
@@ -717,7 +717,7 @@ def test_cli_lists_the_shipped_trace(capsys):
 def test_cli_check_passes_on_the_shipped_trace_and_flags_tampering(capsys, tmp_path, monkeypatch):
     assert main([str(SMALL_TRACE), "--check"]) == 0
     assert capsys.readouterr().out == SHIPPED_LISTING + f"check: {SMALL_TRACE}: all 3 replications replay exactly\n"
-    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS)
+    steps, lengths = play_steps(small_env(), planned_policy(small_env()), SCENARIOS, BATCH_KEYS)
     tampered = steps[0, :5].clone()
     tampered["next", "reward"][1] = -0.5
     original = wh_trace._Replication.outcome

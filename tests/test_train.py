@@ -18,10 +18,10 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from wh_rl.common.build_info import code_commit, cpu_name
 from wh_rl.common.paths import config_dir
 from wh_rl.config import compose_config
-from wh_rl.decision.selector import load_actor
 from wh_rl.learner.checkpoint import CheckpointError, load_buffer, load_checkpoint, policy_state, save_buffer
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import make_actor
+from wh_rl.learner.policy import load_actor
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.train import main as train_main
 from wh_rl.warehouse.env import make_env

@@ -10,10 +10,10 @@ import torch
 from torch import nn
 
 from wh_rl.config import Config, ConfigError, OptimConfig
-from wh_rl.decision.selector import export_model
 from wh_rl.evaluate import main as evaluate_main
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.loss import make_weight_average
+from wh_rl.learner.policy import export_model
 from wh_rl.train import main as train_main
 
 

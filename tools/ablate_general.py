@@ -30,7 +30,7 @@ from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import EvaluateConfig
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.suite import heldout_layouts
 
 ROOT = Path(__file__).resolve().parents[1]

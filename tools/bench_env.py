@@ -27,7 +27,7 @@ from torchrl.envs import SerialEnv
 
 from wh_rl.config import Config, LayoutConfig
 from wh_rl.warehouse.env import MOVES, make_env
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 
 
 def timed(step, seconds: float, min_steps: int = 3) -> float:

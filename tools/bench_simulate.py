@@ -34,8 +34,8 @@ from wh_rl.common.errors import UserError
 from wh_rl.config.fleet import RULES, ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.decision.search import first_reached
 from wh_rl.fleet import rules as dispatch
+from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.metrics import replication_metrics
-from wh_rl.fleet.rules import make_rule
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.simulation import prepare
 from wh_rl.fleet.tasks import draw_tasks

@@ -21,9 +21,9 @@ from pathlib import Path
 import torch
 from torchrl.envs.utils import step_mdp
 
-from wh_rl.common.cli import at_least_one, checkpoints_or_exit
-from wh_rl.decision.selector import greedy_on_own_map
-from wh_rl.learner.checkpoint import CheckpointError
+from wh_rl.common.cli import at_least_one
+from wh_rl.learner.checkpoint import CheckpointError, checkpoints_or_exit
+from wh_rl.learner.policy import greedy_on_own_map
 from wh_rl.warehouse.metrics import regret_cells
 from wh_rl.warehouse.oracle import advantage_learning_values, baseline_selection
 from wh_rl.warehouse.rollouts import LoopDetector, play_replications, step_limit

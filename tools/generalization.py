@@ -29,7 +29,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 from wh_rl.warehouse.suite import ZERO_SHOT, heldout_layouts, large_layouts
 

@@ -25,8 +25,8 @@ import numpy as np
 from wh_rl.common.engine import run_jobs
 from wh_rl.common.errors import UserError
 from wh_rl.fleet import hindsight
+from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.metrics import replication_metrics
-from wh_rl.fleet.rules import make_rule
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.simulation import compose, prepare
 
@@ -42,7 +42,8 @@ def replication(job: tuple[list[str], int, list[tuple[float, int]]]) -> dict:
     rule = replication_metrics(run_shift(site, online, tasks, make_rule(online, site, r)), online, 1.0)
     rows = {}
     for seconds, window in limits:
-        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks, window)
+        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks, make_rule(online, site, r),
+                                 window)
         figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders)), shift, 1.0)
         rows[seconds, window] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
                          **{key: figures[key] or 0.0 for key in FIGURES}}

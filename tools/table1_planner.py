@@ -26,7 +26,7 @@ from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import PAPER_TABLE1, evaluate_on, format_stat, policy_config
 from wh_rl.learner.table1 import check_replications
-from wh_rl.warehouse.layout import load_layout
+from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -23,8 +23,6 @@ from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 
-from wh_rl.learner.checkpoint import CheckpointError, resolve_checkpoint
-
 
 class JobFailed(CompactHydraException):
     """One sweep job's error. Hydra's launchers keep running the other jobs after an exception (but
@@ -42,15 +40,6 @@ def fail(message: str) -> NoReturn:
             print(message, file=sys.stderr, flush=True)
             raise JobFailed(message)
     sys.exit(message)
-
-
-def checkpoints_or_exit(tool: str, runs: list[Path]) -> list[Path]:
-    """The checkpoint file of each of ``runs`` (files or run directories), every one resolved before
-    a tool plays the first; a missing one ends the tool with ``<tool>: <path>: checkpoint not found``."""
-    try:
-        return [resolve_checkpoint(run) for run in runs]
-    except CheckpointError as err:
-        sys.exit(f"{tool}: {err}")
 
 
 def discard_untouched_output() -> None:

@@ -2,6 +2,6 @@
 warehouse, and the task it reaches is the one to take (``selector``); ``search`` stops a search caught in a loop."""
 
 from wh_rl.decision.search import first_reached
-from wh_rl.decision.selector import TaskSelector, export_model, load_actor, save_model, select_task
+from wh_rl.decision.selector import TaskSelector, select_task
 
-__all__ = ["first_reached", "TaskSelector", "export_model", "load_actor", "save_model", "select_task"]
+__all__ = ["first_reached", "TaskSelector", "select_task"]

@@ -47,7 +47,7 @@ import numpy as np
 
 from wh_rl.config.fleet import ShiftConfig, ShiftError
 from wh_rl.fleet.metrics import replication_metrics
-from wh_rl.fleet.rules import Choice, class_weight, make_rule
+from wh_rl.fleet.rules import Choice, class_weight
 from wh_rl.fleet.shift import run_shift
 from wh_rl.fleet.site import Site
 from wh_rl.fleet.tasks import Task
@@ -242,15 +242,16 @@ class HindsightPlan:
     solved_cost: int
 
 
-def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], window: int = WINDOW_TASKS) -> HindsightPlan:
-    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module), ``window`` tasks a routing problem
-    (0: the whole shift in one)."""
-    if shift.hindsight_start is None:
+def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], start_rule=None,
+         window: int = WINDOW_TASKS) -> HindsightPlan:
+    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module), warm-started from the run of
+    ``start_rule`` (the online rule ``shift.hindsight_start`` names; None: no warm start), ``window``
+    tasks a routing problem (0: the whole shift in one)."""
+    if start_rule is None:
         model = build_model(site, shift, tasks)
         solved = solve(model, shift.hindsight_seconds, None)  # no warm start to roll a window over
         return HindsightPlan(solved, None, None, model.cost(solved))
-    online = replace(shift, rule=shift.hindsight_start)
-    warm = run_shift(site, online, list(tasks), make_rule(online, site, 0))
+    warm = run_shift(site, replace(shift, rule=shift.hindsight_start), list(tasks), start_rule)
     start = executed_orders(warm)
     model = with_tail(build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries]))), start)
     solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
@@ -288,8 +289,8 @@ class PlanRule:
         return choices
 
 
-def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None) -> PlanRule:
-    """``shift.rule=hindsight`` for one replication's ``tasks``."""
+def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None, start_rule=None) -> PlanRule:
+    """``shift.rule=hindsight`` for one replication's ``tasks``, warm-started from ``start_rule``."""
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
-    return PlanRule(plan(site, shift, tasks).orders)
+    return PlanRule(plan(site, shift, tasks, start_rule).orders)

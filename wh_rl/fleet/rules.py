@@ -205,34 +205,3 @@ def load_selector(shift: ShiftConfig, site: Site) -> TaskSelector:
     except (CheckpointError, LayoutError, ValueError) as err:
         raise ShiftError(f"shift.model={shift.model}: {err}") from None
     return selector
-
-
-def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, tasks: Sequence[Task] | None = None):
-    """The rule ``shift.rule`` for one replication (``model``: the loaded ``dqn`` selector or
-    ``learned`` network; loaded here when None; ``tasks``: the replication's, which only
-    ``hindsight`` reads, planning with them all)."""
-    distance = site.distance
-    if shift.rule == "nearest":
-        return KeyRule(lambda cell, task: (distance[cell, task.pickup], task.arrival_s, task.id))
-    if shift.rule == "rectilinear":
-        return KeyRule(lambda cell, task: (site.rectilinear(cell, task.pickup), task.arrival_s, task.id))
-    if shift.rule == "fcfs":
-        return KeyRule(lambda cell, task: (task.arrival_s, task.id))
-    if shift.rule == "priority_nearest":
-        return KeyRule(lambda cell, task: (-task.priority, distance[cell, task.pickup], task.arrival_s, task.id))
-    if shift.rule in ("hungarian", "hungarian_urgency", "rolling_horizon"):
-        weight = 0.0 if shift.rule == "hungarian" else shift.urgency_weight_s
-        return AssignmentRule(site, shift, weight, shift.horizon_s if shift.rule == "rolling_horizon" else None)
-    if shift.rule == "random":
-        return RandomRule(np.random.default_rng([shift.seed, replication, RULE_STREAM]))
-    if shift.rule == "dqn":
-        return DqnRule(site, model if model is not None else load_selector(shift, site))
-    if shift.rule == "learned":
-        from wh_rl.fleet.learned import LearnedRule, load_model
-
-        return LearnedRule(site, shift, model if model is not None else load_model(shift))
-    if shift.rule == "hindsight":
-        from wh_rl.fleet.hindsight import hindsight_rule
-
-        return hindsight_rule(site, shift, tasks)
-    raise ShiftError(f"shift.rule={shift.rule!r}: unknown rule")

@@ -11,13 +11,14 @@ from omegaconf import OmegaConf
 
 from wh_rl.common.paths import config_dir
 from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
+from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.learned import load_model
 from wh_rl.fleet.metrics import replication_metrics, summarize
-from wh_rl.fleet.rules import load_selector, make_rule
+from wh_rl.fleet.rules import load_selector
 from wh_rl.fleet.shift import ShiftRecord, run_shift
 from wh_rl.fleet.site import Site, build_site
 from wh_rl.fleet.tasks import Task, draw_tasks, read_tasks_csv
-from wh_rl.warehouse.layout import layout_from_config
+from wh_rl.warehouse.maps import layout_from_config
 
 
 @dataclass

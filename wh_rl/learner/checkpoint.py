@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import torch
@@ -103,3 +104,12 @@ def load_buffer(buffer, run_dir: Path, frames: int) -> str | None:
         return f"{folder}: holds the buffer at {saved:,} action steps, the checkpoint is at {frames:,}"
     buffer.loads(folder)
     return None
+
+
+def checkpoints_or_exit(tool: str, runs: list[Path]) -> list[Path]:
+    """The checkpoint file of each of ``runs`` (files or run directories), every one resolved before
+    a tool plays the first; a missing one ends the tool with ``<tool>: <path>: checkpoint not found``."""
+    try:
+        return [resolve_checkpoint(run) for run in runs]
+    except CheckpointError as err:
+        sys.exit(f"{tool}: {err}")

@@ -11,11 +11,12 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved
-from wh_rl.decision.selector import load_actor, on_other_maps, with_fixed_task_count
 from wh_rl.learner.checkpoint import load_checkpoint
+from wh_rl.learner.policy import load_actor, on_other_maps, with_fixed_task_count
 from wh_rl.traces.record import record_replications
 from wh_rl.warehouse.env import make_env
-from wh_rl.warehouse.layout import Layout, layout_from_config
+from wh_rl.warehouse.layout import Layout
+from wh_rl.warehouse.maps import layout_from_config
 from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report
 from wh_rl.warehouse.oracle import baseline_selection
 from wh_rl.warehouse.rollouts import play_replications

@@ -23,8 +23,8 @@ from wh_rl.common.cli import absolute_path
 from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import shown
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config
-from wh_rl.decision.selector import export_model
 from wh_rl.learner.evaluation import PAPER_TABLE1
+from wh_rl.learner.policy import export_model
 from wh_rl.learner.records import Run, best_run, finished, scored, write_record
 
 FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure

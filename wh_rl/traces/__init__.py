@@ -2,8 +2,7 @@
 ``reader`` (``python -m wh_rl.replay``)."""
 
 from wh_rl.traces.reader import TraceError, check_trace, load_replay_buffer, read_trace
-from wh_rl.traces.record import play_steps, record_replications
+from wh_rl.traces.record import record_replications
 from wh_rl.traces.writer import TraceWriter
 
-__all__ = ["TraceError", "check_trace", "load_replay_buffer", "read_trace", "play_steps", "record_replications",
-           "TraceWriter"]
+__all__ = ["TraceError", "check_trace", "load_replay_buffer", "read_trace", "record_replications", "TraceWriter"]

@@ -6,33 +6,9 @@ import os
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs.utils import step_mdp
 
 from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
-from wh_rl.warehouse.rollouts import SUMMARY_KEYS
-
-
-@torch.no_grad()
-def play_steps(env, policy, scenarios: TensorDictBase | None = None) -> tuple[TensorDict, torch.Tensor]:
-    """One replication per sub-env, like ``wh_rl.warehouse.rollouts.play_replications``, keeping every step.
-
-    Returns ``steps`` ``[B, T]`` (the ``BATCH_KEYS`` of each transition; a sub-env's
-    entries after its end are to be ignored) and ``lengths`` ``[B]``: replication ``b``
-    is ``steps[b, :lengths[b]]``.
-    """
-    td = env.reset(scenarios.clone() if scenarios is not None else None)
-    batch = env.batch_size[0]
-    lengths = torch.zeros(batch, dtype=torch.long, device=env.device)
-    finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
-    recorded = []
-    while not finished.all():
-        td = env.step(policy(td))
-        recorded.append(td.select(*BATCH_KEYS, strict=False).clone())
-        done = td["next", "done"].squeeze(-1) & ~finished
-        lengths[done] = len(recorded)
-        finished |= done
-        td = step_mdp(td)
-    return torch.stack(recorded, dim=1).cpu(), lengths.cpu()
+from wh_rl.warehouse.rollouts import SUMMARY_KEYS, play_steps
 
 
 def _summary(steps: TensorDict, lengths: torch.Tensor) -> TensorDict:
@@ -73,7 +49,7 @@ def record_replications(
     with TraceWriter(path, env, config=config, live_port=live_port) as trace:
         for first in range(0, replications, batch):
             block = None if scenarios is None else scenarios[first:first + batch]
-            steps, lengths = play_steps(env, policy, block)
+            steps, lengths = play_steps(env, policy, block, BATCH_KEYS)
             trace.add_batch(steps, epsilon=epsilon)
             summaries.append(_summary(steps, lengths))
     return torch.cat(summaries)

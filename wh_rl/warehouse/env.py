@@ -32,7 +32,8 @@ from torchrl.envs import (
 
 from wh_rl.config import CodesConfig, Config, ConfigError, RewardsConfig
 from wh_rl.warehouse.generator import generate_layouts
-from wh_rl.warehouse.layout import WALL, Layout, LayoutError, layout_from_config, parse_layout
+from wh_rl.warehouse.layout import WALL, Layout, LayoutError, parse_layout
+from wh_rl.warehouse.maps import layout_from_config
 from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_fields, distance_table
 
 ACTIONS = ("up", "down", "left", "right")

@@ -139,3 +139,27 @@ def play_blocks(env: EnvBase, policy, replications: int, *, skip_finished: bool 
         raise ValueError(f"replications={replications} is not a multiple of the env batch size {batch}")
     return torch.cat([play_replications(env, policy, skip_finished=skip_finished, stop_loops=stop_loops)
                       for _ in range(replications // batch)])
+
+
+@torch.no_grad()
+def play_steps(env, policy, scenarios: TensorDictBase | None = None, keys=None) -> tuple[TensorDict, torch.Tensor]:
+    """One replication per sub-env, like ``wh_rl.warehouse.rollouts.play_replications``, keeping every step.
+
+    Returns ``steps`` ``[B, T]`` (the entries ``keys`` of each transition, e.g. a trace's
+    ``wh_rl.traces.writer.BATCH_KEYS``; None: all of them; a sub-env's
+    entries after its end are to be ignored) and ``lengths`` ``[B]``: replication ``b``
+    is ``steps[b, :lengths[b]]``.
+    """
+    td = env.reset(scenarios.clone() if scenarios is not None else None)
+    batch = env.batch_size[0]
+    lengths = torch.zeros(batch, dtype=torch.long, device=env.device)
+    finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
+    recorded = []
+    while not finished.all():
+        td = env.step(policy(td))
+        recorded.append((td if keys is None else td.select(*keys, strict=False)).clone())
+        done = td["next", "done"].squeeze(-1) & ~finished
+        lengths[done] = len(recorded)
+        finished |= done
+        td = step_mdp(td)
+    return torch.stack(recorded, dim=1).cpu(), lengths.cpu()

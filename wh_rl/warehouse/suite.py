@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from wh_rl.config import HELDOUT_SEEDS, LARGE_SEEDS, SUITES, GeneratorConfig
 from wh_rl.warehouse.generator import generate_layout
-from wh_rl.warehouse.layout import Layout, load_layout
+from wh_rl.warehouse.layout import Layout
+from wh_rl.warehouse.maps import load_layout
 
 HANDMADE = ("small", "crossdock")
 """The ``conf/layout/`` maps in the held-out suite."""
