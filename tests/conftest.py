@@ -75,7 +75,7 @@ def exact_planner_model(tmp_path_factory):
     from wh_rl.learner.models import make_actor
     from wh_rl.learner.planner import set_value_iteration
     from wh_rl.learner.policy import save_model
-    from wh_rl.warehouse.env import make_env
+    from wh_rl.warehouse.factory import make_env
 
     cfg = compose_config(["experiment=generalize", "layout.generator.count=2", "device=cpu"])
     actor = make_actor(cfg, make_env(cfg, num_envs=1))

@@ -11,7 +11,7 @@ from wh_rl.decision.selector import TaskSelector, select_task
 from wh_rl.learner.checkpoint import save_checkpoint
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import make_actor
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import LayoutError, parse_layout
 from wh_rl.warehouse.maps import load_layout
 

@@ -9,7 +9,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from wh_rl.config import Config, LayoutConfig, RewardsConfig
-from wh_rl.warehouse.env import WarehouseEnv, make_env
+from wh_rl.warehouse.env import WarehouseEnv
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import available_layouts, load_layout
 

@@ -8,7 +8,8 @@ from tensordict import TensorDict
 
 from wh_rl.config import Config, EnvConfig, GeneratorConfig, LayoutConfig
 from wh_rl.learner.models import make_actor
-from wh_rl.warehouse.env import WarehouseEnv, make_env, pad_layout
+from wh_rl.warehouse.env import WarehouseEnv, pad_layout
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layouts
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import load_layout

@@ -24,7 +24,7 @@ from wh_rl.config import (
 from wh_rl.evaluate import main as evaluate_main
 from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite
 from wh_rl.train import main as train_main
-from wh_rl.warehouse.env import input_frame, make_env
+from wh_rl.warehouse.factory import input_frame, make_env
 from wh_rl.warehouse.generator import generate_layout
 from wh_rl.warehouse.layout import LayoutError
 from wh_rl.warehouse.maps import load_layout

@@ -13,7 +13,7 @@ from wh_rl.learner.data import set_curriculum
 from wh_rl.learner.loss import make_loss, make_optimizer
 from wh_rl.learner.models import make_actor
 from wh_rl.learner.warm_start import warm_start
-from wh_rl.warehouse.env import CURRICULUM_START, curriculum_share, env_layouts, make_env
+from wh_rl.warehouse.factory import CURRICULUM_START, curriculum_share, env_layouts, make_env
 
 SMALL_SET = ["experiment=generalize", "layout.generator.count=12", "layout.generator.height=[10,16]",
              "layout.generator.width=[10,16]", "env.frame=[16,16]", "env.num_envs=8", "collector.frames_per_batch=8",

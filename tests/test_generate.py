@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from wh_rl.config import Config, ConfigError, GeneratorConfig, LayoutConfig
 from wh_rl.generate import main
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout, write_layout
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import load_layout

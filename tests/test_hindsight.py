@@ -13,7 +13,7 @@ from torchrl.envs.utils import RandomPolicy
 from wh_rl.config import Config, EnvConfig, LayoutConfig
 from wh_rl.learner.hindsight import HindsightRelabelling, first_visits
 from wh_rl.learner.loss import NStepTransitions
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 ENVS, MAX_STEPS = 4, 14
 ENV_KEYS = ["observation", "action_mask", "exploration_mask", "vehicle_position", "task_positions", "selected_task",

@@ -11,7 +11,8 @@ from wh_rl.config import compose_config
 from wh_rl.decision.selector import TaskSelector
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.traces.record import record_replications
-from wh_rl.warehouse.env import MOVES, make_env
+from wh_rl.warehouse.env import MOVES
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.oracle import UNREACHABLE, shortest_distances
 

@@ -10,7 +10,7 @@ from torch import nn
 from wh_rl.config import Config, LayoutConfig
 from wh_rl.learner.loss import make_loss
 from wh_rl.learner.models import PaperCNN, make_actor, min_input_side
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 
 def shapes(network: PaperCNN, x: torch.Tensor) -> list[tuple[int, ...]]:
@@ -115,7 +115,7 @@ def test_target_copied_every_10000_action_steps(frames_per_batch):
 def test_fully_convolutional_q_runs_on_any_map_size_and_reads_the_vehicle_cell():
     from wh_rl.config import Config, LayoutConfig, ModelConfig
     from wh_rl.learner.models import FullyConvolutionalQ, make_q_network
-    from wh_rl.warehouse.env import make_env
+    from wh_rl.warehouse.factory import make_env
 
     fcn = ModelConfig(name="fcn", channels=[8, 8], kernels=[3, 3], strides=[1, 1], dilations=[1, 2], hidden=16)
     torch.manual_seed(0)

@@ -9,7 +9,7 @@ from torchrl.envs.utils import RandomPolicy
 
 from wh_rl.config import Config, EnvConfig, LayoutConfig
 from wh_rl.learner.loss import NStepTransitions
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 
 @pytest.mark.parametrize("steps_per_batch", [1, 4])

@@ -10,7 +10,7 @@ from wh_rl.config import CodesConfig, GeneratorConfig, ModelConfig, compose_conf
 from wh_rl.learner.models import make_actor
 from wh_rl.learner.planner import ValuePropagationQ, _neighbours, propagate, set_value_iteration
 from wh_rl.learner.symmetry import COUNT, action_permutation, transform_grid
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout
 from wh_rl.warehouse.oracle import UNREACHABLE
 

@@ -36,7 +36,8 @@ from wh_rl.learner.loss import (
 )
 from wh_rl.learner.models import PaperCNN, make_actor, make_exploration_policy
 from wh_rl.learner.progress import BudgetBar, Progress
-from wh_rl.warehouse.env import WarehouseEnv, make_env
+from wh_rl.warehouse.env import WarehouseEnv
+from wh_rl.warehouse.factory import make_env
 
 
 def masks(td) -> tuple[list[bool], list[bool]]:

@@ -10,7 +10,7 @@ from torchrl.envs.utils import step_mdp
 from wh_rl.config import Config, LayoutConfig
 from wh_rl.learner.models import make_actor
 from wh_rl.warehouse import rollouts
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 CFG = Config(task_count=2, layout=LayoutConfig(name="small"))
 

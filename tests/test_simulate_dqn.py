@@ -16,7 +16,7 @@ from wh_rl.decision.search import first_reached
 from wh_rl.fleet.rules import DqnRule, load_selector
 from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = str(ROOT / "models" / "paper-2tasks.pt")

@@ -8,7 +8,7 @@ from tensordict import TensorDict
 
 from wh_rl.config import GeneratorConfig, compose_config
 from wh_rl.learner.symmetry import COUNT, action_permutation, augment, transform_batch, transform_grid
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout
 from wh_rl.warehouse.layout import parse_layout
 

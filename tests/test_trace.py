@@ -47,7 +47,7 @@ from wh_rl.traces.record import record_replications
 from wh_rl.traces.scene import DISPLAY_FRAME_ID
 from wh_rl.traces.spec import SCHEMAS, STEP_NS, TOPIC_SCHEMAS, TRACE_FORMAT_VERSION, TraceSpec
 from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.rollouts import play_replications, play_steps
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -653,7 +653,7 @@ def test_an_exception_still_finishes_the_file(tmp_path):
 KILLED_WRITER = """
 import sys, time, torch
 from wh_rl.config import Config, EnvConfig, LayoutConfig
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
 from wh_rl.warehouse.rollouts import play_steps
 cfg = Config(task_count=2, layout=LayoutConfig(name="small"), env=EnvConfig(max_steps=12), device="cpu")

@@ -24,7 +24,7 @@ from wh_rl.learner.models import make_actor
 from wh_rl.learner.policy import load_actor
 from wh_rl.traces.reader import check_trace, read_trace
 from wh_rl.train import main as train_main
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 QUICK = ["experiment=smoke", "train.progress=false", "train.replications=100", "eval.interval_replications=100"]
 
@@ -413,7 +413,7 @@ def test_learning_beats_random_choice(tmp_path):
     """
     from wh_rl.config import compose_config
     from wh_rl.train import train
-    from wh_rl.warehouse.env import make_env
+    from wh_rl.warehouse.factory import make_env
     from wh_rl.warehouse.metrics import block_report
     from wh_rl.warehouse.oracle import baseline_selection
 

@@ -46,7 +46,7 @@ from wh_rl.learner.table1 import (
     train_all,
 )
 from wh_rl.learner.table1_report import training_cpus
-from wh_rl.warehouse.env import resolve_device
+from wh_rl.warehouse.factory import resolve_device
 
 LEVERS = {
     "bf16": "model.precision=fp32",  # the recipe's auto is fp32 already on a CPU without native bf16

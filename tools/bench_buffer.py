@@ -21,7 +21,7 @@ from wh_rl.config import compose_config
 from wh_rl.learner.checkpoint import save_buffer
 from wh_rl.learner.data import make_replay_buffer
 from wh_rl.learner.models import make_actor, make_exploration_policy
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 
 def dump_bytes(overrides: list[str], transitions: int) -> tuple[int, int]:

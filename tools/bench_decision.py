@@ -35,7 +35,7 @@ import torch
 from wh_rl.common.cli import at_least_one
 from wh_rl.common.errors import UserError
 from wh_rl.decision.selector import TaskSelector
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances

@@ -30,7 +30,7 @@ def time_updates(checkpoint: Path, flush: bool, updates: int) -> dict:
     from wh_rl.config import config_from_saved
     from wh_rl.learner.loss import make_advantage_learning, make_loss, make_optimizer, one_update
     from wh_rl.learner.models import make_actor
-    from wh_rl.warehouse.env import make_env
+    from wh_rl.warehouse.factory import make_env
 
     saved = load_checkpoint(checkpoint)
     cfg = config_from_saved(saved["config"], source=str(checkpoint))

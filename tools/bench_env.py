@@ -26,7 +26,8 @@ import torch
 from torchrl.envs import SerialEnv
 
 from wh_rl.config import Config, LayoutConfig
-from wh_rl.warehouse.env import MOVES, make_env
+from wh_rl.warehouse.env import MOVES
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.maps import load_layout
 
 

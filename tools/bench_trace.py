@@ -29,7 +29,7 @@ from wh_rl.config import Config, LayoutConfig, ModelConfig
 from wh_rl.learner.models import make_actor
 from wh_rl.traces.record import record_replications
 from wh_rl.traces.writer import TraceWriter
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.rollouts import play_blocks
 
 

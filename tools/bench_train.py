@@ -26,7 +26,7 @@ from wh_rl.config import compose_config
 from wh_rl.learner.loss import make_advantage_learning, make_loss, make_optimizer, one_update
 from wh_rl.learner.models import make_actor
 from wh_rl.train import train
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 
 
 def bare_network_seconds(cfg, updates: int, policy_calls: int) -> float:

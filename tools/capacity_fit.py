@@ -39,7 +39,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.config import compose_config
 from wh_rl.learner.models import make_actor, make_exploration_policy, resolve_precision
 from wh_rl.learner.policy import save_model
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.metrics import block_report
 from wh_rl.warehouse.oracle import advantage_learning_values
 from wh_rl.warehouse.rollouts import play_blocks

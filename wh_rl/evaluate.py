@@ -33,7 +33,7 @@ from wh_rl.common.paths import config_dir
 from wh_rl.config import register_schemas
 from wh_rl.learner.evaluation import evaluate_checkpoint, evaluate_suite, per_map_markdown, table1_markdown
 from wh_rl.learner.models import resolve_precision
-from wh_rl.warehouse.env import resolve_device
+from wh_rl.warehouse.factory import resolve_device
 
 register_schemas()
 

@@ -63,7 +63,7 @@ from wh_rl.learner.progress import BudgetBar, Progress, StopRequest, budget_used
 from wh_rl.learner.symmetry import augment
 from wh_rl.learner.warm_start import WALK_SEED_OFFSET, warm_start
 from wh_rl.traces.live import check_port
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report
 from wh_rl.warehouse.rollouts import play_blocks
 

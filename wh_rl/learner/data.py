@@ -16,7 +16,7 @@ from wh_rl.learner.hindsight import HindsightRelabelling
 from wh_rl.learner.loss import make_n_step
 from wh_rl.learner.progress import Progress
 from wh_rl.traces.writer import TraceWriter
-from wh_rl.warehouse.env import curriculum_share, make_env
+from wh_rl.warehouse.factory import curriculum_share, make_env
 
 
 def make_collector(cfg: Config, env, policy) -> Collector:

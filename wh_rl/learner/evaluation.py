@@ -14,7 +14,7 @@ from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.policy import load_actor, on_other_maps, with_fixed_task_count
 from wh_rl.traces.record import record_replications
-from wh_rl.warehouse.env import make_env
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.maps import layout_from_config
 from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report

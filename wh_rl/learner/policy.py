@@ -11,7 +11,7 @@ from pathlib import Path
 from wh_rl.config import Config, ConfigError, config_from_saved
 from wh_rl.learner.checkpoint import CheckpointError, load_checkpoint, policy_state, save_checkpoint
 from wh_rl.learner.models import make_actor
-from wh_rl.warehouse.env import input_frame, make_env
+from wh_rl.warehouse.factory import input_frame, make_env
 
 
 def load_actor(checkpoint: dict, cfg: Config, env, weights: str | None = None):

@@ -16,7 +16,8 @@ from torchrl.envs import CatFrames, StepCounter
 
 import wh_rl
 from wh_rl.config import CodesConfig, Config, EnvConfig, LayoutConfig, RewardsConfig
-from wh_rl.warehouse.env import ACTIONS, make_env
+from wh_rl.warehouse.env import ACTIONS
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import Layout, parse_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 

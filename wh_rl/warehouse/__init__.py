@@ -1,7 +1,8 @@
 """The warehouse: maps (``layout``), the seeded generator, exact shortest paths (``oracle``), the batched search
 environment (``env``), the held-out suite, and how replications are played and scored (``rollouts``, ``metrics``)."""
 
-from wh_rl.warehouse.env import ACTIONS, MOVES, WarehouseEnv, make_env
+from wh_rl.warehouse.env import ACTIONS, MOVES, WarehouseEnv
+from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout, generate_layouts, write_layout
 from wh_rl.warehouse.layout import Layout, LayoutError, parse_layout
 from wh_rl.warehouse.maps import layout_from_config, load_layout
