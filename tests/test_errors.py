@@ -11,7 +11,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.config.checks import ConfigError
 from wh_rl.config.fleet import ShiftError
 from wh_rl.learner.checkpoint import CheckpointError
-from wh_rl.learner.curves import CurveError
+from wh_rl.study.curves import CurveError
 from wh_rl.traces.live import LiveError
 from wh_rl.traces.reader import TraceError
 from wh_rl.warehouse.layout import LayoutError

@@ -1,4 +1,4 @@
-"""tools/reproduce_table1.py and the protocol it runs (``wh_rl.learner.table1``, ``records``, ``table1_report``)
+"""tools/reproduce_table1.py and the protocol it runs (``wh_rl.study.table1``, ``records``, ``table1_report``)
 end to end at toy scale, and the shipped models against their committed JSON."""
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from wh_rl.common.build_info import code_commit, cpu_name
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.evaluation import format_stat
 from wh_rl.learner.models import resolve_precision
-from wh_rl.learner.records import Run, RunTiming, budget_text, write_record
-from wh_rl.learner.table1 import budget_flags, budget_overrides, resolve_budget, train_command
-from wh_rl.learner.table1_report import mixed_protocols, training_cpus
+from wh_rl.study.records import Run, RunTiming, budget_text, write_record
+from wh_rl.study.table1 import budget_flags, budget_overrides, resolve_budget, train_command
+from wh_rl.study.table1_report import mixed_protocols, training_cpus
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "reproduce_table1.py"

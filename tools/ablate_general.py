@@ -16,12 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from wh_rl.common.atomic import write_text
@@ -30,6 +26,7 @@ from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import EvaluateConfig
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
+from wh_rl.study.jobs import Job, run_jobs
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.suite import heldout_layouts
 
@@ -69,20 +66,9 @@ def train_command(row: str, args) -> list[str] | None:
 
 
 def train_all(args) -> None:
-    commands = [(row, command) for row in args.rows if (command := train_command(row, args))]
-
-    def call(item) -> int:
-        row, command = item
-        print("+", shlex.join(command), flush=True)
-        (args.runs / row).mkdir(parents=True, exist_ok=True)
-        with open(args.runs / f"{row}.log", "a") as log:
-            return subprocess.call(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                                   env={**os.environ, "OMP_NUM_THREADS": "1"})
-
-    with ThreadPoolExecutor(args.jobs) as pool:
-        failed = [row for code, (row, _) in zip(pool.map(call, commands), commands) if code]
-    if failed:
-        sys.exit(f"ablate_general: {', '.join(failed)} failed; see {args.runs}/<row>.log")
+    """Train the rows not trained yet, ``--jobs`` at a time (``wh_rl.study.jobs``)."""
+    run_jobs("ablate_general", [Job(f"row {row}", command, args.runs / f"{row}.log")
+                                for row in args.rows if (command := train_command(row, args))], args.jobs)
 
 
 def score_row(row: str, args) -> dict:

@@ -31,8 +31,8 @@ from wh_rl.common.provenance import provenance
 from wh_rl.config import Config, compose_config
 from wh_rl.learner.evaluation import PAPER_TABLE1, format_stat
 from wh_rl.learner.models import with_resolved_precision
-from wh_rl.learner.records import Run, budget_text, evaluation, minutes_to_paper, run_timing, scored
-from wh_rl.learner.table1 import (
+from wh_rl.study.records import Run, budget_text, evaluation, minutes_to_paper, run_timing, scored
+from wh_rl.study.table1 import (
     add_budget_arguments,
     add_path_arguments,
     budget_flags,
@@ -45,7 +45,7 @@ from wh_rl.learner.table1 import (
     resolve_records,
     train_all,
 )
-from wh_rl.learner.table1_report import training_cpus
+from wh_rl.study.table1_report import training_cpus
 from wh_rl.warehouse.factory import resolve_device
 
 LEVERS = {

@@ -25,7 +25,7 @@ import yaml
 
 from wh_rl.common.cli import at_least_one
 from wh_rl.learner.evaluation import format_stat
-from wh_rl.learner.records import (
+from wh_rl.study.records import (
     Run,
     checked_config,
     evaluation,
@@ -34,7 +34,7 @@ from wh_rl.learner.records import (
     train_summary,
     training_evaluations,
 )
-from wh_rl.learner.table1 import evaluate_runs
+from wh_rl.study.table1 import evaluate_runs
 
 COMMON = {"train.progress=false"}
 """Overrides every scripted run passes, left out of the table."""

@@ -20,7 +20,7 @@ from collections import Counter
 from pathlib import Path
 
 from wh_rl.common.errors import UserError
-from wh_rl.learner.curves import CurveError, plot_run, run_config
+from wh_rl.study.curves import CurveError, plot_run, run_config
 
 
 def output_names(runs: list[Path]) -> list[str]:

@@ -39,8 +39,8 @@ baselines, time to accuracy, commands, machine, commit, date) and the learning c
 A report covers the runs that have been evaluated: a planned seed without one is left out of
 the means and named as missing (``seeds_missing`` in ``table1.json``, a line in ``table1.md``).
 
-The protocol lives in the package: ``wh_rl.learner.table1`` (the runs, the jobs, shipping),
-``wh_rl.learner.records`` (a run's record and its figures), ``wh_rl.learner.table1_report``.
+The protocol lives in the package: ``wh_rl.study.table1`` (the runs, the jobs, shipping),
+``wh_rl.study.records`` (a run's record and its figures), ``wh_rl.study.table1_report``.
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ from __future__ import annotations
 import argparse
 
 from wh_rl.common.cli import at_least_one
-from wh_rl.learner.records import finished
-from wh_rl.learner.table1 import (
+from wh_rl.study.records import finished
+from wh_rl.study.table1 import (
     add_budget_arguments,
     add_path_arguments,
     check_replications,
@@ -60,7 +60,7 @@ from wh_rl.learner.table1 import (
     resolve_records,
     train_all,
 )
-from wh_rl.learner.table1_report import report
+from wh_rl.study.table1_report import report
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import PAPER_TABLE1, evaluate_on, format_stat, policy_config
-from wh_rl.learner.table1 import check_replications
+from wh_rl.study.table1 import check_replications
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 

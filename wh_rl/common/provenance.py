@@ -1,5 +1,5 @@
 """Where a report's numbers were made: commit, date, machine; and the paths it names, from the
-checkout's root (for the markdown reports of the tools and of ``wh_rl.learner.table1_report``)."""
+checkout's root (for the markdown reports of the tools and of ``wh_rl.study.table1_report``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Table 1 report, made from the runs' records alone (``wh_rl.learner.records``):
+"""The Table 1 report, made from the runs' records alone (``wh_rl.study.records``):
 ``table1.json`` (per task count the seed mean, each seed, the best seed, the literal preset, the
 evaluation-time fallback), ``table1_check.json`` (the shipped models' check), ``table1.md`` and
 the best seeds' learning curves. ``args`` is ``tools/reproduce_table1.py``'s parsed command line."""
@@ -11,9 +11,9 @@ import sys
 from wh_rl.common.atomic import write_text
 from wh_rl.common.cli import read_json
 from wh_rl.common.provenance import provenance, shown
-from wh_rl.learner.curves import CurveError, plot_run
 from wh_rl.learner.evaluation import PAPER_TABLE1, format_stat
-from wh_rl.learner.records import (
+from wh_rl.study.curves import CurveError, plot_run
+from wh_rl.study.records import (
     STAT_FIELDS,
     Run,
     RunTiming,
@@ -24,7 +24,7 @@ from wh_rl.learner.records import (
     run_timing,
     scored,
 )
-from wh_rl.learner.table1 import FALLBACK_DIR, budget_flags, path_flags, planned_runs, preset_tasks, shipped_tasks
+from wh_rl.study.table1 import FALLBACK_DIR, budget_flags, path_flags, planned_runs, preset_tasks, shipped_tasks
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 BASELINES = ("shortest_path", "rectilinear", "random")  # wh_rl.evaluate's, in the report's columns

@@ -2,12 +2,11 @@
 ``tools/ablate_recipe.py`` for its levers): the options they share (budget, paths, checks made
 before anything trains), the runs they plan, the training jobs (``--jobs`` at a time, each its own
 process), each run's export and Table 1 evaluation, and the best seed shipped with its check.
-``args`` is the tool's parsed command line. The report: ``wh_rl.learner.table1_report``."""
+``args`` is the tool's parsed command line. The report: ``wh_rl.study.table1_report``."""
 
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shlex
 import shutil
@@ -25,7 +24,8 @@ from wh_rl.common.provenance import shown
 from wh_rl.config import ConfigError, EvaluateConfig, compose_config
 from wh_rl.learner.evaluation import PAPER_TABLE1
 from wh_rl.learner.policy import export_model
-from wh_rl.learner.records import Run, best_run, finished, scored, write_record
+from wh_rl.study.jobs import Job, run_jobs
+from wh_rl.study.records import Run, best_run, finished, scored, write_record
 
 FALLBACK_DIR = "evaluate_fallback"  # the best seed with `revisit_fallback=true`, reported apart from the greedy figure
 
@@ -155,25 +155,10 @@ def train_command(args, run: Run) -> list[str]:
 
 
 def train_all(args, runs: list[Run]) -> None:
-    """Train the unfinished runs, ``--jobs`` at a time, one thread each."""
+    """Train the unfinished runs, ``--jobs`` at a time (``wh_rl.study.jobs``)."""
     todo = [r for r in runs if not finished(r)]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"} if args.jobs > 1 else None
-    running: list[tuple[Run, subprocess.Popen]] = []
-    while todo or running:
-        while todo and len(running) < args.jobs:
-            job = todo.pop(0)
-            job.directory.mkdir(parents=True, exist_ok=True)
-            command = train_command(args, job)
-            print("+", shlex.join(command), flush=True)
-            log = open(job.directory / "reproduce.log", "a")
-            running.append((job, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=CHECKOUT, env=env)))
-        job, proc = running[0]
-        code = proc.wait()
-        running.pop(0)
-        if code:
-            for _, other in running:
-                other.terminate()  # they save a checkpoint on SIGTERM: rerunning resumes them
-            sys.exit(f"reproduce_table1: training {job.label} failed (exit {code}); see {job.directory / 'reproduce.log'}")
+    run_jobs("reproduce_table1", [Job(f"training {r.label}", train_command(args, r), r.directory / "reproduce.log")
+                                  for r in todo], args.jobs)
 
 
 def run_logged(command: list[str], log: Path) -> None:

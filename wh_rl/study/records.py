@@ -14,8 +14,8 @@ from omegaconf import OmegaConf
 
 from wh_rl.common.cli import read_json
 from wh_rl.learner.checkpoint import load_checkpoint
-from wh_rl.learner.curves import CurveError, read_scalar, run_config
 from wh_rl.learner.evaluation import PAPER_TABLE1
+from wh_rl.study.curves import CurveError, read_scalar, run_config
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
 
 STAT_FIELDS = ("no_selection", "mean_steps")  # an evaluation's figures beside its within-X-ft cells

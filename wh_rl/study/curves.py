@@ -39,7 +39,7 @@ def read_scalar(path: Path) -> tuple[list[int], list[float]]:
 
 def run_config(run: Path) -> dict:
     """The run's composed config: Hydra's ``.hydra/config.yaml`` of a run directory, or the
-    ``config.yaml`` of a run's record (``wh_rl.learner.records.write_record``)."""
+    ``config.yaml`` of a run's record (``wh_rl.study.records.write_record``)."""
     for path in (run / ".hydra" / "config.yaml", run / "config.yaml"):
         if path.is_file():
             try:
