@@ -6,7 +6,7 @@
    (each its own process, one thread each; a finished run is kept, an interrupted one
    resumed); with ``--paper-preset`` also ``experiment=paper`` (the literal reading of the
    paper) at the same budget into ``<runs>/paper_preset/<k>tasks`` (first seed);
-2. each run's greedy policy exported (``wh_rl.decision.selector.export_model``) and evaluated with the
+2. each run's greedy policy exported (``wh_rl.learner.policy.export_model``) and evaluated with the
    Table 1 protocol (``python -m wh_rl.evaluate ... replications=10000 seed=<eval seed>``:
    every run on the same scenarios, the baselines beside it);
 3. the best seed's model (within 0 ft) copied to ``<models>/paper-<k>tasks.pt`` and

@@ -111,7 +111,7 @@ class TraceSpec:
         frames = [t for t in env.transform if isinstance(t, CatFrames)]
         counters = [t for t in env.transform if isinstance(t, StepCounter)]
         if len(frames) != 1 or len(counters) != 1:
-            raise ValueError("recording needs a wh_rl.warehouse.env.make_env env (one CatFrames and one StepCounter "
+            raise ValueError("recording needs a wh_rl.warehouse.factory.make_env env (one CatFrames and one StepCounter "
                              "transform)")
         if len(base.layouts) > 1:
             raise ValueError(f"a trace records one layout; this env has {len(base.layouts)}")

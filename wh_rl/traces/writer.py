@@ -178,7 +178,7 @@ class _Replication:
         present = set(td.keys(include_nested=True))
         missing = [key for key in REQUIRED_KEYS if key not in present]
         if missing:
-            raise ValueError(f"transitions lack {missing}: record the output of a wh_rl.warehouse.env.make_env env")
+            raise ValueError(f"transitions lack {missing}: record the output of a wh_rl.warehouse.factory.make_env env")
         if td.ndim != 1 or td.numel() == 0:
             raise ValueError(f"one replication's transitions must be [T] with T >= 1, "
                              f"got batch size {tuple(td.shape)}")
