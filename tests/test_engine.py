@@ -4,9 +4,6 @@ cluster that does not answer and a storage that cannot be used."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
 pytest.importorskip("joblib", reason="the study extra (pip install -e .[study]) is not installed")
@@ -14,10 +11,7 @@ distributed = pytest.importorskip("distributed", reason="the study extra (pip in
 optuna = pytest.importorskip("optuna", reason="the study extra (pip install -e .[study]) is not installed")
 
 from wh_rl.common import engine  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
-import compare_dispatch  # noqa: E402
+from wh_rl.study.dispatch import simulate  # noqa: E402
 
 JOBS = [["shift=paper", "shift.vehicles=2", f"shift.arrivals_per_hour={rate}", "shift.hours=0.1",
          "shift.replications=2", f"shift.rule={rule}", "shift.seed=3"]
@@ -31,13 +25,13 @@ def _without_wall_time(results) -> dict:
 
 
 def test_the_same_jobs_give_the_same_figures_in_one_process_on_two_and_on_a_dask_cluster():
-    alone = _without_wall_time(engine.run_jobs(compare_dispatch.simulate, JOBS, workers=1))
+    alone = _without_wall_time(engine.run_jobs(simulate, JOBS, workers=1))
     assert sorted(alone) == [0, 1, 2] and all(len(r) == 2 for r in alone.values())
-    assert alone == _without_wall_time(engine.run_jobs(compare_dispatch.simulate, JOBS, workers=2))
+    assert alone == _without_wall_time(engine.run_jobs(simulate, JOBS, workers=2))
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
                                   dashboard_address=None) as cluster:
         assert engine.check_cluster(cluster.scheduler_address) == 1
-        on_cluster = engine.run_jobs(compare_dispatch.simulate, JOBS, workers=1, cluster=cluster.scheduler_address)
+        on_cluster = engine.run_jobs(simulate, JOBS, workers=1, cluster=cluster.scheduler_address)
         assert alone == _without_wall_time(on_cluster)
 
 

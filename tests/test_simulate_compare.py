@@ -22,6 +22,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
 
 from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
+from wh_rl.study import dispatch  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
        "hungarian_urgency", "learned", "hindsight", "--hindsight-seconds", "0.5", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
@@ -47,7 +48,7 @@ def test_toy_comparison(tmp_path, run_main):
         counts = {rule: tuple(r["per_replication"]["tasks"]) for rule, r in rules.items()}
         assert len(set(counts.values())) == 1 and len(counts["nearest"]) == 3  # the same arrivals for every rule
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
-        best = compare_dispatch.best_baseline(point)
+        best = dispatch.best_baseline(point)
         assert rules["hindsight"]["params"] == {"start": best, **rules[best]["params"], "seconds": 0.5}
         # warm-started from the best baseline and kept only where better: never worse on a replication
         score = {rule: [p + w for p, w in zip(rules[rule]["per_replication"]["wait_s_p95"],
@@ -58,7 +59,7 @@ def test_toy_comparison(tmp_path, run_main):
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])
     b = np.array(point["rules"]["nearest"]["per_replication"]["wait_s_p95"])
-    mu, half, relative = compare_dispatch.compare(point, "hungarian", "nearest", "wait_s_p95")
+    mu, half, relative = dispatch.compare(point, "hungarian", "nearest", "wait_s_p95")
     d = a - b
     assert mu == pytest.approx(d.mean()) and relative == pytest.approx(d.mean() / b.mean())
     assert half == pytest.approx(stats.t.ppf(0.975, 2) * d.std(ddof=1) / math.sqrt(3))

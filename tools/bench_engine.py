@@ -1,4 +1,4 @@
-"""The study's engine from 1 to N local workers: one batch of compare_dispatch's jobs (a shift
+"""The study's engine from 1 to N local workers: one batch of the dispatch study's jobs (a shift
 config each), timed with each worker count in one run, and the speed-up against one.
 
     tools/run python tools/bench_engine.py --workers 1 2
@@ -9,13 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import compare_dispatch  # noqa: E402
-
-from wh_rl.common.engine import run_jobs  # noqa: E402
-from wh_rl.common.provenance import provenance  # noqa: E402
+from wh_rl.common.engine import run_jobs
+from wh_rl.common.provenance import provenance
+from wh_rl.study.dispatch import simulate
 
 
 def batch(jobs: int) -> list[list[str]]:
@@ -32,13 +29,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=12, help="shifts in the batch")
     args = parser.parse_args(argv)
     jobs = batch(args.jobs)
-    compare_dispatch.simulate(jobs[0])  # warm this process's imports before the first timing
+    simulate(jobs[0])  # warm this process's imports before the first timing
     print(f"{provenance()}\n\n{args.jobs} jobs (paper map, 10 vehicles, 480/h, 0.5 h, 2 replications each)\n")
     print("| workers | wall s | speed-up |\n|---:|---:|---:|")
     first = None
     for workers in args.workers:
         start = time.perf_counter()
-        done = sum(1 for _ in run_jobs(compare_dispatch.simulate, jobs, workers))
+        done = sum(1 for _ in run_jobs(simulate, jobs, workers))
         seconds = time.perf_counter() - start
         first = first or seconds
         assert done == len(jobs)

@@ -1,0 +1,210 @@
+"""The dispatch study (``tools/compare_dispatch.py``): its jobs (a ``wh_rl.simulate`` config each, kept in the
+sweep folder the moment it finishes), the capacities, the tuning of the baselines' weights (Optuna studies in a
+storage), the overrides of each scored point and of its hindsight reference, and the statistics (means, 95 %
+t intervals, paired differences). ``args`` is the tool's parsed command line; the report is
+``wh_rl.study.dispatch_report``."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from wh_rl.common.atomic import write_text
+from wh_rl.common.engine import run_jobs
+from wh_rl.fleet.simulation import compose, prepare, run
+
+BASELINES = ["nearest", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency", "rolling_horizon"]
+TUNED = {"hungarian_urgency": {"urgency_weight_s": (0.0, 2000.0)},
+         "rolling_horizon": {"urgency_weight_s": (0.0, 2000.0), "horizon_s": (0.0, 120.0)}}
+"""The weights each rule is tuned over, and their ranges."""
+REFERENCE = "hindsight"
+"""The full-information reference: scored beside the rules, never a baseline."""
+GAPS = [("wait_s_p95", "p95 wait s"), ("weighted_tardiness_s", "weighted tardiness s"), ("wait_s_mean", "mean wait s"),
+        ("tasks_per_hour", "done/h")]
+"""The figures of each rule's gap to hindsight."""
+KEPT = ("tasks", "wait_s_mean", "wait_s_p95", "weighted_tardiness_s", "blocked_s_per_task", "tasks_per_hour",
+        "utilisation", "decision_ms", "nearest_choice_share")
+"""The per-replication figures kept in shift.json."""
+COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("weighted_tardiness_s", "weighted tardiness s"),
+           ("blocked_s_per_task", "blocked s/task"), ("tasks_per_hour", "done/h"), ("utilisation", "utilisation"),
+           ("decision_ms", "ms/decision")]
+TRAINING_SEED_OFFSET = 1000
+GOAL_UTILISATION, GOAL_GAIN = 0.85, 0.10
+"""The issue's goal: where utilisation is at least 0.85, 10 % lower weighted tardiness and p95 wait."""
+SUSTAINED_SHARE = 0.9
+"""A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
+
+
+JOBS = {"count": 0, "reused": 0, "started": time.monotonic()}
+"""This run's jobs, and how many of them an earlier run had finished."""
+
+
+def job_key(overrides: list[str]) -> str:
+    """A job's name in the sweep: its overrides and the content of the model file it names
+    (a retrained model is a new job)."""
+    parts = sorted(overrides)
+    for override in overrides:
+        if override.startswith("shift.model=") and Path(override.split("=", 1)[1]).is_file():
+            parts.append(hashlib.sha256(Path(override.split("=", 1)[1]).read_bytes()).hexdigest())
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+def simulate(overrides: list[str]) -> list[dict]:
+    """Every replication's figures of the shift the overrides describe (``conf/simulate.yaml``)."""
+    cfg = compose(overrides)
+    return run(prepare(cfg))[1]
+
+
+def figures_of(args, jobs: list[list[str]]) -> list[list[dict]]:
+    """Each job's figures: from ``sweep/jobs`` where it ran before, else run on the engine
+    (``--jobs`` processes or ``--cluster``), each kept as soon as it finishes."""
+    paths = [args.sweep / "jobs" / f"{job_key(overrides)}.json" for overrides in jobs]
+    results: list[list[dict] | None] = [None] * len(jobs)
+    missing = []
+    for i, path in enumerate(paths):
+        JOBS["count"] += 1
+        if path.is_file():
+            JOBS["reused"] += 1
+            results[i] = json.loads(path.read_text())["figures"]
+        elif jobs[i] not in [jobs[j] for j in missing]:
+            missing.append(i)
+    for n, (k, figures) in enumerate(run_jobs(simulate, [jobs[i] for i in missing], args.jobs, args.cluster), 1):
+        write_text(paths[missing[k]], json.dumps({"overrides": jobs[missing[k]], "figures": figures},
+                                                  allow_nan=False) + "\n")
+        results[missing[k]] = figures
+        print(f"compare_dispatch: {n}/{len(missing)} jobs of this batch done "
+              f"({(time.monotonic() - JOBS['started']) / 60:.1f} min)", file=sys.stderr, flush=True)
+    for i, path in enumerate(paths):  # a job asked for twice in one batch ran once
+        if results[i] is None:
+            results[i] = json.loads(path.read_text())["figures"]
+    return results
+
+
+def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, replications: int) -> list[str]:
+    return [f"shift={shift}", f"shift.vehicles={vehicles}", f"shift.arrivals_per_hour={rate:.6g}",
+            f"shift.hours={args.hours}", f"shift.replications={replications}", f"shift.seed={seed}", *args.overrides]
+
+
+def point_overrides(args, point: dict) -> list[str]:
+    """A scored point's shift: its map, fleet and rate on the held-out streams."""
+    return base_overrides(args, point["map"], point["vehicles"], point["rate"], args.seed, args.replications)
+
+
+def hindsight_overrides(args, point: dict) -> list[str]:
+    """The hindsight job of a scored point: warm-started from its best baseline, with that rule's weights."""
+    best = best_baseline(point)
+    return rule_overrides(REFERENCE, point["weights"].get(best, {})) + [
+        f"shift.hindsight_start={best}", f"shift.hindsight_seconds={args.hindsight_seconds:g}"]
+
+
+def rule_overrides(rule: str, params: dict, dispatch_model: str | None = None) -> list[str]:
+    model = [f"shift.model={dispatch_model}"] if rule == "learned" and dispatch_model else []
+    return [f"shift.rule={rule}", *model, *(f"shift.{key}={value:.6g}" for key, value in params.items())]
+
+
+def mean_of(figures: list[dict], name: str) -> float:
+    values = [f[name] for f in figures if f.get(name) is not None]
+    return float(np.mean(values)) if values else 0.0
+
+
+def objective(figures: list[dict]) -> float:
+    """What tuning minimises: mean weighted tardiness plus mean p95 wait, seconds."""
+    return mean_of(figures, "weighted_tardiness_s") + mean_of(figures, "wait_s_p95")
+
+
+def capacities(args) -> dict[tuple[str, int], float]:
+    """``nearest``'s throughput at ``--overload`` arrivals an hour, per map and fleet."""
+    keys = [(shift, v) for shift, fleets in args.fleets_by_map.items() for v in fleets]
+    jobs = [base_overrides(args, shift, v, args.overload, args.seed + TRAINING_SEED_OFFSET, args.capacity_replications)
+            + rule_overrides("nearest", {}) for shift, v in keys]
+    return {key: mean_of(figures, "tasks_per_hour") for key, figures in zip(keys, figures_of(args, jobs))}
+
+
+def tune(args, targets: list[tuple[str, int, float, float]]) -> dict[tuple[str, int, float], dict[str, dict]]:
+    """Optuna TPE per (map, fleet, load, tuned rule): the weights with the lowest ``objective``
+    on training streams. The studies advance together, one trial each a round, so that a
+    round's jobs run side by side; each study lives in ``--storage`` under a name that holds
+    its setup, so a resumed run (or another driver on the same storage) goes on with it."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    studies = {}
+    for shift, vehicles, load, rate in targets:
+        base = base_overrides(args, shift, vehicles, rate, args.seed + TRAINING_SEED_OFFSET, args.tune_replications)
+        for rule, space in TUNED.items():
+            name = "compare_dispatch:" + job_key(base + [f"tuned={rule}", f"tune_seed={args.seed}"])
+            study = optuna.create_study(study_name=name, storage=args.storage, load_if_exists=True,
+                                        sampler=optuna.samplers.TPESampler(seed=args.seed))
+            if not study.trials:
+                study.enqueue_trial({key: 0.0 if key == "urgency_weight_s" else high / 2
+                                     for key, (_, high) in space.items()})
+            studies[shift, vehicles, load, rule] = (study, base, space)
+
+    def done(study) -> int:
+        return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+
+    while True:
+        asked = []
+        for key, (study, base, space) in studies.items():
+            if done(study) < args.tune_trials:
+                trial = study.ask()
+                params = {k: round(trial.suggest_float(k, low, high), 1) for k, (low, high) in space.items()}
+                asked.append((study, trial, base + rule_overrides(key[3], params)))
+        if not asked:
+            break
+        for (study, trial, _), figures in zip(asked, figures_of(args, [job for _, _, job in asked])):
+            study.tell(trial, objective(figures))
+    best: dict[tuple[str, int, float], dict[str, dict]] = {}
+    for (shift, vehicles, load, rule), (study, _, _) in studies.items():
+        best.setdefault((shift, vehicles, load), {})[rule] = {k: round(v, 1) for k, v in study.best_params.items()}
+    return best
+
+
+def interval(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % t interval."""
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return float(values.mean()), 0.0
+    return float(values.mean()), float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
+
+
+def per_replication(figures: list[dict]) -> dict[str, list]:
+    return {name: [f.get(name) for f in figures] for name in KEPT}
+
+
+def sustained(point_rules: dict, hours: float) -> dict[str, bool]:
+    """Whether each rule's fleet delivered ``SUSTAINED_SHARE`` of the arrivals within the window (on average)."""
+    return {rule: float(np.mean([done * hours / max(n, 1) for done, n in zip(r["per_replication"]["tasks_per_hour"],
+                                                                             r["per_replication"]["tasks"])]))
+            >= SUSTAINED_SHARE for rule, r in point_rules.items()}
+
+
+def compare(point: dict, rule: str, best: str, name: str) -> tuple[float, float, float]:
+    """(mean of rule - best, its 95 % half-width, relative to best's mean), paired by replication."""
+    a = point["rules"][rule]["per_replication"][name]
+    b = point["rules"][best]["per_replication"][name]
+    diffs = [x - y for x, y in zip(a, b) if x is not None and y is not None]
+    mu, half = interval(diffs)
+    base = float(np.mean([y for y in b if y is not None]))
+    return mu, half, (mu / base if base else float("nan"))
+
+
+def best_baseline(point: dict) -> str:
+    figures = {r: point["rules"][r]["per_replication"] for r in point["rules"] if r in BASELINES}
+    return min(figures, key=lambda r: (round(float(np.mean(figures[r]["weighted_tardiness_s"])), 6),
+                                       float(np.mean(figures[r]["wait_s_p95"])), r))
+
+
+def group(points: list[dict]) -> dict[tuple[str, int], list[dict]]:
+    groups: dict[tuple[str, int], list[dict]] = {}
+    for point in points:
+        groups.setdefault((point["map"], point["vehicles"]), []).append(point)
+    return groups

@@ -1,0 +1,191 @@
+"""The dispatch study's report: ``shift.md`` (capacity, tuned weights, findings, the room against hindsight,
+the goals of the learned rule, sustained rates, a table per point) and the plot of waits against the rate."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from wh_rl.common.atomic import atomic_output
+from wh_rl.fleet.report import format_value
+from wh_rl.study.dispatch import (
+    BASELINES,
+    COLUMNS,
+    GAPS,
+    GOAL_GAIN,
+    GOAL_UTILISATION,
+    REFERENCE,
+    SUSTAINED_SHARE,
+    TRAINING_SEED_OFFSET,
+    best_baseline,
+    compare,
+    group,
+    interval,
+    sustained,
+)
+
+
+def stat(point: dict, rule: str, name: str) -> str:
+    values = [v for v in point["rules"][rule]["per_replication"][name] if v is not None]
+    if not values:
+        return "n/a"
+    mu, half = interval(values)
+    return f"{format_value(mu)} ± {format_value(half)}"
+
+
+def difference_text(mu: float, half: float, relative: float) -> str:
+    """``mean ± half-width``, the change relative to the baseline where its mean is a second or
+    more (a share of next to nothing says nothing), and whether the interval excludes zero."""
+    verdict = "lower" if mu + half < 0 else "higher" if mu - half > 0 else "no difference"
+    shown_rel = not math.isnan(relative) and abs(mu / relative if relative else 0.0) >= 1.0
+    rel = f", {100 * relative:+.1f} %" if shown_rel else ""
+    return f"{format_value(mu)} ± {format_value(half)}{rel} ({verdict})"
+
+
+def markdown(result: dict) -> str:
+    setup = result["setup"]
+    lines = ["# Dispatching rules over congested shifts", "",
+             f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; this run took "
+             f"{setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} of its "
+             f"{setup['job_count']} jobs already kept under the sweep folder. {setup['provenance']}.", "",
+             f"Setup: congestion on (`wh_rl.fleet.traffic`: one vehicle a cell, trips planned around each other, "
+             f"idle vehicles parked at homes off the aisles), the `shift` options {', '.join(setup['maps'])} "
+             f"(`conf/shift/`), Poisson arrivals for {setup['hours']:g} h then every task delivered, priority classes, "
+             f"due times and loading times as those files say. {setup['replications']} replications a point on "
+             f"held-out streams (seed {setup['seed']}), the same arrivals for every rule; the weights tuned on training "
+             f"streams (seed {setup['seed'] + TRAINING_SEED_OFFSET}). ± is the 95 % t interval of the mean; "
+             "\"against the best baseline\" is the paired difference (same arrivals) and its 95 % interval.", "",
+             "## Capacity", "", "`nearest` at an arrival rate no fleet can carry: deliveries an hour.", "",
+             "| map | vehicles | capacity tasks/h |", "|---|---:|---:|"]
+    lines += [f"| {c['map']} | {c['vehicles']} | {format_value(c['tasks_per_hour'])} |" for c in result["capacity"]]
+    lines += ["", "## Tuned weights", "", "| map | vehicles | load | rule | weights |", "|---|---:|---:|---|---|"]
+    lines += [f"| {t['map']} | {t['vehicles']} | {t['load']:g} | {rule} | "
+              + ", ".join(f"{k}={v:g}" for k, v in params.items()) + " |"
+              for t in result["tuned"] for rule, params in t["rules"].items()]
+    lines += ["", "## Findings", ""]
+    for point in result["points"]:
+        best = best_baseline(point)
+        where = f"{point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h (load {point['load']:g})"
+        lines.append(f"- {where}: best baseline {best} (weighted tardiness {stat(point, best, 'weighted_tardiness_s')} s, "
+                     f"p95 wait {stat(point, best, 'wait_s_p95')} s, utilisation {stat(point, best, 'utilisation')}).")
+        for rule in point["rules"]:
+            if rule in BASELINES:
+                continue
+            parts = [f"{name} {difference_text(*compare(point, rule, best, key))}"
+                     for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait"))]
+            lines.append(f"  - {rule} against {best}: " + "; ".join(parts) + ".")
+    lines += room(result)
+    lines += goals(result)
+    lines += ["", "## Sustained arrival rates", "",
+              f"The highest rate at which the fleet delivered at least {100 * SUSTAINED_SHARE:.0f} % of the window's "
+              "arrivals within the window (of the rates run).", "", "| map | vehicles | rule | sustained tasks/h |",
+              "|---|---:|---|---:|"]
+    for (shift, vehicles), points in group(result["points"]).items():
+        for rule in points[0]["rules"]:
+            rates = [p["rate"] for p in points if sustained(p["rules"], setup["hours"])[rule]]
+            lines.append(f"| {shift} | {vehicles} | {rule} | {format_value(max(rates)) if rates else 'none'} |")
+    lines += ["", "![mean and p95 wait against the arrival rate](shift_wait.png)", ""]
+    for point in result["points"]:
+        lines += [f"## {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])} arrivals/h "
+                  f"(load {point['load']:g})", "", "| rule | " + " | ".join(h for _, h in COLUMNS) + " |",
+                  "|---" + "|---:" * len(COLUMNS) + "|"]
+        lines += [f"| {rule} | " + " | ".join(stat(point, rule, key) for key, _ in COLUMNS) + " |"
+                  for rule in point["rules"]]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def room(result: dict) -> list[str]:
+    """Each point's hindsight check (at or below every online rule's mean p95 wait and weighted
+    tardiness) and every rule's gap to hindsight: the paired difference rule - hindsight, its
+    95 % interval and its share of the rule's mean."""
+    points = [p for p in result["points"] if REFERENCE in p["rules"]]
+    if not points:
+        return []
+    lines = ["", "## Room: the gap to hindsight", "",
+             f"`{REFERENCE}` is a plan made knowing every arrival of the replication (OR-Tools routing, "
+             f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, warm-started from the point's best "
+             "baseline; `wh_rl.fleet.hindsight`), executed in the same congested shift. It is a reference, not an "
+             "online rule: no dispatcher knows the future. A rule's gap is its mean minus hindsight's, paired by "
+             "replication (± the 95 % interval; the share is of the rule's mean).", "",
+             "| map | vehicles | load | best baseline | hindsight at or below every rule | "
+             + " | ".join(f"best's gap: {h}" for _, h in GAPS) + " |", "|---|---:|---:|---|---|" + "---:|" * len(GAPS)]
+    for point in points:
+        best = best_baseline(point)
+        means = {rule: {key: float(np.mean([v for v in r["per_replication"][key] if v is not None] or [0.0]))
+                        for key in ("wait_s_p95", "weighted_tardiness_s")} for rule, r in point["rules"].items()}
+        above = [f"{rule} ({key.split('_s')[0].replace('_', ' ')})" for rule in means if rule != REFERENCE
+                 for key in means[rule] if means[REFERENCE][key] > means[rule][key] + 1e-9]
+        lines.append(f"| {point['map']} | {point['vehicles']} | {point['load']:g} | {best} | "
+                     + ("yes" if not above else "no: above " + ", ".join(above)) + " | "
+                     + " | ".join(gap_text(point, best, key) for key, _ in GAPS) + " |")
+    for point in points:
+        lines += ["", f"### {point['map']}, {point['vehicles']} vehicles, load {point['load']:g}: every rule's gap", "",
+                  "| rule | " + " | ".join(h for _, h in GAPS) + " |", "|---" + "|---:" * len(GAPS) + "|"]
+        lines += [f"| {rule} | " + " | ".join(gap_text(point, rule, key) for key, _ in GAPS) + " |"
+                  for rule in point["rules"] if rule != REFERENCE]
+    return lines
+
+
+def gap_text(point: dict, rule: str, key: str) -> str:
+    """``rule``'s paired gap to hindsight on ``key``: ``mean ± half-width (share of rule's mean)``."""
+    mu, half, _ = compare(point, rule, REFERENCE, key)
+    base = float(np.mean([v for v in point["rules"][rule]["per_replication"][key] if v is not None] or [0.0]))
+    share = f" ({100 * mu / base:+.1f} %)" if abs(base) >= 1.0 else ""
+    return f"{format_value(mu)} ± {format_value(half)}{share}"
+
+
+def goals(result: dict, rule: str = "learned") -> list[str]:
+    """The issue's goals for ``rule``: at every point where the best baseline's utilisation is
+    at least ``GOAL_UTILISATION``, weighted tardiness and p95 wait ``GOAL_GAIN`` lower with the
+    paired interval excluding zero; and a sustained rate at least the best baseline's."""
+    points = [p for p in result["points"] if rule in p["rules"]]
+    if not points:
+        return []
+    lines = ["", f"## Goals ({rule})", ""]
+    for point in points:
+        best = best_baseline(point)
+        busy = interval(point["rules"][best]["per_replication"]["utilisation"])[0]
+        if busy < GOAL_UTILISATION:
+            continue
+        verdicts = []
+        for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait")):
+            mu, half, relative = compare(point, rule, best, key)
+            if math.isnan(relative) and mu == 0:
+                verdicts.append(f"{name}: no task late under either rule (nothing to reduce)")
+                continue
+            met = mu + half < 0 and relative <= -GOAL_GAIN
+            verdicts.append(f"{name} {'met' if met else 'missed'} ({difference_text(mu, half, relative)})")
+        lines.append(f"- {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h, utilisation "
+                     f"{busy:.2f}, against {best}: " + "; ".join(verdicts) + ".")
+    for (shift, vehicles), group_points in group(points).items():
+        rates = {r: max([p["rate"] for p in group_points if sustained(p["rules"], result["setup"]["hours"])[r]],
+                        default=0.0) for r in group_points[0]["rules"]}
+        top = max(v for r, v in rates.items() if r in BASELINES)
+        lines.append(f"- {shift}, {vehicles} vehicles: {rule} sustains {format_value(rates[rule])}/h, the best baseline "
+                     f"{format_value(top)}/h ({'met' if rates[rule] >= top else 'missed'}).")
+    return lines
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = group(result["points"])
+    figure, axes = plt.subplots(2, len(groups), figsize=(4.8 * len(groups), 7.5), squeeze=False)
+    for column, ((shift, vehicles), points) in enumerate(groups.items()):
+        for row, (name, label) in enumerate((("wait_s_mean", "mean wait (s)"), ("wait_s_p95", "p95 wait (s)"))):
+            ax = axes[row][column]
+            for rule in points[0]["rules"]:
+                ax.plot([p["rate"] for p in points], [interval(p["rules"][rule]["per_replication"][name])[0]
+                                                      for p in points], marker="o", label=rule)
+            ax.set(title=f"{shift}, {vehicles} vehicles", xlabel="arrivals per hour", ylabel=label, yscale="log")
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    figure.tight_layout()
+    with atomic_output(path, "wb") as stream:
+        figure.savefig(stream, format="png", dpi=100)
