@@ -4,7 +4,7 @@
 // stored in the file. Protobuf messages (foxglove-sdk) are decoded with protobufjs from the
 // FileDescriptorSet the file stores, into the JSON shape (times as {sec, nsec}, enums as
 // numbers, bytes as base64), and their fields are compared with the official schema's.
-// Prints one JSON report on stdout for tests/test_trace.py.
+// Prints one JSON report on stdout for tests/traces/test_trace.py.
 //
 //     node tests/js/check_trace.mjs FILE.mcap
 import { createHash } from "node:crypto";

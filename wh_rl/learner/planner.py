@@ -15,7 +15,7 @@ log space:
    MVProp's ``v <- max(v, p * max v)`` for ``v = exp(u)``, in log space so that a value 300
    cells from a task neither underflows float32 nor loses its neighbours' ratios. With ``log p``
    ``-c`` on walkable cells and very low on obstacles, ``u = -c d`` at ``d`` steps from the
-   nearest task for every ``d <= K`` and -inf beyond (``tests/test_planner.py``): K is how far a
+   nearest task for every ``d <= K`` and -inf beyond (``tests/learner/test_planner.py``): K is how far a
    value reaches. ``iterations=None`` iterates until the map stops changing (at most H*W
    times), so a larger map gets more iterations of the same weights.
 3. A head shared by the four moves reads, for move ``a`` to cell ``n``: ``u(n)`` and ``u`` at the

@@ -16,7 +16,7 @@ from wh_rl.traces.live import LiveError
 from wh_rl.traces.reader import TraceError
 from wh_rl.warehouse.layout import LayoutError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("error, builtin", [(ConfigError, ValueError), (ShiftError, ValueError),

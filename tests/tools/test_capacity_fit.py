@@ -14,7 +14,7 @@ from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.policy import greedy_on_own_map
 from wh_rl.warehouse.oracle import advantage_learning_values
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import capacity_fit  # noqa: E402
 
 

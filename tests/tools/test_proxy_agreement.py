@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import proxy_agreement  # noqa: E402
 from proxy_agreement import RECIPE, average_ranks, pairs_alike, spearman  # noqa: E402
 

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOOL = ROOT / "tools" / "generalization.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import generalization  # noqa: E402

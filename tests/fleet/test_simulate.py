@@ -20,7 +20,7 @@ from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task, read_tasks_csv
 from wh_rl.simulate import main as simulate_main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # The scripted shift's map: one rack block between two aisles.
 #   col 0123456
 #   0   #######

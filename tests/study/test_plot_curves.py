@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("matplotlib", reason="the plot extra (pip install -e .[plot]) is not installed")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 import plot_curves  # noqa: E402
 

@@ -131,7 +131,7 @@ def test_precision_plays_the_model_in_another_precision_and_marks_it(smoke_run, 
 def test_shipped_model_reproduces_its_committed_evaluation(task_count, tmp_path, evaluate):
     """models/paper-<k>tasks.pt, evaluated as tools/reproduce_table1.py did for its check, gives
     exactly the committed numbers (docs/results/table1_check.json)."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     committed = json.loads((root / "docs" / "results" / "table1_check.json").read_text())
     out = evaluate(f"checkpoint={root / 'models' / f'paper-{task_count}tasks.pt'}",
                    f"replications={committed['replications']}", f"seed={committed['seed']}", f"hydra.run.dir={tmp_path}")

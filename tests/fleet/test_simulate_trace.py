@@ -1,4 +1,4 @@
-"""shift.trace=true: the scripted shift (tests/test_simulate.py) in MCAP, read back, checked
+"""shift.trace=true: the scripted shift (tests/fleet/test_simulate.py) in MCAP, read back, checked
 against Foxglove's official schemas by the TypeScript reader (tests/js), and its Foxglove layout."""
 
 from __future__ import annotations

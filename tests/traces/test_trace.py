@@ -50,7 +50,7 @@ from wh_rl.traces.writer import BATCH_KEYS, TraceWriter
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.rollouts import play_replications, play_steps
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 JS_DIR = ROOT / "tests" / "js"
 SMALL_TRACE = ROOT / "tests" / "data" / "small_trace.mcap"
 FOXGLOVE_LAYOUT = ROOT / "conf" / "foxglove" / "wh_rl_layout.json"

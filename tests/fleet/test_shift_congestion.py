@@ -27,7 +27,7 @@ from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
 from wh_rl.warehouse.maps import load_layout
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # Two rooms joined by a one-cell aisle (row 2, columns 3-7):
 #   col 0123456789A
 #   0   ###########

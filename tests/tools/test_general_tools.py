@@ -8,7 +8,7 @@ from pathlib import Path
 
 from wh_rl.learner.checkpoint import load_checkpoint, save_checkpoint
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 import ablate_general  # noqa: E402
 import table1_planner  # noqa: E402

@@ -16,7 +16,7 @@ from scipy import stats
 pytest.importorskip("matplotlib", reason="the plot extra (pip install -e .[plot]) is not installed")
 pytest.importorskip("optuna", reason="the study extra (pip install -e .[study]) is not installed")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402

@@ -10,7 +10,7 @@ from test_decision import always_down_checkpoint
 
 from wh_rl.learner.checkpoint import save_checkpoint
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import bench_decision  # noqa: E402
 
 

@@ -10,7 +10,7 @@ import torch
 
 from wh_rl.learner.checkpoint import save_checkpoint
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_denormal import census  # noqa: E402

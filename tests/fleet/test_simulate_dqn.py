@@ -18,7 +18,7 @@ from wh_rl.fleet.simulation import prepare, run
 from wh_rl.fleet.tasks import Task
 from wh_rl.warehouse.factory import make_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = str(ROOT / "models" / "paper-2tasks.pt")
 STATIONS = [[24, 7], [24, 18]]
 

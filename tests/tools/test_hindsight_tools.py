@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("joblib", reason="the study extra (pip install -e .[study]) is not installed")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import bench_engine  # noqa: E402
 import hindsight_convergence  # noqa: E402
 

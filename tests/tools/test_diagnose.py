@@ -16,7 +16,7 @@ from test_decision import always_down_checkpoint
 from wh_rl.learner.checkpoint import save_checkpoint
 from wh_rl.learner.policy import greedy_on_own_map
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import diagnose  # noqa: E402
 
 

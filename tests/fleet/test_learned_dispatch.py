@@ -20,7 +20,7 @@ from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.simulate import main as simulate_main
 from wh_rl.train_dispatch import TrainDispatchConfig, make_plans, train
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BUSY = ["shift=paper", "shift.vehicles=6", "shift.arrivals_per_hour=330", "shift.hours=0.3", "shift.replications=1"]
 
 

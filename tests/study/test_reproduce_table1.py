@@ -22,7 +22,7 @@ from wh_rl.study.records import Run, RunTiming, budget_text, write_record
 from wh_rl.study.table1 import budget_flags, budget_overrides, resolve_budget, train_command
 from wh_rl.study.table1_report import mixed_protocols, training_cpus
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOOL = ROOT / "tools" / "reproduce_table1.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import ablate_recipe  # noqa: E402
