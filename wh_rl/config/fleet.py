@@ -22,7 +22,7 @@ from wh_rl.config.warehouse import LayoutConfig
 SIMULATE_SCHEMA_NAME = "wh_rl_simulate_schema"
 
 RULES = ("dqn", "nearest", "rectilinear", "fcfs", "random", "priority_nearest", "hungarian", "hungarian_urgency",
-         "rolling_horizon", "learned", "hindsight")
+         "rolling_horizon", "policy", "learned", "hindsight")
 """The dispatching rules (``wh_rl.fleet.rules``); ``hindsight`` is the full-information reference
 (``wh_rl.fleet.hindsight``), not an online rule."""
 HINDSIGHT_STARTS = ("nearest", "rectilinear", "fcfs", "priority_nearest", "hungarian", "hungarian_urgency",
@@ -31,11 +31,44 @@ HINDSIGHT_STARTS = ("nearest", "rectilinear", "fcfs", "priority_nearest", "hunga
 MAX_HINDSIGHT_SECONDS = 3600.0
 MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
+MAX_POLICY_WEIGHT = 100.0
+"""The largest size of a unitless weight of ``shift.policy``."""
 
 
 class ShiftError(UserError, ValueError):
     """A shift input that cannot be used (a cell, the task CSV, the model); the message
     names the file, row or key at fault."""
+
+
+@dataclass
+class PolicyConfig:
+    """``shift.rule=policy``'s cost terms beyond ``rolling_horizon``'s (``wh_rl.fleet.policy``), seconds a
+    unit of each: ``loaded_weight`` a second of the loaded leg, ``slack_weight_s`` the ATCS pressure of the
+    slack left after the trip (class weight x exp(-max(slack, 0) / ``slack_scale_s``)), ``next_weight`` a
+    second of the expected empty leg from the drop-off to the next pickup, ``traffic_weight_s`` a reserved
+    vehicle tick near the pickup a tick of the next minute, ``idle_cost_s`` the cost of keeping a vehicle
+    free (null: never). All zero (and null) decide as ``rolling_horizon``."""
+
+    loaded_weight: float = 0.0
+    slack_weight_s: float = 0.0
+    slack_scale_s: float = 300.0
+    next_weight: float = 0.0
+    traffic_weight_s: float = 0.0
+    idle_cost_s: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        for key in ("loaded_weight", "next_weight"):
+            value = getattr(self, key)
+            require(math.isfinite(value) and abs(value) <= MAX_POLICY_WEIGHT, f"shift.policy.{key}", value,
+                    f"must be a weight in [-{MAX_POLICY_WEIGHT:g}, {MAX_POLICY_WEIGHT:g}]")
+        for key in ("slack_weight_s", "traffic_weight_s"):
+            value = getattr(self, key)
+            require(math.isfinite(value) and 0 <= value <= MAX_WEIGHT_S, f"shift.policy.{key}", value,
+                    f"must be a number of seconds in [0, {MAX_WEIGHT_S:g}]")
+        require(math.isfinite(self.slack_scale_s) and 0 < self.slack_scale_s <= MAX_WEIGHT_S,
+                "shift.policy.slack_scale_s", self.slack_scale_s, f"must be seconds in (0, {MAX_WEIGHT_S:g}]")
+        require(self.idle_cost_s is None or (math.isfinite(self.idle_cost_s) and 0 <= self.idle_cost_s <= MAX_WEIGHT_S),
+                "shift.policy.idle_cost_s", self.idle_cost_s, f"must be null or seconds in [0, {MAX_WEIGHT_S:g}]")
 
 
 def _cells(key: str, cells: Optional[list[list[int]]]) -> None:
@@ -61,7 +94,8 @@ class ShiftConfig:
     in ``weighted_tardiness_s`` and in the urgency rules (null: ``i + 1``).
     ``hungarian_urgency`` and ``rolling_horizon`` subtract ``urgency_weight_s`` times a
     task's urgency from its travel seconds; ``rolling_horizon`` also counts the vehicles
-    that become free within ``horizon_s`` (``wh_rl.fleet.rules``).
+    that become free within ``horizon_s`` (``wh_rl.fleet.rules``); ``policy`` adds the cost terms of
+    ``policy`` (``PolicyConfig``) to ``rolling_horizon``'s.
     ``rule=dqn`` needs ``model`` (a model file or run directory); ``rule=learned`` reads
     ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.fleet.learned``); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
@@ -98,6 +132,7 @@ class ShiftConfig:
     trace_step_s: float = 5.0
     hindsight_seconds: float = 10.0
     hindsight_start: Optional[str] = "rolling_horizon"
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
         require_choice("shift.rule", self.rule, RULES)

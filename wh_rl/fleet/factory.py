@@ -12,6 +12,7 @@ import numpy as np
 from wh_rl.config.fleet import ShiftConfig, ShiftError
 from wh_rl.fleet.hindsight import hindsight_rule
 from wh_rl.fleet.learned import LearnedRule, load_model
+from wh_rl.fleet.policy import PolicyRule
 from wh_rl.fleet.rules import RULE_STREAM, AssignmentRule, DqnRule, KeyRule, RandomRule, load_selector
 from wh_rl.fleet.site import Site
 from wh_rl.fleet.tasks import Task
@@ -33,6 +34,8 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, task
     if shift.rule in ("hungarian", "hungarian_urgency", "rolling_horizon"):
         weight = 0.0 if shift.rule == "hungarian" else shift.urgency_weight_s
         return AssignmentRule(site, shift, weight, shift.horizon_s if shift.rule == "rolling_horizon" else None)
+    if shift.rule == "policy":
+        return PolicyRule(site, shift)
     if shift.rule == "random":
         return RandomRule(np.random.default_rng([shift.seed, replication, RULE_STREAM]))
     if shift.rule == "dqn":

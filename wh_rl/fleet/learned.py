@@ -38,7 +38,6 @@ TIME_SCALE_S = 300.0
 MODEL_KIND = "wh_rl.dispatch"
 DEFAULT_MODEL = Path("models") / "dispatch.pt"
 """``shift.model`` when ``shift.rule=learned`` leaves it null (from the working directory, else the checkout's)."""
-LOOK_AHEAD_TICKS = 60
 
 
 def pair_features(site: Site, shift: ShiftConfig, cells: Sequence[int], tasks: Sequence[Task], now: float,
@@ -56,12 +55,7 @@ def pair_features(site: Site, shift: ShiftConfig, cells: Sequence[int], tasks: S
     urgent = np.array([urgency(shift, t, now) for t in tasks])
     closer = (travel[None, :, :] < travel[:, None, :]).sum(axis=0) / vehicles  # other free vehicles nearer the task
     rows, count = len(cells), len(tasks)
-    ahead = np.zeros(count)
-    if traffic is not None:
-        tick = int(now / seconds)
-        held = np.fromiter((cell for (t, cell) in traffic.table if tick < t <= tick + LOOK_AHEAD_TICKS), dtype=np.int64)
-        if held.size:
-            ahead = np.array([(site.distance[p][held] <= 2).sum() for p in pickups]) / LOOK_AHEAD_TICKS
+    ahead = np.zeros(count) if traffic is None else traffic.reserved_near(pickups, int(now / seconds))
     out = np.empty((rows, count, len(FEATURES)), dtype=np.float32)
     out[..., 0] = travel / TIME_SCALE_S
     out[..., 1] = loaded[None] / TIME_SCALE_S

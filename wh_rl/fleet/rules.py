@@ -27,6 +27,8 @@ Rules (ties go to the oldest task, then the lowest id):
 - ``rolling_horizon``: ``hungarian_urgency`` that also counts the vehicles that become
   free within ``horizon_s`` (at their drop-off, the cost plus the wait until then); a
   task it gives to one of those stays open for now;
+- ``policy``: ``rolling_horizon`` with the richer cost of ``shift.policy``
+  (``wh_rl.fleet.policy``), whose parameters are what policy search fits;
 - ``learned``: the learned dispatcher (``wh_rl.fleet.learned``): learned pair
   values fed into the assignment;
 - ``hindsight``: not an online rule but the reference for them: a plan made knowing
@@ -174,18 +176,25 @@ class AssignmentRule:
         self.site, self.shift = site, shift
         self.urgency_weight_s, self.horizon_s = urgency_weight_s, horizon_s
 
-    def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
-        """Rows: the free vehicles, then (``rolling_horizon``) the busy ones free within the
-        horizon; columns: the tasks; seconds."""
+    def reach(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
+        """Seconds until each row's vehicle could reach each task's pickup: rows the free vehicles, then
+        (``rolling_horizon``) the busy ones free within the horizon (at their drop-off, once free)."""
         pickups = np.fromiter((task.pickup for task in tasks), dtype=np.int64, count=len(tasks))
         seconds = self.shift.cell_seconds
         starts = [(cell, 0.0) for cell in cells]
         if self.horizon_s is not None:
             starts += [(cell, free_at - now) for cell, free_at in busy if free_at - now <= self.horizon_s]
-        travel = np.stack([self.site.distance[cell][pickups] * seconds + ready for cell, ready in starts])
-        if self.urgency_weight_s:
-            travel = travel - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
-        return travel
+        return np.stack([self.site.distance[cell][pickups] * seconds + ready for cell, ready in starts])
+
+    def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
+        """Rows as ``reach``'s; columns: the tasks; seconds."""
+        return self.less_urgency(self.reach(cells, tasks, now, busy), tasks, now)
+
+    def less_urgency(self, reach: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:
+        """``reach`` less ``urgency_weight_s`` times each task's urgency."""
+        if not self.urgency_weight_s:
+            return reach
+        return reach - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
 
     def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
         rows, columns = linear_sum_assignment(self.costs(cells, tasks, now, busy))

@@ -37,6 +37,8 @@ import numpy as np
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.oracle import DistanceRows
 
+LOOK_AHEAD_TICKS = 60
+"""How far ahead ``Traffic.reserved_near`` counts the reservations near a cell: a minute at 1 s a cell."""
 EN_ROUTE_BUDGET = 20_000
 """A* expansions a plan from a vehicle on its way home may take before it plans from its home instead."""
 
@@ -155,6 +157,14 @@ class Traffic:
         self.tracks: list[list[tuple[int, list[int]]]] = [[path] for path in self.paths]
         """Every path each vehicle drove, each cut where the next begins (for the trace and the tests)."""
         self.expansions = 0
+
+    def reserved_near(self, cells, tick: int, look_ahead: int = LOOK_AHEAD_TICKS, radius: int = 2) -> np.ndarray:
+        """Per cell of ``cells``: the reservations of the ticks after ``tick`` (up to ``look_ahead`` of them)
+        on cells within ``radius`` steps of it, per tick of look-ahead: the traffic already on its way there."""
+        held = np.fromiter((cell for (t, cell) in self.table if tick < t <= tick + look_ahead), dtype=np.int64)
+        if not held.size:
+            return np.zeros(len(cells))
+        return np.array([(self.distance[c][held] <= radius).sum() for c in cells]) / look_ahead
 
     def position(self, vehicle: int, tick: int) -> int:
         start, cells = self.paths[vehicle]
