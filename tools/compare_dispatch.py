@@ -131,8 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             for rule in args.rules:
                 prepare(compose(base_overrides(args, shift, max(args.fleets_by_map[shift]), 60.0, args.seed, 1)
                                 + rule_overrides(rule, {}, args.dispatch_model)))
-    except UserError as err:
-        print(f"compare_dispatch: {err}", file=sys.stderr)
+    except (UserError, OSError) as err:  # OSError: Hydra's missing config option (an unknown --maps name)
+        print(f"compare_dispatch: {str(err).splitlines()[0]}", file=sys.stderr)
         return 1
     try:
         if args.cluster is not None:

@@ -98,6 +98,8 @@ def test_bad_input_is_refused_before_any_work(tmp_path, run_main):
     assert missing.returncode == 1 and "model not found" in missing.stderr
     alone = run_main(compare_dispatch.main, TOOL, *TOY, "--rules", "learned", "--sweep", tmp_path / "sweep", cwd=ROOT)
     assert alone.returncode == 1 and alone.stderr.startswith("compare_dispatch: --rules learned: name at least one baseline")
+    unknown = run_main(compare_dispatch.main, TOOL, *TOY, "--maps", "nosuchmap", "--sweep", tmp_path / "sweep", cwd=ROOT)
+    assert unknown.returncode == 1 and unknown.stderr == "compare_dispatch: In 'simulate': Could not find 'shift/nosuchmap'\n"
     assert not (tmp_path / "sweep").exists() and not (tmp_path / "o").exists()
 
 

@@ -1,0 +1,57 @@
+"""wh_rl.study.policy_search: CMA-ES finds the optimum of a toy objective, asks in batches, and a search
+kept in a storage goes on where it stopped."""
+
+from __future__ import annotations
+
+import pytest
+
+optuna = pytest.importorskip("optuna", reason="the study extra (pip install -e .[study]) is not installed")
+pytest.importorskip("cmaes", reason="the study extra (pip install -e .[study]) is not installed")
+
+from wh_rl.study.policy_search import POLICY_SPACE, cma_search  # noqa: E402
+
+SPACE = {"x": (-1.0, 1.0), "y": (-1.0, 1.0), "z": (0.0, 10.0)}
+
+
+def bowl(params: list[dict]) -> list[float]:
+    """A toy objective with its minimum 0 at x = 0.3, y = -0.2, z = 7."""
+    return [(p["x"] - 0.3) ** 2 + (p["y"] + 0.2) ** 2 + ((p["z"] - 7.0) / 10.0) ** 2 for p in params]
+
+
+def test_cma_es_finds_the_optimum_of_a_toy_objective():
+    batches = []
+
+    def evaluate(params):
+        batches.append(len(params))
+        return bowl(params)
+
+    study = cma_search(evaluate, SPACE, trials=120, batch=6, seed=1)
+    best = study.best_params
+    assert abs(best["x"] - 0.3) < 0.05 and abs(best["y"] + 0.2) < 0.05 and abs(best["z"] - 7.0) < 0.5
+    assert study.best_value < 5e-3
+    assert sum(batches) == 120 and set(batches) == {6}  # asked six at a time, every trial told
+
+
+def test_the_start_is_the_first_trial():
+    study = cma_search(bowl, SPACE, trials=3, batch=3, seed=1, start={"x": 0.3, "y": -0.2, "z": 7.0})
+    assert study.trials[0].params == {"x": 0.3, "y": -0.2, "z": 7.0} and study.best_value == 0.0
+
+
+def test_a_stopped_search_goes_on_from_its_storage(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'search.db'}"
+    first = cma_search(bowl, SPACE, trials=12, batch=4, storage=storage, name="toy", seed=1)
+    assert len(first.trials) == 12
+    calls = []
+    again = cma_search(lambda params: calls.append(len(params)) or bowl(params), SPACE, trials=20, batch=4,
+                       storage=storage, name="toy", seed=1)
+    assert len(again.trials) == 20 and sum(calls) == 8  # only the 8 it lacked
+
+
+def test_the_policy_space_is_every_key_of_the_rule():
+    from dataclasses import fields
+
+    from wh_rl.config.fleet import PolicyConfig
+
+    policy_keys = {key.split(".", 1)[1] for key in POLICY_SPACE if key.startswith("policy.")}
+    assert policy_keys == {f.name for f in fields(PolicyConfig)} - {"idle_cost_s"}
+    assert {"urgency_weight_s", "horizon_s"} <= set(POLICY_SPACE)
