@@ -9,7 +9,7 @@ drivers on several machines that share an RDB storage share the search.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 POLICY_SPACE = {
     "urgency_weight_s": (0.0, 2000.0),
