@@ -17,7 +17,9 @@ def require(ok: bool, key: str, value: Any, why: str) -> None:
 
 
 def one_of(choices: tuple[str, ...]) -> str:
-    """``("a", "b", "c")`` -> ``"a, b or c"``: the choices as an error message lists them."""
+    """``("a", "b", "c")`` -> ``"a, b or c"``: the choices as an error message lists them (one alone as it is)."""
+    if len(choices) == 1:
+        return choices[0]
     return f"{', '.join(choices[:-1])} or {choices[-1]}"
 
 
