@@ -1,3 +1,3 @@
 """wh_rl: deep-RL task selection for autonomous material-handling vehicles, on TorchRL."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
