@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_decision import always_down_checkpoint
+from test_selector import always_down_checkpoint
 
 from wh_rl.learner.checkpoint import save_checkpoint
 

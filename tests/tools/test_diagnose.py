@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
-from test_decision import always_down_checkpoint
+from test_selector import always_down_checkpoint
 
 from wh_rl.learner.checkpoint import save_checkpoint
 from wh_rl.learner.policy import greedy_on_own_map
