@@ -140,8 +140,7 @@ def solve(model: Model, seconds: float, start: Sequence[Sequence[int]] | None) -
     transit = np.zeros((end + 1, end + 1), dtype=np.int64)
     transit[:end, vehicles:end] = model.empty  # the empty leg to the next pickup
     transit[vehicles:end, :] += model.service[:, None]  # after the service of the task one leaves
-    callback = routing.RegisterTransitMatrix(transit.tolist())
-    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitMatrix(np.zeros_like(transit).tolist()))
+    callback = routing.RegisterTransitMatrix(transit.tolist())  # no arc cost: the objective is the soft bounds'
     horizon = int(max(model.release.max(), model.ready.max()) + transit.max() * (count + 1))
     costs = [(WAIT_WEIGHT, model.arrival, None), (TAIL_WEIGHT, model.tail_after, None),
              (None, model.late_after, model.late_weight)]
@@ -218,8 +217,6 @@ def solve_in_windows(model: Model, seconds: float, start: Sequence[Sequence[int]
                 orders[vehicle] += [int(window[k]) for k in kept]
                 ready[vehicle] = pickup[kept[-1]] + sub.service[kept[-1]]
                 at[vehicle] = model.vehicles + window[kept[-1]]
-        if last and not pending:
-            break
     return orders
 
 
