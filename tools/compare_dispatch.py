@@ -106,6 +106,7 @@ def parse(argv):
     parser.add_argument("--out", type=absolute_path, default=ROOT / "docs" / "results")
     parser.add_argument("overrides", nargs="*", help="more wh_rl.simulate overrides for every job")
     args = parser.parse_args(argv)
+    args.tool = "compare_dispatch"
     if args.jobs < 1:
         parser.error(f"--jobs {args.jobs}: give at least one process")
     if not (math.isfinite(args.hindsight_seconds) and 0 < args.hindsight_seconds <= 3600):

@@ -64,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("vehicles", "trials", "batch", "replications", "validation_replications", "top", "jobs"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')} {getattr(args, flag)}: must be at least 1")
-    study_args = SimpleNamespace(hours=args.hours, overrides=[], sweep=args.sweep, jobs=args.jobs, cluster=args.cluster)
+    study_args = SimpleNamespace(tool="search_policy", hours=args.hours, overrides=[], sweep=args.sweep,
+                                 jobs=args.jobs, cluster=args.cluster)
     training = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + TRAINING_SEED_OFFSET,
                               args.replications)
     validation = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + VALIDATION_SEED_OFFSET,

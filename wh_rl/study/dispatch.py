@@ -63,27 +63,24 @@ def simulate(overrides: list[str]) -> list[dict]:
 
 def figures_of(args, jobs: list[list[str]]) -> list[list[dict]]:
     """Each job's figures: from ``sweep/jobs`` where it ran before, else run on the engine
-    (``--jobs`` processes or ``--cluster``), each kept as soon as it finishes."""
+    (``--jobs`` processes or ``--cluster``; a job asked for twice in one batch runs once), each
+    kept as soon as it finishes, with a progress line naming ``args.tool``."""
     paths = [args.sweep / "jobs" / f"{job_key(overrides)}.json" for overrides in jobs]
-    results: list[list[dict] | None] = [None] * len(jobs)
-    missing = []
-    for i, path in enumerate(paths):
+    todo: dict[Path, list[str]] = {}
+    for path, overrides in zip(paths, jobs):
         JOBS["count"] += 1
         if path.is_file():
             JOBS["reused"] += 1
-            results[i] = json.loads(path.read_text())["figures"]
-        elif jobs[i] not in [jobs[j] for j in missing]:
-            missing.append(i)
-    for n, (k, figures) in enumerate(run_jobs(simulate, [jobs[i] for i in missing], args.jobs, args.cluster), 1):
-        write_text(paths[missing[k]], json.dumps({"overrides": jobs[missing[k]], "figures": figures},
-                                                  allow_nan=False) + "\n")
-        results[missing[k]] = figures
-        print(f"compare_dispatch: {n}/{len(missing)} jobs of this batch done "
+        else:
+            todo.setdefault(path, overrides)
+    pending, fresh = list(todo.items()), {}
+    for n, (k, figures) in enumerate(run_jobs(simulate, [o for _, o in pending], args.jobs, args.cluster), 1):
+        path, overrides = pending[k]
+        write_text(path, json.dumps({"overrides": overrides, "figures": figures}, allow_nan=False) + "\n")
+        fresh[path] = figures
+        print(f"{args.tool}: {n}/{len(pending)} jobs of this batch done "
               f"({(time.monotonic() - JOBS['started']) / 60:.1f} min)", file=sys.stderr, flush=True)
-    for i, path in enumerate(paths):  # a job asked for twice in one batch ran once
-        if results[i] is None:
-            results[i] = json.loads(path.read_text())["figures"]
-    return results
+    return [fresh[path] if path in fresh else json.loads(path.read_text())["figures"] for path in paths]
 
 
 def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, replications: int) -> list[str]:
