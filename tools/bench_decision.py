@@ -9,6 +9,10 @@ answers the same question for the same scenarios (which task is closest?):
   from one breadth-first wavefront, as batched tensor ops);
 - ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
   each task in turn, one scenario at a time: what a dispatcher with a path planner runs;
+- ``scipy csgraph bfs``: ``scipy.sparse.csgraph.shortest_path`` (unweighted, so a breadth-first search in
+  C) from the vehicle over the pathway graph (built once per layout), then the tasks' entries;
+- ``networkx bfs``: ``networkx.single_source_shortest_path_length`` from the vehicle over the same
+  graph, then the tasks' entries (networkx is pure Python);
 - ``table lookup``: a precomputed all-pairs table (``wh_rl.warehouse.oracle.distance_table``;
   its one-off build time is printed separately; not built above ``TABLE_MAX_CELLS`` cells,
   where it would hold hundreds of MB).
@@ -30,6 +34,8 @@ import sys
 import time
 from dataclasses import replace
 
+import networkx
+import numpy as np
 import torch
 
 from wh_rl.common.cli import at_least_one
@@ -57,6 +63,30 @@ def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, in
                 best[(r, c)] = cost + 1
                 heapq.heappush(frontier, (cost + 1 + abs(r - goal[0]) + abs(c - goal[1]), cost + 1, (r, c)))
     return -1
+
+
+def pathway_graph(layout):
+    """The pathway as a sparse adjacency matrix over flat cells (4-neighbours both ways)."""
+    from scipy.sparse import coo_matrix
+
+    pathway = layout.pathway.numpy()
+    height, width = pathway.shape
+    cells = pathway.flatten().nonzero()[0]
+    edges = [(c, c + step) for c in cells for step, ok in ((1, c % width < width - 1), (width, c // width < height - 1))
+             if ok and pathway.flat[c + step]]
+    a, b = (np.array(x, dtype=np.int64) for x in zip(*edges))
+    size = height * width
+    return coo_matrix((np.ones(2 * len(a)), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(size, size)).tocsr()
+
+
+def csgraph_nearest(graph, width: int, vehicles: torch.Tensor, tasks: torch.Tensor) -> np.ndarray:
+    """Each decision's nearest task (the lowest index among ties) by scipy's breadth-first distances."""
+    from scipy.sparse.csgraph import shortest_path
+
+    sources = (vehicles[..., 0] * width + vehicles[..., 1]).reshape(-1).numpy()
+    targets = (tasks[..., 0] * width + tasks[..., 1]).reshape(len(sources), -1).numpy()
+    distances = shortest_path(graph, method="D", unweighted=True, indices=sources)
+    return np.take_along_axis(distances, targets, axis=1).argmin(1)
 
 
 def per_decision(fn, calls: int, decisions_per_call: int) -> float:
@@ -99,8 +129,15 @@ def main() -> None:
     table = distance_table(fresh) if layout.height * layout.width <= TABLE_MAX_CELLS else None
     build_ms = 1e3 * (time.perf_counter() - build)
 
+    graph = pathway_graph(layout)
+    nx_graph = networkx.from_scipy_sparse_array(graph)
+
     def flat(positions: torch.Tensor) -> torch.Tensor:
         return positions[..., 0] * layout.width + positions[..., 1]
+
+    def networkx_nearest(i: int) -> int:
+        lengths = networkx.single_source_shortest_path_length(nx_graph, int(flat(vehicles[i])))
+        return min(range(task_count), key=lambda k: lengths.get(int(flat(tasks[i, k])), 1 << 30))
 
     choice = selector(vehicles, tasks)
     found = int((choice["selected_task"] >= 0).sum())
@@ -112,6 +149,12 @@ def main() -> None:
         ("bfs wavefront",
          lambda i: shortest_distances(layout, *batches[i]).argmin(1),
          lambda i: shortest_distances(layout, vehicles[i:i + 1], tasks[i:i + 1]).argmin(1)),
+        ("scipy csgraph bfs",
+         lambda i: csgraph_nearest(graph, layout.width, *batches[i]),
+         lambda i: csgraph_nearest(graph, layout.width, vehicles[i:i + 1], tasks[i:i + 1])),
+        ("networkx bfs",
+         None,
+         networkx_nearest),
         ("a* per task",
          None,
          lambda i: min(range(task_count), key=lambda k: astar(pathway, tuple(vehicles[i].tolist()),

@@ -40,3 +40,24 @@ def test_a_missing_checkpoint_and_too_many_tasks_are_named(monkeypatch, tmp_path
         run(monkeypatch, "--checkpoint", str(tmp_path / "gone"))
     with pytest.raises(SystemExit, match=r"^bench_decision: .*small\.yaml: task_count=999 needs more than 999 task candidates"):
         run(monkeypatch, "--checkpoint", str(checkpoint), "--task-count", "999")
+
+
+def test_the_field_librarys_search_gives_the_exact_distances():
+    import numpy as np
+    from scipy.sparse.csgraph import shortest_path
+
+    from wh_rl.config import Config
+    from wh_rl.warehouse.factory import make_env
+    from wh_rl.warehouse.maps import load_layout
+    from wh_rl.warehouse.oracle import shortest_distances
+
+    layout = load_layout("paper")
+    scenarios = make_env(Config(task_count=4), num_envs=200, seed=3).reset()
+    vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
+    graph = bench_decision.pathway_graph(layout)
+    sources = (vehicles[:, 0] * layout.width + vehicles[:, 1]).numpy()
+    targets = (tasks[..., 0] * layout.width + tasks[..., 1]).numpy()
+    exact = shortest_distances(layout, vehicles, tasks).numpy()
+    assert np.array_equal(np.take_along_axis(shortest_path(graph, unweighted=True, indices=sources), targets, 1), exact)
+    nearest = bench_decision.csgraph_nearest(graph, layout.width, vehicles, tasks)
+    assert np.array_equal(exact[np.arange(200), nearest], exact.min(1))
