@@ -1,0 +1,43 @@
+"""wh_rl.study.dispatch: a job's key (its overrides and the content of the model file it names), the 95 %
+t interval, the paired difference, the best baseline and the sustained rate, each worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from wh_rl.study.dispatch import best_baseline, compare, interval, job_key, objective, sustained
+
+
+def test_a_jobs_key_is_its_overrides_in_any_order_and_its_models_content(tmp_path):
+    assert job_key(["a=1", "b=2"]) == job_key(["b=2", "a=1"]) != job_key(["a=1", "b=3"])
+    model = tmp_path / "d.pt"
+    model.write_bytes(b"one")
+    first = job_key([f"shift.model={model}"])
+    model.write_bytes(b"two")  # a retrained model is a new job
+    assert job_key([f"shift.model={model}"]) != first and len(first) == 16
+
+
+def test_interval_and_the_paired_difference_by_hand():
+    mean, half = interval([1.0, 2.0, 3.0])
+    assert mean == 2.0 and half == pytest.approx(4.302652729911275 * 1.0 / math.sqrt(3))  # t(0.975, 2) * s / sqrt(n)
+    assert interval([5.0]) == (5.0, 0.0)
+    point = {"rules": {"a": {"per_replication": {"wait_s_p95": [10.0, 12.0, None]}},
+                       "b": {"per_replication": {"wait_s_p95": [8.0, 8.0, 9.0]}}}}
+    mu, half, relative = compare(point, "a", "b", "wait_s_p95")  # pairs where both have the figure: 2, 4
+    assert (mu, relative) == (3.0, pytest.approx(3.0 / (25.0 / 3))) and half == pytest.approx(12.706204736)  # s = sqrt 2, n = 2
+
+
+def test_the_best_baseline_is_the_lowest_tardiness_then_p95_and_sustained_rates():
+    figures = {"nearest": ([5.0, 5.0], [100.0, 120.0]), "fcfs": ([0.0, 0.0], [300.0, 280.0]),
+               "hungarian": ([0.0, 0.0], [200.0, 220.0]), "learned": ([0.0, 0.0], [1.0, 1.0])}
+    point = {"rules": {rule: {"per_replication": {"weighted_tardiness_s": wt, "wait_s_p95": p95}}
+                       for rule, (wt, p95) in figures.items()}}
+    assert best_baseline(point) == "hungarian"  # learned is not a baseline
+    rules = {"x": {"per_replication": {"tasks_per_hour": [90.0, 80.0], "tasks": [100.0, 100.0]}}}
+    assert sustained(rules, 1.0) == {"x": False}  # 85 % of the arrivals delivered within the window
+    assert sustained(rules, 1.1) == {"x": True}  # 93.5 %
+    assert objective([{"wait_s_p95": 100.0, "weighted_tardiness_s": 2.0}, {"wait_s_p95": 50.0,
+                                                                          "weighted_tardiness_s": None}]) == 77.0
+    # the mean of each figure over the replications that have it: 2 + (100 + 50) / 2
