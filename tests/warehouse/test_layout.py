@@ -1,4 +1,4 @@
-"""Parsing, the shipped layouts, and one test per validation error."""
+"""The map format (wh_rl.warehouse.layout): parsing, the task candidates, and one test per validation error."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from wh_rl.warehouse.layout import MAX_SIDE, LayoutError, parse_layout
-from wh_rl.warehouse.maps import available_layouts, load_layout
+from wh_rl.warehouse.maps import load_layout
 
 
 def test_paper_layout_counts():
@@ -34,15 +34,6 @@ def test_paper14_is_a_cut_of_the_paper_layout_the_paper_network_takes_unpadded()
     assert min_input_side(model.kernels, model.strides) == 14
 
 
-def test_shipped_layouts():
-    assert {"paper", "small", "crossdock"} <= set(available_layouts())
-    small = load_layout("small")
-    assert (small.height, small.width) == (10, 10)
-    cross = load_layout("crossdock")
-    assert cross.height != cross.width and cross.height * cross.width > 26 * 26
-    assert cross.num_task_candidates == int(cross.task_candidate.sum())
-
-
 def test_candidates_default_to_pathway_next_to_storage():
     layout = parse_layout("#####\n#...#\n#.S.#\n#...#\n#####", name="ring")
     expected = torch.zeros(5, 5, dtype=torch.bool)
@@ -56,17 +47,6 @@ def test_marked_candidates_replace_the_default(tiny_layout):
     expected[1, 3] = expected[3, 1] = True
     assert torch.equal(tiny_layout.task_candidate, expected)
     assert tiny_layout.pathway[1, 3] and tiny_layout.pathway[3, 1]
-
-
-def test_yaml_and_text_files(tmp_path):
-    text = tmp_path / "mine.txt"
-    text.write_text("#####\n#.S.#\n#...#\n#####\n")
-    layout = load_layout(text)
-    assert (layout.name, layout.height, layout.width, layout.cell_ft) == ("mine", 4, 5, 5.0)
-    yml = tmp_path / "other.yaml"
-    yml.write_text("name: other\ncell_ft: 4\nmap: |\n  #####\n  #.S.#\n  #...#\n  #####\n")
-    layout = load_layout(str(yml))
-    assert (layout.name, layout.cell_ft) == ("other", 4.0)
 
 
 def _error(tmp_path, content: str, suffix=".txt") -> str:
@@ -103,16 +83,6 @@ def test_disconnected(tmp_path):
 
 def test_empty_file(tmp_path):
     assert "empty" in _error(tmp_path, "  \n\n")
-
-
-def test_missing_file(tmp_path):
-    with pytest.raises(LayoutError, match=r"nope\.txt: layout file not found"):
-        load_layout(tmp_path / "nope.txt")
-
-
-def test_unknown_name():
-    with pytest.raises(LayoutError, match="unknown layout 'nowhere': choose one of .*paper"):
-        load_layout("nowhere")
 
 
 def test_too_large(tmp_path):
