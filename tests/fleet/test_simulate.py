@@ -282,7 +282,7 @@ def test_cells_and_keys_are_checked(script):
         prepare(SimulateConfig(shift=ShiftConfig(stations=[[0, 0]])))
     with pytest.raises(ShiftError, match="^shift.stations: layout 'paper' has no stations"):
         prepare(SimulateConfig(shift=ShiftConfig()))
-    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon or learned$"):
+    with pytest.raises(ConfigError, match="^shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon, policy, learned or hindsight$"):
         ShiftConfig(rule="fifo")
     with pytest.raises(ConfigError, match="^shift.rule='dqn': needs shift.model="):
         ShiftConfig(rule="dqn")
@@ -311,7 +311,7 @@ BAD_INPUTS = {  # the bad inputs the issue names: overrides, and the one line th
                                                                    "task candidate of layout 'line'"),
     "drop-off on a wall": (["shift.tasks={dir}/wall.csv"], "{dir}/wall.csv: line 2: drop-off (0, 3) is a wall"),
     "arrivals out of order": (["shift.tasks={dir}/order.csv"], "{dir}/order.csv: line 3: arrival_s=5 is before"),
-    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon or learned"),
+    "unknown rule": (["shift.rule=fifo"], "shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon, policy, learned or hindsight"),
     "dqn without a model": (["shift.rule=dqn"], "shift.rule='dqn': needs shift.model=<model file or run directory>"),
     "dqn with a missing model": (["shift.rule=dqn", "shift.model={dir}/none.pt"],
                                  "shift.model={dir}/none.pt: {dir}/none.pt: checkpoint not found"),
@@ -337,7 +337,7 @@ def test_bad_input_is_one_line_and_leaves_no_output(case, script, tmp_path, simu
 def test_a_sweep_job_with_a_bad_input_does_not_stop_the_others(script, tmp_path):
     sweep = tmp_path / "sweep"
     out = simulate("-m", *cli_args(script, tmp_path / "unused"), "shift.rule=fifo,nearest", f"hydra.sweep.dir={sweep}")
-    error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon or learned"
+    error = "wh_rl.simulate: error: shift.rule='fifo': must be dqn, nearest, rectilinear, fcfs, random, priority_nearest, hungarian, hungarian_urgency, rolling_horizon, policy, learned or hindsight"
     assert out.returncode == 1
     assert out.stderr.splitlines()[0] == error and out.stderr.count(error) == 1, out.stderr  # when it failed
     assert out.stderr.splitlines()[-1] == "wh_rl.simulate: 1 of 2 sweep jobs failed (#0); each error is above"
