@@ -116,7 +116,8 @@ def room(result: dict) -> list[str]:
         best = best_baseline(point)
         means = {rule: {key: float(np.mean([v for v in r["per_replication"][key] if v is not None] or [0.0]))
                         for key in ("wait_s_p95", "weighted_tardiness_s")} for rule, r in point["rules"].items()}
-        above = [f"{rule} ({key.split('_s')[0].replace('_', ' ')})" for rule in means if rule != REFERENCE
+        named = {"wait_s_p95": "p95 wait", "weighted_tardiness_s": "weighted tardiness"}
+        above = [f"{rule} ({named[key]})" for rule in means if rule != REFERENCE
                  for key in means[rule] if means[REFERENCE][key] > means[rule][key] + 1e-9]
         lines.append(f"| {point['map']} | {point['vehicles']} | {point['load']:g} | {best} | "
                      + ("yes" if not above else "no: above " + ", ".join(above)) + " | "
