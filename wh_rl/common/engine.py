@@ -5,7 +5,7 @@ caches, such as a site's distance rows, serve every job it runs); given the addr
 Dask scheduler, the same batch runs on that cluster's workers through joblib's ``dask``
 backend (``distributed``). joblib rather than Ray: one call for both cases, no service to
 start for the local one, and a small dependency; Dask's scheduler and workers are one
-command each on every machine (``docs/dispatch.md``).
+command each on every machine (``docs/study.md``).
 """
 
 from __future__ import annotations

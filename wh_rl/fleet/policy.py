@@ -25,10 +25,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from wh_rl.config.fleet import ShiftConfig
-from wh_rl.fleet.rules import AssignmentRule, Choice, class_weight
+from wh_rl.fleet.rules import AssignmentRule, class_weight
 from wh_rl.fleet.site import Site
 from wh_rl.fleet.tasks import Task
 
@@ -73,16 +72,11 @@ class PolicyRule(AssignmentRule):
             self._next[dropoff] = float(self.site.distance[dropoff][self._candidates].mean()) * self.shift.cell_seconds
         return self._next[dropoff]
 
-    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
-        if self.policy.idle_cost_s is None:
-            return super().choose(cells, tasks, now, busy)
+    def assignment(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
+        """``costs``, and with ``idle_cost_s`` a "stay free" column per row at that cost."""
         cost = self.costs(cells, tasks, now, busy)
-        rows = cost.shape[0]
-        idle = np.full((rows, rows), IDLE)
+        if self.policy.idle_cost_s is None:
+            return cost
+        idle = np.full((cost.shape[0], cost.shape[0]), IDLE)
         np.fill_diagonal(idle, self.policy.idle_cost_s)
-        assigned_rows, columns = linear_sum_assignment(np.concatenate([cost, idle], axis=1))
-        choices: list[Choice | None] = [None] * len(cells)
-        for row, column in zip(assigned_rows, columns):
-            if row < len(cells) and column < len(tasks):
-                choices[row] = Choice(tasks[column], frozenset())
-        return choices
+        return np.concatenate([cost, idle], axis=1)

@@ -196,11 +196,15 @@ class AssignmentRule:
             return reach
         return reach - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
 
+    def assignment(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
+        """The matrix ``choose`` assigns on: ``costs``; a column past the tasks means "stay free"."""
+        return self.costs(cells, tasks, now, busy)
+
     def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
-        rows, columns = linear_sum_assignment(self.costs(cells, tasks, now, busy))
+        rows, columns = linear_sum_assignment(self.assignment(cells, tasks, now, busy))
         choices: list[Choice | None] = [None] * len(cells)
         for row, column in zip(rows, columns):
-            if row < len(cells):
+            if row < len(cells) and column < len(tasks):
                 choices[row] = Choice(tasks[column], frozenset())
         return choices
 
