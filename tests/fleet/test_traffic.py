@@ -26,6 +26,7 @@ from wh_rl.fleet.trace import write_shift_trace
 from wh_rl.fleet.traffic import choose_homes, cut_off_cell
 from wh_rl.simulate import main as simulate_main
 from wh_rl.warehouse.maps import load_layout
+from wh_rl.warehouse.oracle import DistanceRows
 
 ROOT = Path(__file__).resolve().parents[2]
 # Two rooms joined by a one-cell aisle (row 2, columns 3-7):
@@ -230,3 +231,30 @@ def test_a_vehicle_that_cannot_plan_on_its_way_home_plans_from_home(monkeypatch)
     assert not all(home[d.vehicle] in cells[d.vehicle][math.ceil(d.assigned_s):round(d.pickup_s) + 1]
                    for d in direct.deliveries)
     assert slow["blocked_s_per_task"] > fast["blocked_s_per_task"]
+
+
+def test_forgetting_the_past_reservations_changes_no_plan(monkeypatch):
+    """The reservations before the current tick are swept every ``FORGET_EVERY`` ticks; sweeping every tick and
+    never give the same trips, tick for tick, and the same figures."""
+    cfg = SimulateConfig(shift=ShiftConfig(stations=[[24, 7], [24, 18]], vehicles=6, hours=0.3, arrivals_per_hour=400,
+                                           replications=1, rule="policy"))
+    plan = prepare(cfg)
+    runs = []
+    for every in (1, 10 ** 9):
+        monkeypatch.setattr(shift_traffic, "FORGET_EVERY", every)
+        (record,), (figures,) = run(plan)
+        runs.append((positions(record), {k: v for k, v in figures.items() if k != "decision_ms"}))
+    assert runs[0] == runs[1]
+    assert runs[0][1]["blocked_s_per_task"] > 0  # the vehicles did meet
+
+
+def test_reserved_near_counts_the_reservations_ahead_within_the_radius():
+    """Row 1 of the small map, cells (1, 1)..(1, 8): a path reserved along it from tick 10, one cell a tick; at
+    tick 12 the next 60 ticks hold (1, 4)..(1, 8) once each and (1, 8) 55 more times (it stays there)."""
+    layout = load_layout("small")
+    traffic = shift_traffic.Traffic(layout, (11, 88), DistanceRows.shared(layout), 1, 1)
+    traffic._reserve(0, 10, [11, 12, 13, 14, 15, 16, 17, 18] + [18] * 60)
+    near = traffic.reserved_near([14, 18, 88], tick=12, look_ahead=60, radius=2)
+    # (1, 4): (1, 4) (1, 5) (1, 6) within 2 steps, once each; (1, 8): (1, 6) (1, 7) and (1, 8) 56 times
+    assert near.tolist() == [3 / 60, 58 / 60, 0.0]
+    assert traffic.reserved_near([14], tick=200).tolist() == [0.0]  # nothing ahead any more

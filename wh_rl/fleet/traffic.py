@@ -42,6 +42,9 @@ LOOK_AHEAD_TICKS = 60
 EN_ROUTE_BUDGET = 20_000
 """A* expansions a plan from a vehicle on its way home may take before it plans from its home instead."""
 
+FORGET_EVERY = 256
+"""How many ticks pass between two sweeps of the reservations already in the past (``Traffic._forget``)."""
+
 _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
 _FOREVER = 1 << 62
 
@@ -150,8 +153,11 @@ class Traffic:
         self.owner = {home: vehicle for vehicle, home in enumerate(homes)}
         self.distance = distance
         self.load_ticks, self.unload_ticks = load_ticks, unload_ticks
-        self.table: dict[tuple[int, int], int] = {}  # (tick, cell) -> vehicle
+        self.cells = len(self.neighbours)
+        self.table: dict[int, int] = {}  # tick * cells + cell -> the vehicle holding it
         self.reserved: dict[int, list[int]] = {}  # cell -> the ticks it is reserved, sorted
+        self.forgotten = 0
+        """Reservations before this tick are dropped (``_forget``): no plan starts before it."""
         self.paths: list[tuple[int, list[int]]] = [(0, [home]) for home in homes]
         """Each vehicle's reserved path: (its first tick, a cell per tick); it stays on the last cell (its home)."""
         self.tracks: list[list[tuple[int, list[int]]]] = [[path] for path in self.paths]
@@ -161,10 +167,12 @@ class Traffic:
     def reserved_near(self, cells, tick: int, look_ahead: int = LOOK_AHEAD_TICKS, radius: int = 2) -> np.ndarray:
         """Per cell of ``cells``: the reservations of the ticks after ``tick`` (up to ``look_ahead`` of them)
         on cells within ``radius`` steps of it, per tick of look-ahead: the traffic already on its way there."""
-        held = np.fromiter((cell for (t, cell) in self.table if tick < t <= tick + look_ahead), dtype=np.int64)
-        if not held.size:
+        held = {cell: count for cell, ticks in self.reserved.items()
+                if (count := bisect.bisect_right(ticks, tick + look_ahead) - bisect.bisect_right(ticks, tick))}
+        if not held:
             return np.zeros(len(cells))
-        return np.array([(self.distance[c][held] <= radius).sum() for c in cells]) / look_ahead
+        where, count = np.fromiter(held, dtype=np.int64), np.fromiter(held.values(), dtype=np.int64)
+        return np.array([count[self.distance[c][where] <= radius].sum() for c in cells]) / look_ahead
 
     def position(self, vehicle: int, tick: int) -> int:
         start, cells = self.paths[vehicle]
@@ -174,6 +182,7 @@ class Traffic:
         """Plan, reserve and return ``vehicle``'s trip to ``pickup`` and ``dropoff``, setting
         off at the first tick from ``now_s``."""
         start_tick = ticks(now_s, cell_seconds)
+        self._forget(start_tick)
         cell = self.position(vehicle, start_tick)
         old_start, old_cells = self.paths[vehicle]
         self._release(vehicle)
@@ -202,17 +211,28 @@ class Traffic:
         return Trip(start_tick, pickup_tick, done_tick, sum(moves[:pickup_at]),
                     sum(moves[pickup_at + self.load_ticks:done_at - self.unload_ticks]), done_at - alone)
 
+    def _forget(self, tick: int) -> None:
+        """Drop the reservations before ``tick`` (every ``FORGET_EVERY`` ticks): plans start at the current
+        tick or later and never look back, so the past only slows the search's interval lookups."""
+        if tick - self.forgotten < FORGET_EVERY:
+            return
+        self.forgotten, first = tick, tick * self.cells
+        self.table = {key: vehicle for key, vehicle in self.table.items() if key >= first}
+        for held in self.reserved.values():
+            del held[:bisect.bisect_left(held, tick)]
+
     def _release(self, vehicle: int) -> None:
         start, cells = self.paths[vehicle]
         for k, cell in enumerate(cells):
-            if self.table.get((start + k, cell)) == vehicle:
-                del self.table[start + k, cell]
-                ticks = self.reserved[cell]
-                del ticks[bisect.bisect_left(ticks, start + k)]
+            key = (start + k) * self.cells + cell
+            if self.table.get(key) == vehicle:
+                del self.table[key]
+                held = self.reserved[cell]
+                del held[bisect.bisect_left(held, start + k)]
 
     def _reserve(self, vehicle: int, start: int, cells: list[int]) -> None:
         for k, cell in enumerate(cells):
-            self.table[start + k, cell] = vehicle
+            self.table[(start + k) * self.cells + cell] = vehicle
             bisect.insort(self.reserved.setdefault(cell, []), start + k)
         self.paths[vehicle] = (start, cells)
 
@@ -224,33 +244,30 @@ class Traffic:
         waits long costs one state, not one a tick. Returns (a cell per tick from ``start``
         to home, the pickup tick and the done tick, both counted from ``start``), or None
         (``budget`` expansions spent)."""
-        table, owner, neighbours, reserved = self.table, self.owner, self.neighbours, self.reserved
+        table, owner, neighbours, reserved, width = self.table, self.owner, self.neighbours, self.reserved, self.cells
         home = self.homes[vehicle]
         rows = [self.distance[goal].tolist() for goal in (pickup, dropoff, home)]
         services = (self.load_ticks, self.unload_ticks)
         tails = (services[0] + rows[1][pickup] + services[1] + rows[2][dropoff], services[1] + rows[2][dropoff], 0)
+        togo = [[left + tail for left in row] for row, tail in zip(rows, tails)]  # per leg: ticks to home alone
         goals = (pickup, dropoff, home)
         empty: list[int] = []
-
-        def interval(at: int, t: int) -> tuple[int, int]:
-            """(its index, its last tick) of the safe interval of ``at`` holding tick ``t``."""
-            ticks = reserved.get(at, empty)
-            i = bisect.bisect_right(ticks, t)
-            return i, (ticks[i] - 1 if i < len(ticks) else _FOREVER)
-
-        first = (cell, interval(cell, start)[0], 0)
+        # A state (cell, safe interval, leg) is one int ordered as the tuple, so ties in the heap break as they would
+        # on the tuple; heap entries carry its parts.
+        first_index = bisect.bisect_right(reserved.get(cell, empty), start)
+        first = (cell << 34) | (first_index << 2)
         arrival = {first: start}
-        parent: dict[tuple[int, int, int], tuple[int, int, int] | None] = {first: None}
-        heap = [(start + rows[0][cell] + tails[0], -start, first)]
-        closed: set[tuple[int, int, int]] = set()
+        parent: dict[int, int | None] = {first: None}
+        heap = [(start + togo[0][cell], -start, first, cell, first_index, 0)]
+        closed: set[int] = set()
         expanded = 0
         pop, push = heapq.heappop, heapq.heappush
         while heap:
-            _, minus_t, key = pop(heap)
+            _, minus_t, key, at, index, leg = pop(heap)
             if key in closed:
                 continue
             closed.add(key)
-            t, (at, index, leg) = -minus_t, key
+            t = -minus_t
             expanded += 1
             if budget is not None and expanded > budget:
                 break
@@ -261,31 +278,37 @@ class Traffic:
             last = ticks[index] - 1 if index < len(ticks) else _FOREVER  # it may stay here until then
             successors = []
             if leg < 2 and at == goals[leg] and t + services[leg] <= last:
-                successors.append(((at, index, leg + 1), t + services[leg]))
+                successors.append((at, index, leg + 1, t + services[leg]))
+            step, stay = t + 1, last + 1  # the next tick; the last tick it can arrive next door
             for nxt in neighbours[at]:
                 if owner.get(nxt, vehicle) != vehicle:
                     continue  # another vehicle's home
-                ahead = reserved.get(nxt, empty)
-                i = bisect.bisect_right(ahead, t + 1)  # the interval of nxt that holds (or follows) tick t + 1
-                while True:
-                    arrive = max(t + 1, ahead[i - 1] + 1 if i else 0)
-                    if arrive > last + 1:
-                        break  # it cannot stay here that long
-                    limit = min(ahead[i] - 1 if i < len(ahead) else _FOREVER, last + 1)
-                    while arrive <= limit and (arrive - 1, nxt) in table and \
-                            table.get((arrive, at)) == table[arrive - 1, nxt]:
+                ahead = reserved.get(nxt)
+                if not ahead:  # free for ever from now: one interval, entered at the next tick
+                    successors.append((nxt, 0, leg, step))
+                    continue
+                held = len(ahead)
+                i = bisect.bisect_right(ahead, step)  # the interval of nxt that holds (or follows) the next tick
+                arrive = ahead[i - 1] + 1 if i and ahead[i - 1] == step else step
+                while arrive <= stay:  # else it cannot stay here that long
+                    limit = ahead[i] - 1 if i < held else _FOREVER
+                    if limit > stay:
+                        limit = stay
+                    while arrive <= limit and (oncoming := table.get((arrive - 1) * width + nxt)) is not None and \
+                            table.get(arrive * width + at) == oncoming:
                         arrive += 1  # the vehicle there would come the other way: a swap
                     if arrive <= limit:
-                        successors.append(((nxt, i, leg), arrive))
-                    if i >= len(ahead):
+                        successors.append((nxt, i, leg, arrive))
+                    if i >= held:
                         break
+                    arrive = ahead[i] + 1
                     i += 1
-            for successor, when in successors:
+            for c, i, leg_of, when in successors:
+                successor = (c << 34) | (i << 2) | leg_of
                 if successor not in closed and when < arrival.get(successor, _FOREVER):
                     arrival[successor] = when
                     parent[successor] = key
-                    c, _, leg_of = successor
-                    push(heap, (when + rows[leg_of][c] + tails[leg_of], -when, successor))
+                    push(heap, (when + togo[leg_of][c], -when, successor, c, i, leg_of))
         self.expansions += expanded
         return None
 
@@ -294,7 +317,7 @@ class Traffic:
         until it moves on), and the ticks it reached the pickup and finished unloading."""
         states = []
         while key is not None:
-            states.append((key[0], arrival[key], key[2]))
+            states.append((key >> 34, arrival[key], key & 3))
             key = parent[key]
         states.reverse()
         cells: list[int] = []
