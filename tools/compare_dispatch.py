@@ -17,9 +17,10 @@
    at that point (the lowest mean weighted tardiness, then p95 wait) the paired difference replication
    by replication with its 95 % interval.
 5. **Hindsight** (``shift.rule=hindsight``, ``wh_rl.fleet.hindsight``): at every point a plan
-   made knowing every arrival, warm-started from that point's best baseline with its weights,
-   executed in the same congested shift. A reference, not an online rule: each rule's gap to it
-   (paired, per replication) is the room a dispatcher has there.
+   made knowing every arrival, executed in the same congested shift, per replication the best of
+   it and the runs of that point's front baselines (those no other beats on both figures), each
+   with its weights, the best of which warm-starts the solver. A reference, not an online rule:
+   each rule's gap to it (paired, per replication) is the room a dispatcher has there.
 
 Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
 ``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
@@ -57,9 +58,9 @@ from wh_rl.study.dispatch import (
     JOBS,
     REFERENCE,
     base_overrides,
-    best_baseline,
     capacities,
     figures_of,
+    front,
     hindsight_overrides,
     per_replication,
     point_overrides,
@@ -170,9 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     if REFERENCE in args.rules:
         jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
         for point, figures in zip(points, figures_of(args, jobs)):
-            best = best_baseline(point)
-            point["rules"][REFERENCE] = {"params": {"start": best, **point["weights"].get(best, {}),
-                                                    "seconds": args.hindsight_seconds},
+            starts = {rule: point["weights"].get(rule, {}) for rule in front(point)}
+            point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds},
                                          "per_replication": per_replication(figures)}
     for point in points:
         del point["weights"]

@@ -2,11 +2,12 @@
 its window (``wh_rl.fleet.hindsight.WINDOW_TASKS``; 0: the whole shift in one routing problem).
 
 For one shift (``wh_rl.simulate`` overrides), every replication is planned with each time limit
-of ``--seconds`` and each window of ``--windows``, warm-started from ``shift.hindsight_start`` (default rolling_horizon with the
-shift's weights); the table gives, per limit, the model's cost against the warm start's, the
-share of replications where the solver's plan was kept (its executed p95 wait plus weighted
-tardiness no worse than the warm start's), and the executed figures, beside the warm start
-rule's own. Replications run on ``--jobs`` processes (``wh_rl.common.engine``).
+of ``--seconds`` and each window of ``--windows``, warm-started from the first rule of
+``shift.hindsight_starts`` (default rolling_horizon with the shift's weights; the others are not
+candidates here); the table gives, per limit, the model's cost against the warm start's, the
+share of replications where the solver's plan was kept (its executed score, p95 wait plus
+``SCORE_TARDINESS_WEIGHT`` x weighted tardiness, no worse than the warm start's), and the executed
+figures, beside the warm start rule's own. Replications run on ``--jobs`` processes (``wh_rl.common.engine``).
 
     tools/run python tools/hindsight_convergence.py --jobs 2 shift=paper shift.vehicles=3 \\
         shift.arrivals_per_hour=281 shift.hours=1 shift.replications=10 shift.urgency_weight_s=1000 \\
@@ -24,6 +25,7 @@ import numpy as np
 
 from wh_rl.common.engine import run_jobs
 from wh_rl.common.errors import UserError
+from wh_rl.config.fleet import ShiftError
 from wh_rl.fleet import hindsight
 from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.metrics import replication_metrics
@@ -38,12 +40,12 @@ def replication(job: tuple[list[str], int, list[tuple[float, int]]]) -> dict:
     overrides, r, limits = job
     plan = prepare(compose(overrides))
     site, shift, tasks = plan.site, plan.cfg.shift, plan.tasks[r]
-    online = replace(shift, rule=shift.hindsight_start)
+    online = hindsight.start_shift(shift, shift.hindsight_starts[0])
     rule = replication_metrics(run_shift(site, online, tasks, make_rule(online, site, r)), online, 1.0)
     rows = {}
     for seconds, window in limits:
-        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks, make_rule(online, site, r),
-                                 window)
+        planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks,
+                                 [(online, make_rule(online, site, r))], window)
         figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders)), shift, 1.0)
         rows[seconds, window] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
                          **{key: figures[key] or 0.0 for key in FIGURES}}
@@ -64,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = compose(overrides)
         prepare(cfg)
+        if not cfg.shift.hindsight_starts:
+            raise ShiftError("shift.hindsight_starts=[]: give the rule to start from")
     except UserError as err:
         print(f"hindsight_convergence: {err}", file=sys.stderr)
         return 1
@@ -71,12 +75,13 @@ def main(argv: list[str] | None = None) -> int:
     limits = [(seconds, window) for window in args.windows for seconds in args.seconds]
     jobs = [(overrides, r, limits) for r in range(cfg.shift.replications)]
     results = [result for _, result in sorted(run_jobs(replication, jobs, args.jobs))]
-    print(f"{cfg.shift.replications} replications, warm start {cfg.shift.hindsight_start}; "
+    start = cfg.shift.hindsight_starts[0].rule
+    print(f"{cfg.shift.replications} replications, warm start {start}; "
           f"{(time.monotonic() - started) / 60:.1f} min with {args.jobs} process(es)\n")
     print("| plan | model cost / warm start's | solver's plan kept | p95 wait s | weighted tardiness s | mean wait s |")
     print("|---|---:|---:|---:|---:|---:|")
     mean = {key: np.mean([r["rule"][key] for r in results]) for key in FIGURES}
-    print(f"| {cfg.shift.hindsight_start} (the warm start) | 1 | | "
+    print(f"| {start} (the warm start) | 1 | | "
           + " | ".join(f"{mean[key]:.1f}" for key in FIGURES) + " |")
     for seconds, window in limits:
         rows = [r["limits"][seconds, window] for r in results]

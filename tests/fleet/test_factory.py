@@ -1,5 +1,5 @@
 """wh_rl.fleet.factory: the rule each shift.rule names, built for a replication (the learned network and the
-hindsight plan included), and the hindsight reference warm-started from the rule shift.hindsight_start names."""
+hindsight plan included), and the hindsight reference warm-started from the rules shift.hindsight_starts names."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The hindsight reference (wh_rl.fleet.hindsight): a feasible plan executed as planned, the warm
-start's orders repeating its rule's run, the solver against brute force on a tiny instance, and the
-bad values of its keys."""
+start's orders repeating its rule's run, never worse than any of its candidate rules, the solver against
+brute force on a tiny instance, the due margin, and the bad values of its keys."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("ortools", reason="shift.rule=hindsight needs OR-Tools (a dependency of wh_rl)")
 
 from wh_rl.config import ConfigError  # noqa: E402
-from wh_rl.config.fleet import ShiftConfig, ShiftError  # noqa: E402
+from wh_rl.config.fleet import HindsightStartConfig, ShiftConfig, ShiftError  # noqa: E402
 from wh_rl.fleet import hindsight  # noqa: E402
 from wh_rl.fleet.factory import make_rule  # noqa: E402
 from wh_rl.fleet.metrics import replication_metrics  # noqa: E402
@@ -34,8 +34,10 @@ def busy_shift():
 
 def test_the_plan_is_feasible_and_executed_in_each_vehicles_order(busy_shift):
     site, shift, tasks = busy_shift.site, busy_shift.cfg.shift, busy_shift.tasks[0]
-    planned = hindsight.plan(site, shift, tasks, make_rule(replace(shift, rule="rolling_horizon"), site, 0))
+    online = replace(shift, rule="rolling_horizon")
+    planned = hindsight.plan(site, shift, tasks, [(online, make_rule(online, site, 0))])
     orders = planned.orders
+    assert planned.start == "rolling_horizon"
     assert planned.solved_cost <= planned.start_cost  # the solver starts from the warm start
     assert len(orders) == 3 and sorted(t for order in orders for t in order) == list(range(len(tasks)))
     record = run_shift(site, shift, tasks, hindsight.PlanRule(orders))
@@ -45,16 +47,40 @@ def test_the_plan_is_feasible_and_executed_in_each_vehicles_order(busy_shift):
 
 
 def test_the_warm_starts_orders_repeat_its_rules_run_and_hindsight_is_never_worse(busy_shift):
+    """Candidates rolling horizon at the shift's weights, fcfs, and hungarian_urgency at its own weight: the
+    reference is at or below each of their runs on the choice's score."""
     site, shift, tasks = busy_shift.site, busy_shift.cfg.shift, busy_shift.tasks[0]
     online = replace(shift, rule="rolling_horizon")
     ruled = run_shift(site, online, tasks, make_rule(online, site, 0))
     replayed = run_shift(site, shift, tasks, hindsight.PlanRule(hindsight.executed_orders(ruled)))
     assert [(d.vehicle, d.assigned_s, d.pickup_s, d.done_s) for d in replayed.deliveries] == \
         [(d.vehicle, d.assigned_s, d.pickup_s, d.done_s) for d in ruled.deliveries]
-    (figures,) = run(busy_shift)[1]
-    rule_figures = replication_metrics(ruled, online, 5.0)
-    assert figures["wait_s_p95"] + figures["weighted_tardiness_s"] <= \
-        rule_figures["wait_s_p95"] + rule_figures["weighted_tardiness_s"]
+    starts = [HindsightStartConfig("rolling_horizon"), HindsightStartConfig("fcfs"),
+              HindsightStartConfig("hungarian_urgency", urgency_weight_s=300.0)]
+    onlines = [hindsight.start_shift(shift, start) for start in starts]
+    assert [(o.rule, o.urgency_weight_s, o.horizon_s) for o in onlines] == [
+        ("rolling_horizon", 1000.0, 80.0), ("fcfs", 1000.0, 80.0), ("hungarian_urgency", 300.0, 80.0)]
+    plan = replace(busy_shift, cfg=replace(busy_shift.cfg, shift=replace(shift, hindsight_starts=starts)))
+    (figures,) = run(plan)[1]
+
+    def score(f: dict) -> float:
+        return f["wait_s_p95"] + hindsight.SCORE_TARDINESS_WEIGHT * f["weighted_tardiness_s"]
+    for online in onlines:
+        assert score(figures) <= score(replication_metrics(run_shift(site, online, tasks, make_rule(online, site, 0)),
+                                                           online, 5.0))
+
+
+def test_the_due_margin_plans_each_due_time_early():
+    """A task with a due time is late in the model ``hindsight_due_margin_s`` sooner; one without never is."""
+    plan = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.hours=0.1", "shift.arrivals_per_hour=100",
+                            "shift.replications=1", "shift.due_after_s=[600]", "shift.priority_shares=[1]"]))
+    site, shift, tasks = plan.site, plan.cfg.shift, plan.tasks[0]
+    tasks = tasks[:2] + [replace(tasks[2], due_s=None)]
+    on_time = hindsight.build_model(site, replace(shift, hindsight_due_margin_s=0.0), tasks)
+    early = hindsight.build_model(site, replace(shift, hindsight_due_margin_s=60.0), tasks)
+    assert (on_time.late_after - early.late_after).tolist() == [600, 600, 0]  # 60 s in ticks of 0.1 s
+    assert on_time.late_after[0] == round(10 * (tasks[0].due_s)) - on_time.service[0]
+    assert early.late_after[2] == on_time.late_after[2] >= hindsight.NO_BOUND // 2
 
 
 def test_the_solver_finds_the_brute_force_optimum_of_a_tiny_instance(busy_shift):
@@ -109,9 +135,13 @@ def test_hindsight_needs_the_replications_tasks(busy_shift):
     ("hindsight_seconds", 0.0, "shift.hindsight_seconds=0.0: must be the solver's seconds a replication, in (0, 3600]"),
     ("hindsight_seconds", float("inf"), "shift.hindsight_seconds=inf: must be the solver's seconds a replication, "
                                         "in (0, 3600]"),
-    ("hindsight_start", "dqn", "shift.hindsight_start='dqn': must be null or an online rule that needs no model: "
-                               "nearest, rectilinear, fcfs, priority_nearest, hungarian, hungarian_urgency or "
-                               "rolling_horizon"),
+    ("hindsight_starts", [HindsightStartConfig("dqn")], "shift.hindsight_starts[0].rule='dqn': must be an online "
+     "rule that needs no model: nearest, rectilinear, fcfs, priority_nearest, hungarian, hungarian_urgency or "
+     "rolling_horizon"),
+    ("hindsight_starts", [HindsightStartConfig(), HindsightStartConfig(horizon_s=-1.0)],
+     "shift.hindsight_starts[1].horizon_s=-1.0: must be null (the shift's) or a number of seconds in [0, 86400]"),
+    ("hindsight_due_margin_s", float("nan"), "shift.hindsight_due_margin_s=nan: must be a number of seconds in "
+                                             "[0, 3600]"),
 ])
 def test_bad_hindsight_keys_name_the_key(key, value, message):
     with pytest.raises(ConfigError) as raised:
@@ -125,3 +155,12 @@ def test_a_bad_hindsight_key_is_one_line_on_the_command_line(tmp_path, run_main)
     assert result.returncode == 1
     assert result.stderr.strip().splitlines() == [
         "wh_rl.simulate: error: shift.hindsight_seconds=-1.0: must be the solver's seconds a replication, in (0, 3600]"]
+
+
+def test_a_bad_candidate_on_the_command_line_is_one_line(tmp_path, run_main):
+    result = run_main(simulate_main, "wh_rl.simulate", "shift.rule=hindsight",
+                      "shift.hindsight_starts=[{rule:fcfs},{rule:learned}]", f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 1 and not (tmp_path / "shift.json").exists()
+    assert result.stderr.strip().splitlines() == [
+        "wh_rl.simulate: error: shift.hindsight_starts[1].rule='learned': must be an online rule that needs no model: "
+        "nearest, rectilinear, fcfs, priority_nearest, hungarian, hungarian_urgency or rolling_horizon"]

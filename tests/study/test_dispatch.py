@@ -1,5 +1,6 @@
 """wh_rl.study.dispatch: a job's key (its overrides and the content of the model file it names), the 95 %
-t interval, the paired difference, the best baseline and the sustained rate, each worked out by hand."""
+t interval, the paired difference, the best baseline, the hindsight job's candidates and the sustained rate, each
+worked out by hand."""
 
 from __future__ import annotations
 
@@ -7,7 +8,16 @@ import math
 
 import pytest
 
-from wh_rl.study.dispatch import best_baseline, compare, interval, job_key, objective, sustained
+from wh_rl.study.dispatch import (
+    best_baseline,
+    compare,
+    front,
+    hindsight_overrides,
+    interval,
+    job_key,
+    objective,
+    sustained,
+)
 
 
 def test_a_jobs_key_is_its_overrides_in_any_order_and_its_models_content(tmp_path):
@@ -41,3 +51,22 @@ def test_the_best_baseline_is_the_lowest_tardiness_then_p95_and_sustained_rates(
     assert objective([{"wait_s_p95": 100.0, "weighted_tardiness_s": 2.0}, {"wait_s_p95": 50.0,
                                                                           "weighted_tardiness_s": None}]) == 77.0
     # the mean of each figure over the replications that have it: 2 + (100 + 50) / 2
+
+
+def test_hindsights_candidates_are_the_baselines_no_other_beats_on_both_figures():
+    figures = {"nearest": ([5.0, 5.0], [100.0, 120.0]),  # the lowest p95: on the front
+               "fcfs": ([0.0, 0.0], [300.0, 280.0]),  # beaten by hungarian on p95 at the same tardiness
+               "hungarian": ([0.0, 0.0], [200.0, 220.0]),  # the best baseline
+               "rolling_horizon": ([1.0, 2.0], [150.0, 150.0]),  # between the two: on the front
+               "priority_nearest": ([6.0, 6.0], [100.0, 120.0]),  # beaten by nearest on tardiness
+               "learned": ([0.0, 0.0], [1.0, 1.0])}  # not a baseline
+    point = {"rules": {rule: {"per_replication": {"weighted_tardiness_s": wt, "wait_s_p95": p95}}
+                       for rule, (wt, p95) in figures.items()},
+             "weights": {"rolling_horizon": {"urgency_weight_s": 847.3, "horizon_s": 77.5}}}
+    assert front(point) == ["hungarian", "nearest", "rolling_horizon"]
+
+    class Args:
+        hindsight_seconds = 5.0
+    assert hindsight_overrides(Args, point) == [
+        "shift.rule=hindsight", "shift.hindsight_starts=[{rule:hungarian},{rule:nearest},"
+        "{rule:rolling_horizon,urgency_weight_s:847.3,horizon_s:77.5}]", "shift.hindsight_seconds=5"]

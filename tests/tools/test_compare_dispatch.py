@@ -21,6 +21,7 @@ TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
 
+from wh_rl.fleet import hindsight  # noqa: E402
 from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
 from wh_rl.study import dispatch  # noqa: E402
 
@@ -48,13 +49,14 @@ def test_toy_comparison(tmp_path, run_main):
         counts = {rule: tuple(r["per_replication"]["tasks"]) for rule, r in rules.items()}
         assert len(set(counts.values())) == 1 and len(counts["nearest"]) == 3  # the same arrivals for every rule
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
-        best = dispatch.best_baseline(point)
-        assert rules["hindsight"]["params"] == {"start": best, **rules[best]["params"], "seconds": 0.5}
-        # warm-started from the best baseline and kept only where better: never worse on a replication
-        score = {rule: [p + w for p, w in zip(rules[rule]["per_replication"]["wait_s_p95"],
-                                              rules[rule]["per_replication"]["weighted_tardiness_s"])]
-                 for rule in (best, "hindsight")}
-        assert all(h <= b for h, b in zip(score["hindsight"], score[best]))
+        starts = dispatch.front(point)
+        assert starts[0] == dispatch.best_baseline(point)
+        assert rules["hindsight"]["params"] == {"starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5}
+        # the best of the solver's plan and the front baselines' runs: never worse than one of them on a replication
+        score = {rule: [p + hindsight.SCORE_TARDINESS_WEIGHT * w for p, w in zip(
+            rules[rule]["per_replication"]["wait_s_p95"], rules[rule]["per_replication"]["weighted_tardiness_s"])]
+            for rule in [*starts, "hindsight"]}
+        assert all(h <= min(b) for h, *b in zip(score["hindsight"], *(score[r] for r in starts)))
     # the paired difference and its 95 % t interval, by hand
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])

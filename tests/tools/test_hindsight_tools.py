@@ -40,3 +40,8 @@ def test_the_engine_bench_times_each_worker_count(capsys, monkeypatch):
     assert bench_engine.main(["--jobs", "2", "--workers", "1", "2"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and "workers" not in line]
     assert [row.split(" | ")[0] for row in rows] == ["| 1", "| 2"] and rows[0].endswith("| 1.00x |")
+
+
+def test_no_rule_to_start_from_is_one_line(capsys):
+    assert hindsight_convergence.main([*SHIFT, "shift.hindsight_starts=[]"]) == 1
+    assert capsys.readouterr().err == "hindsight_convergence: shift.hindsight_starts=[]: give the rule to start from\n"

@@ -29,6 +29,7 @@ HINDSIGHT_STARTS = ("nearest", "rectilinear", "fcfs", "priority_nearest", "hunga
                     "rolling_horizon")
 """The online rules a hindsight plan may start from (those that need no model)."""
 MAX_HINDSIGHT_SECONDS = 3600.0
+MAX_DUE_MARGIN_S = 3600.0
 MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
 MAX_POLICY_WEIGHT = 100.0
@@ -38,6 +39,25 @@ MAX_POLICY_WEIGHT = 100.0
 class ShiftError(UserError, ValueError):
     """A shift input that cannot be used (a cell, the task CSV, the model); the message
     names the file, row or key at fault."""
+
+
+@dataclass
+class HindsightStartConfig:
+    """An online rule whose run on the replication's stream is a candidate plan of ``shift.rule=hindsight``
+    (and may warm-start its solver): ``rule`` with its own ``urgency_weight_s`` and ``horizon_s`` (null: the
+    shift's)."""
+
+    rule: str = "rolling_horizon"
+    urgency_weight_s: Optional[float] = None
+    horizon_s: Optional[float] = None
+
+    def check(self, key: str) -> None:
+        require(self.rule in HINDSIGHT_STARTS, f"{key}.rule", self.rule,
+                f"must be an online rule that needs no model: {one_of(HINDSIGHT_STARTS)}")
+        for name in ("urgency_weight_s", "horizon_s"):
+            value = getattr(self, name)
+            require(value is None or (math.isfinite(value) and 0 <= value <= MAX_WEIGHT_S), f"{key}.{name}", value,
+                    f"must be null (the shift's) or a number of seconds in [0, {MAX_WEIGHT_S:g}]")
 
 
 @dataclass
@@ -100,8 +120,9 @@ class ShiftConfig:
     ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.fleet.learned``); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
     ``rule=hindsight`` plans each replication knowing all its arrivals (OR-Tools, for
-    ``hindsight_seconds``, from the run of the online rule ``hindsight_start`` with this
-    shift's weights; null: from the solver's own first solution) and executes the plan:
+    ``hindsight_seconds``, planning each due time ``hindsight_due_margin_s`` early), warm-started from
+    the best run of the online rules ``hindsight_starts`` (each with its weights; empty: from the
+    solver's own first solution), executes the plan and keeps the best of it and those runs:
     a reference for the online rules, not one of them (``wh_rl.fleet.hindsight``).
     ``trace`` records replication 0 to ``<run dir>/traces/shift.mcap``, a scene every
     ``trace_step_s`` simulated seconds.
@@ -131,7 +152,8 @@ class ShiftConfig:
     trace: bool = False
     trace_step_s: float = 5.0
     hindsight_seconds: float = 10.0
-    hindsight_start: Optional[str] = "rolling_horizon"
+    hindsight_starts: list[HindsightStartConfig] = field(default_factory=lambda: [HindsightStartConfig()])
+    hindsight_due_margin_s: float = 180.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
@@ -162,8 +184,11 @@ class ShiftConfig:
         require(math.isfinite(self.hindsight_seconds) and 0 < self.hindsight_seconds <= MAX_HINDSIGHT_SECONDS,
                  "shift.hindsight_seconds", self.hindsight_seconds,
                  f"must be the solver's seconds a replication, in (0, {MAX_HINDSIGHT_SECONDS:g}]")
-        require(self.hindsight_start is None or self.hindsight_start in HINDSIGHT_STARTS, "shift.hindsight_start",
-                 self.hindsight_start, f"must be null or an online rule that needs no model: {one_of(HINDSIGHT_STARTS)}")
+        for k, start in enumerate(self.hindsight_starts):
+            start.check(f"shift.hindsight_starts[{k}]")
+        require(math.isfinite(self.hindsight_due_margin_s) and 0 <= self.hindsight_due_margin_s <= MAX_DUE_MARGIN_S,
+                "shift.hindsight_due_margin_s", self.hindsight_due_margin_s,
+                f"must be a number of seconds in [0, {MAX_DUE_MARGIN_S:g}]")
         require(self.trace_step_s > 0, "shift.trace_step_s", self.trace_step_s, "must be positive")
         _cells("shift.stations", self.stations)
         _cells("shift.start_cells", self.start_cells)

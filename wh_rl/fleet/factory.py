@@ -5,12 +5,11 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
 from wh_rl.config.fleet import ShiftConfig, ShiftError
-from wh_rl.fleet.hindsight import hindsight_rule
+from wh_rl.fleet.hindsight import hindsight_rule, start_shift
 from wh_rl.fleet.learned import LearnedRule, load_model
 from wh_rl.fleet.policy import PolicyRule
 from wh_rl.fleet.rules import RULE_STREAM, AssignmentRule, DqnRule, KeyRule, RandomRule, load_selector
@@ -43,7 +42,6 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, task
     if shift.rule == "learned":
         return LearnedRule(site, shift, model if model is not None else load_model(shift))
     if shift.rule == "hindsight":
-        start = None if shift.hindsight_start is None else \
-            make_rule(replace(shift, rule=shift.hindsight_start), site, replication)
-        return hindsight_rule(site, shift, tasks, start)
+        onlines = [start_shift(shift, start) for start in shift.hindsight_starts]
+        return hindsight_rule(site, shift, tasks, [(online, make_rule(online, site, replication)) for online in onlines])
     raise ShiftError(f"shift.rule={shift.rule!r}: unknown rule")

@@ -21,20 +21,24 @@ distance and duration, with no per-task cost of waiting or lateness. Per task ``
   copy of the time dimension, with the same transits and bounds): ``WAIT_WEIGHT`` a
   second of wait (pickup - arrival; the mean wait), ``TAIL_WEIGHT`` a second of wait
   past the warm start's ``TAIL_QUANTILE`` percentile (the p95 wait), and ``LATE_WEIGHT``
-  times the class weight a second of lateness (done - due; ``weighted_tardiness_s``).
+  times the class weight a second of lateness (done - due; ``weighted_tardiness_s``), the
+  due time planned ``shift.hindsight_due_margin_s`` early: the executed shift runs later
+  than the model by the congestion it does not see, and a plan due on the second in the
+  model is late in the shift.
 
 The congestion allowance is the warm start's mean ``blocked_s`` a task: the model knows
 no other vehicle, and a route of a hundred tasks adds up the small hold-ups of each.
 
-Warm start: the online rule ``shift.hindsight_start`` (with the shift's ``urgency_weight_s``
-and ``horizon_s``) runs on the same stream, and its vehicles' orders are the solver's first
-solution. The solver's plan is then executed (``PlanRule``: each vehicle takes the tasks of
-its route in order, each as soon as it has arrived and the vehicle is free, with congestion
-as in every shift); where its executed p95 wait plus weighted tardiness is worse than the
-warm start's, the warm start's orders are the plan (executing them repeats that rule's run
-exactly: a vehicle takes each task as soon as the rule gave it). Choosing between executed
-plans is open to a planner that knows the future; it keeps the reference at or below the
-rule it starts from.
+Candidates and warm start: every online rule of ``shift.hindsight_starts`` (each with its
+own weights) runs on the same stream; the best run by the choice's score (p95 wait plus
+``SCORE_TARDINESS_WEIGHT`` times weighted tardiness) gives the solver its first solution,
+its vehicles' orders. The solver's plan is then executed (``PlanRule``: each vehicle takes
+the tasks of its route in order, each as soon as it has arrived and the vehicle is free,
+with congestion as in every shift), and the plan is the best of it and the rules' runs by
+that score (executing a rule's orders repeats its run exactly: a vehicle takes each task as
+soon as the rule gave it). Choosing between executed plans is open to a planner that knows
+the future; it keeps the reference at or below every rule it is given, on that score, on
+every replication.
 """
 
 from __future__ import annotations
@@ -59,6 +63,10 @@ TICKS_PER_SECOND = 10
 TAIL_QUANTILE = 80.0
 """The warm start's wait percentile (in the model) from which ``TAIL_WEIGHT`` applies."""
 NO_BOUND = np.iinfo(np.int64).max // 4
+SCORE_TARDINESS_WEIGHT = 100
+"""Seconds of p95 wait a second of weighted tardiness is worth in the choice between executed plans: the
+rules' tardiness is near zero at most study points, and a plan that trades a late urgent task for a shorter
+tail is not better on both figures."""
 WINDOW_TASKS = 120
 """Tasks a routing problem holds at once (``solve_in_windows``); a shift with no more is solved whole."""
 
@@ -105,7 +113,8 @@ def _ticks(seconds) -> np.ndarray:
 
 def build_model(site: Site, shift: ShiftConfig, tasks: Sequence[Task], allowance_s: float = 0.0) -> Model:
     """The routing model of ``tasks`` on ``site`` (see the module), ``allowance_s`` added to each
-    task's service, with no tail cost yet (``with_tail``)."""
+    task's service, each due time ``shift.hindsight_due_margin_s`` early, with no tail cost yet
+    (``with_tail``)."""
     cell = shift.cell_seconds
     pickups = np.array([t.pickup for t in tasks], dtype=np.int64)
     starts = list(site.start_cells) + [t.dropoff for t in tasks]
@@ -115,7 +124,8 @@ def build_model(site: Site, shift: ShiftConfig, tasks: Sequence[Task], allowance
     loaded = np.array([site.distance[t.pickup, t.dropoff] for t in tasks], dtype=np.float64)
     service = _ticks(shift.pickup_seconds + loaded * cell + shift.dropoff_seconds + allowance_s)
     arrival = _ticks([t.arrival_s for t in tasks])
-    late_after = np.array([NO_BOUND if t.due_s is None else int(_ticks(t.due_s)) for t in tasks]) - service
+    margin = shift.hindsight_due_margin_s
+    late_after = np.array([NO_BOUND if t.due_s is None else int(_ticks(t.due_s - margin)) for t in tasks]) - service
     late_weight = np.array([0 if t.due_s is None else round(LATE_WEIGHT * class_weight(shift, t.priority))
                             for t in tasks], dtype=np.int64)
     return Model(len(site.start_cells), arrival, arrival + from_anywhere, service, late_after, late_weight, empty,
@@ -230,36 +240,41 @@ def executed_orders(record) -> list[list[int]]:
 
 @dataclass(frozen=True)
 class HindsightPlan:
-    """A hindsight plan: each vehicle's task ids in order, whether they are the solver's (else the
-    warm start's; None without one), and the model's cost of the warm start and of the solver's plan."""
+    """A hindsight plan: each vehicle's task ids in order, whether they are the solver's (else the best
+    rule's run; None without a rule), the rule whose run warm-started the solver, and the model's cost of
+    that run's orders and of the solver's plan."""
 
     orders: list[list[int]]
     solver_kept: bool | None
+    start: str | None
     start_cost: int | None
     solved_cost: int
 
 
-def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], start_rule=None,
+def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence[tuple[ShiftConfig, object]] = (),
          window: int = WINDOW_TASKS) -> HindsightPlan:
-    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module), warm-started from the run of
-    ``start_rule`` (the online rule ``shift.hindsight_start`` names; None: no warm start), ``window``
-    tasks a routing problem (0: the whole shift in one)."""
-    if start_rule is None:
+    """The hindsight plan of ``tasks`` (ids 0..n-1; see the module): ``starts`` are (its shift, the rule) of each
+    online rule whose run is a candidate, the best of them the solver's warm start (none: the solver's own first
+    solution); ``window`` tasks a routing problem (0: the whole shift in one)."""
+    if not starts:
         model = build_model(site, shift, tasks)
         solved = solve(model, shift.hindsight_seconds, None)  # no warm start to roll a window over
-        return HindsightPlan(solved, None, None, model.cost(solved))
-    warm = run_shift(site, replace(shift, rule=shift.hindsight_start), list(tasks), start_rule)
-    start = executed_orders(warm)
+        return HindsightPlan(solved, None, None, None, model.cost(solved))
+    runs = [run_shift(site, online, list(tasks), rule) for online, rule in starts]
+    scores = [_score(record, shift) for record in runs]
+    best = int(np.argmin(scores))
+    warm, start = runs[best], executed_orders(runs[best])
     model = with_tail(build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries]))), start)
     solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
-    kept = _score(run_shift(site, shift, list(tasks), PlanRule(solved)), shift) <= _score(warm, shift)
-    return HindsightPlan(solved if kept else start, kept, model.cost(start), model.cost(solved))
+    kept = _score(run_shift(site, shift, list(tasks), PlanRule(solved)), shift) <= scores[best]
+    return HindsightPlan(solved if kept else start, kept, starts[best][0].rule, model.cost(start), model.cost(solved))
 
 
 def _score(record, shift: ShiftConfig) -> float:
-    """What the choice between executed plans minimises: p95 wait plus weighted tardiness, seconds."""
+    """What the choice between executed plans minimises: p95 wait plus ``SCORE_TARDINESS_WEIGHT`` times weighted
+    tardiness, seconds."""
     figures = replication_metrics(record, shift, 1.0)
-    return figures["wait_s_p95"] + (figures["weighted_tardiness_s"] or 0.0)
+    return figures["wait_s_p95"] + SCORE_TARDINESS_WEIGHT * (figures["weighted_tardiness_s"] or 0.0)
 
 
 class PlanRule:
@@ -286,8 +301,16 @@ class PlanRule:
         return choices
 
 
-def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None, start_rule=None) -> PlanRule:
-    """``shift.rule=hindsight`` for one replication's ``tasks``, warm-started from ``start_rule``."""
+def start_shift(shift: ShiftConfig, start) -> ShiftConfig:
+    """The shift of the online rule of ``start`` (a ``HindsightStartConfig``): its rule and weights, the shift's
+    where it names none."""
+    return replace(shift, rule=start.rule,
+                   urgency_weight_s=shift.urgency_weight_s if start.urgency_weight_s is None else start.urgency_weight_s,
+                   horizon_s=shift.horizon_s if start.horizon_s is None else start.horizon_s)
+
+
+def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None, starts=()) -> PlanRule:
+    """``shift.rule=hindsight`` for one replication's ``tasks``, with the candidate rules ``starts`` (``plan``)."""
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
-    return PlanRule(plan(site, shift, tasks, start_rule).orders)
+    return PlanRule(plan(site, shift, tasks, starts).orders)

@@ -94,10 +94,25 @@ def point_overrides(args, point: dict) -> list[str]:
 
 
 def hindsight_overrides(args, point: dict) -> list[str]:
-    """The hindsight job of a scored point: warm-started from its best baseline, with that rule's weights."""
+    """The hindsight job of a scored point: its candidates are the baselines no other baseline beats on both
+    mean p95 wait and mean weighted tardiness (``front``), each with its tuned weights."""
+    starts = ",".join("{" + ",".join([f"rule:{rule}"] + [f"{key}:{value:.6g}" for key, value in
+                                                         point["weights"].get(rule, {}).items()]) + "}"
+                      for rule in front(point))
+    return [f"shift.rule={REFERENCE}", f"shift.hindsight_starts=[{starts}]",
+            f"shift.hindsight_seconds={args.hindsight_seconds:g}"]
+
+
+def front(point: dict) -> list[str]:
+    """The baselines of a point that no other baseline beats on both figures (means; weighted tardiness to the
+    microsecond), the best baseline first: the candidates a hindsight plan chooses among per replication."""
+    figures = {r: point["rules"][r]["per_replication"] for r in point["rules"] if r in BASELINES}
+    means = {r: (round(float(np.mean(f["weighted_tardiness_s"])), 6), float(np.mean(f["wait_s_p95"])))
+             for r, f in figures.items()}
     best = best_baseline(point)
-    return rule_overrides(REFERENCE, point["weights"].get(best, {})) + [
-        f"shift.hindsight_start={best}", f"shift.hindsight_seconds={args.hindsight_seconds:g}"]
+    beaten = {rule for rule in means for other in means
+              if means[other] != means[rule] and all(o <= r for o, r in zip(means[other], means[rule]))}
+    return [best] + sorted(rule for rule in means if rule not in beaten and rule != best)
 
 
 def rule_overrides(rule: str, params: dict, dispatch_model: str | None = None) -> list[str]:

@@ -106,8 +106,10 @@ def room(result: dict) -> list[str]:
         return []
     lines = ["", "## Room: the gap to hindsight", "",
              f"`{REFERENCE}` is a plan made knowing every arrival of the replication (OR-Tools routing, "
-             f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, warm-started from the point's best "
-             "baseline; `wh_rl.fleet.hindsight`), executed in the same congested shift. It is a reference, not an "
+             f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, each due time planned early by "
+             "`shift.hindsight_due_margin_s`; `wh_rl.fleet.hindsight`), executed in the same congested shift, and per "
+             "replication the best of it and the runs of the point's front baselines (those no other baseline beats "
+             "on both figures; the best of them warm-starts the solver). It is a reference, not an "
              "online rule: no dispatcher knows the future. A rule's gap is its mean minus hindsight's, paired by "
              "replication (± the 95 % interval; the share is of the rule's mean).", "",
              "| map | vehicles | load | best baseline | hindsight at or below every rule | "
