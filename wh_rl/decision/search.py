@@ -21,6 +21,8 @@ def first_reached(selector: TaskSelector, vehicles, tasks) -> list[int]:
     ``-1`` where none is reached within the selector's step limit."""
     batch, count = tasks.shape[:2]
     env = selector.env(batch, count)
+    if selector.walking_network(env) is not None:  # a walk on the move map ends its loops by itself
+        return selector(vehicles, tasks, distances=False)["selected_task"].tolist()
     scenarios = TensorDict({"vehicle_position": vehicles, "task_positions": tasks}, batch_size=[batch],
                            device=env.device)
     played = play_replications(env, selector.actor, scenarios, skip_finished=True, stop_loops=True)

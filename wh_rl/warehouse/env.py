@@ -316,28 +316,8 @@ class WarehouseEnv(EnvBase):
             raise ValueError(
                 f"task_positions must be [B, {self.task_count}, 2], got {tuple(tensordict.get('task_positions').shape)}"
             )
-        vehicle_ok = self._inside(vehicle_rc)
-        vehicle = self._flat(vehicle_rc)
-        vehicle_ok &= self._pathway_flat[maps, vehicle]
-        _raise_for_first(~vehicle_ok, env_ids, "vehicle_position is not a pathway cell of the layout", vehicle_rc)
-        tasks_ok = self._inside(tasks_rc)
-        tasks = self._flat(tasks_rc)
-        tasks_ok &= self._candidate_flat[maps.unsqueeze(1), tasks]
-        _raise_for_first(~tasks_ok.all(1), env_ids, "a task is not on a task candidate cell", tasks_rc)
-        sorted_tasks = tasks.sort(dim=1).values
-        repeated = (sorted_tasks[:, 1:] == sorted_tasks[:, :-1]).any(1)
-        _raise_for_first(repeated, env_ids, "two tasks share a cell", tasks_rc)
-        under = (tasks == vehicle.unsqueeze(1)).any(1)
-        _raise_for_first(under, env_ids, "a task lies under the vehicle", tasks_rc)
-        return vehicle, tasks
-
-    def _inside(self, rc: torch.Tensor) -> torch.Tensor:
-        return ((rc >= 0) & (rc < torch.tensor([self._height, self._width], device=self.device))).all(-1)
-
-    def _flat(self, rc: torch.Tensor) -> torch.Tensor:
-        row = rc[..., 0].clamp(0, self._height - 1)
-        col = rc[..., 1].clamp(0, self._width - 1)
-        return row * self._width + col
+        return scenario_cells(self._pathway_flat[maps], self._candidate_flat[maps], self._width, vehicle_rc, tasks_rc,
+                              env_ids)
 
     # ------------------------------------------------------------------- step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -453,6 +433,30 @@ def pad_layout(layout: Layout, frame: tuple[int, int] | None) -> Layout:
         return layout
     rows = [row + WALL * (width - layout.width) for row in layout.rows] + [WALL * width] * (height - layout.height)
     return parse_layout("\n".join(rows), name=layout.name, cell_ft=layout.cell_ft, source=layout.source)
+
+
+def scenario_cells(pathway: torch.Tensor, candidate: torch.Tensor, width: int, vehicle_rc: torch.Tensor,
+                   tasks_rc: torch.Tensor, env_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Check given scenarios, each on its map's flat ``pathway`` and ``candidate`` masks ``[n, H*W]`` (the vehicle
+    on a pathway cell, the tasks on distinct candidates, none under the vehicle; a ``ValueError`` names the
+    first bad one by ``env_ids``), and return their flat cells: ``[n]`` and ``[n, K]``."""
+    height = pathway.shape[1] // width
+    size = torch.tensor([height, width], device=vehicle_rc.device)
+
+    def flat(rc: torch.Tensor) -> torch.Tensor:
+        return rc[..., 0].clamp(0, height - 1) * width + rc[..., 1].clamp(0, width - 1)
+
+    vehicle, tasks = flat(vehicle_rc), flat(tasks_rc)
+    vehicle_ok = ((vehicle_rc >= 0) & (vehicle_rc < size)).all(-1) & pathway.gather(1, vehicle.unsqueeze(1))[:, 0]
+    _raise_for_first(~vehicle_ok, env_ids, "vehicle_position is not a pathway cell of the layout", vehicle_rc)
+    tasks_ok = ((tasks_rc >= 0) & (tasks_rc < size)).all(-1) & candidate.gather(1, tasks)
+    _raise_for_first(~tasks_ok.all(1), env_ids, "a task is not on a task candidate cell", tasks_rc)
+    sorted_tasks = tasks.sort(dim=1).values
+    repeated = (sorted_tasks[:, 1:] == sorted_tasks[:, :-1]).any(1)
+    _raise_for_first(repeated, env_ids, "two tasks share a cell", tasks_rc)
+    under = (tasks == vehicle.unsqueeze(1)).any(1)
+    _raise_for_first(under, env_ids, "a task lies under the vehicle", tasks_rc)
+    return vehicle, tasks
 
 
 def _smallest_int_dtype(values) -> torch.dtype:
