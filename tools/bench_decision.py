@@ -3,8 +3,11 @@
 The paper argues its search is cheaper than A*-type path planning. Each method
 answers the same question for the same scenarios (which task is closest?):
 
-- ``dqn search``: ``wh_rl.decision.selector.TaskSelector`` (greedy Q-network steps in the
-  virtual warehouse until a task is reached; a batch runs until its longest search ends);
+- ``dqn walk``: ``wh_rl.decision.selector.TaskSelector`` for a ``planner`` (``wh_rl.decision.walk``: one
+  propagation, a greedy walk on the move map; ``distances=False``, no shortest path worked out);
+- ``dqn env steps``: the same ``TaskSelector`` with ``fused=False`` (greedy Q-network steps in the
+  virtual warehouse until a task is reached; a batch runs until its longest search ends), as every
+  other network decides;
 - ``bfs wavefront``: ``wh_rl.warehouse.oracle.shortest_distances`` (exact distances to every task
   from one breadth-first wavefront, as batched tensor ops);
 - ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
@@ -115,6 +118,7 @@ def main() -> None:
     try:
         other = None if args.layout is None else load_layout(args.layout)
         selector = TaskSelector.from_checkpoint(args.checkpoint, layout=other)
+        stepping = TaskSelector.from_checkpoint(args.checkpoint, layout=other, fused=False)
         task_count = args.task_count or selector.cfg.task_count
         layout = selector.env(1, task_count).base_env.layout
     except UserError as err:
@@ -139,13 +143,17 @@ def main() -> None:
         lengths = networkx.single_source_shortest_path_length(nx_graph, int(flat(vehicles[i])))
         return min(range(task_count), key=lambda k: lengths.get(int(flat(tasks[i, k])), 1 << 30))
 
-    choice = selector(vehicles, tasks)
+    choice = stepping(vehicles, tasks)
     found = int((choice["selected_task"] >= 0).sum())
+    walks = selector.walking_network(selector.env(args.batch, task_count)) is not None
     rows = []
     for name, batched, unbatched in [
-        ("dqn search",
-         lambda i: selector(*batches[i]),
-         lambda i: selector(vehicles[i], tasks[i])),
+        ("dqn walk",
+         lambda i: selector(*batches[i], distances=False),
+         lambda i: selector(vehicles[i], tasks[i], distances=False)),
+        ("dqn env steps",
+         lambda i: stepping(*batches[i]),
+         lambda i: stepping(vehicles[i], tasks[i])),
         ("bfs wavefront",
          lambda i: shortest_distances(layout, *batches[i]).argmin(1),
          lambda i: shortest_distances(layout, vehicles[i:i + 1], tasks[i:i + 1]).argmin(1)),
@@ -163,7 +171,7 @@ def main() -> None:
          lambda i: table[flat(batches[i][0]).unsqueeze(1), flat(batches[i][1])].argmin(1),
          lambda i: table[flat(vehicles[i]), flat(tasks[i])].argmin()),
     ]:
-        if name == "table lookup" and table is None:
+        if (name == "table lookup" and table is None) or (name == "dqn walk" and not walks):
             continue
         ms_batched = per_decision(batched, len(batches), args.batch) if batched else None
         ms_single = per_decision(unbatched, args.unbatched, 1)
@@ -173,7 +181,7 @@ def main() -> None:
     print(f"layout {layout.name} {layout.height}x{layout.width}, {task_count} tasks, batch {args.batch}, "
           f"{args.decisions} scenarios ({args.unbatched} unbatched), torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
-    print(f"dqn search: mean {float(choice['steps'].float().mean()):.1f} steps, a task reached in "
+    print(f"dqn search (env steps): mean {float(choice['steps'].float().mean()):.1f} steps, a task reached in "
           f"{found}/{args.decisions}; " + (f"table build (once per layout): {build_ms:.0f} ms" if table is not None
                                            else f"no table (over {TABLE_MAX_CELLS:,} cells)"))
     print(f"| method | ms/decision batched ({args.batch}) | vs dqn | ms/decision unbatched | vs dqn |")
