@@ -239,13 +239,14 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
                 due = cfg.eval.interval_replications and progress.replications >= progress.next_eval
                 if due or (finished and cfg.eval.at_end):
                     scenarios = eval_env.base_env._generator.get_state()
-                    last_eval = evaluate_greedy(cfg, eval_env, played, cell_ft)
+                    blocks = cfg.eval.final_blocks if finished and cfg.eval.final_blocks else cfg.eval.blocks
+                    last_eval = evaluate_greedy(cfg, eval_env, played, cell_ft, blocks)
                     log_report(logger, "eval", last_eval, progress.replications)
                     if trace is not None:
                         trace.add_training("eval", progress.replications, progress.frames, last_eval)
                     if average is not None:  # the online network on the same scenarios, for the average's gain
                         eval_env.base_env._generator.set_state(scenarios)
-                        log_report(logger, "eval_online", evaluate_greedy(cfg, eval_env, actor, cell_ft),
+                        log_report(logger, "eval_online", evaluate_greedy(cfg, eval_env, actor, cell_ft, blocks),
                                    progress.replications)
                     if logger is not None:  # for time-to-accuracy: when (wall, action steps) it was reached
                         logger.log_scalar("eval/frames", progress.frames, step=progress.replications)
@@ -282,9 +283,9 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
     return summary
 
 
-def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float) -> dict:
-    """Table-1 figures of the greedy policy over ``eval.blocks`` fresh blocks."""
-    played = play_blocks(eval_env, actor, cfg.eval.blocks * cfg.eval.block_size, skip_finished=True,
+def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float, blocks: int) -> dict:
+    """Table-1 figures of the greedy policy over ``blocks`` fresh blocks."""
+    played = play_blocks(eval_env, actor, blocks * cfg.eval.block_size, skip_finished=True,
                         stop_loops=True)
     return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
 

@@ -361,6 +361,7 @@ def test_nan_loss_stops_with_a_message(tmp_path):
         ("env.min_task_count=3", "env.min_task_count=3: must lie in [1, task_count=2]"),
         ("env.curriculum_frames=100", "env.curriculum_frames=100: a curriculum draws maps at every reset"),
         ("train.warm_start_updates=-1", "train.warm_start_updates=-1: must be >= 0"),
+        ("eval.final_blocks=0", "eval.final_blocks=0: must be null (eval.blocks) or at least 1"),
         ("model=planner model.iterations=0", "model.iterations=0: must be at least 1"),
         ("model=planner model.precision=bf16", "model.precision='bf16': the planner runs in fp32"),
         ("layout=generated layout.generator.dock_depth=[0,20]",
@@ -389,6 +390,15 @@ def test_a_refused_run_keeps_a_folder_that_holds_anything_else(tmp_path):
                                                "needs more than 40 task candidates, but layout 'small' has 32"]
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "notes.txt", "train.log"]
+
+
+def test_the_last_evaluation_plays_eval_final_blocks(tmp_path):
+    """The evaluations during training play ``eval.blocks`` blocks, the last one ``eval.final_blocks``."""
+    run_train(*QUICK, "train.replications=100", "eval.final_blocks=3", f"hydra.run.dir={tmp_path}")
+    saved = load_checkpoint(tmp_path)
+    assert saved["last_eval"]["replications"] == 300 and saved["last_eval"]["blocks"] == 3
+    during = (tmp_path / "logs" / "scalars" / "eval" / "within_0ft.csv").read_text().splitlines()
+    assert len(during) == 1  # the run's one evaluation is its last (100 replications, the interval)
 
 
 def test_user_map_file_from_the_command_line(tmp_path):

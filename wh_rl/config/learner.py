@@ -229,16 +229,20 @@ class TraceConfig(LiveConfig):
 class EvalConfig:
     """Greedy evaluation: ``blocks`` blocks of ``block_size`` replications every
     ``interval_replications`` training replications (0: none during training), and once
-    at the end unless ``at_end`` is false."""
+    at the end unless ``at_end`` is false, over ``final_blocks`` blocks (null: ``blocks``; 100: the
+    Table 1 protocol's 10,000 replications)."""
 
     interval_replications: int = 1_000
     blocks: int = 1
     block_size: int = 100
     at_end: bool = True
+    final_blocks: Optional[int] = None
 
     def __post_init__(self) -> None:
         require(self.interval_replications >= 0, "eval.interval_replications", self.interval_replications, "must be >= 0")
         require(self.blocks >= 1, "eval.blocks", self.blocks, "must be at least 1")
+        require(self.final_blocks is None or self.final_blocks >= 1, "eval.final_blocks", self.final_blocks,
+                "must be null (eval.blocks) or at least 1")
         require(self.block_size >= 1, "eval.block_size", self.block_size, "must be at least 1")
 
 
