@@ -63,6 +63,9 @@ class ModelConfig:
         require(self.name != "fcn" or (set(self.strides) == {1} and all(k % 2 for k in self.kernels)), "model.strides",
                  self.strides, "fcn needs strides of 1 and odd kernels (its maps keep the input size)")
         require(self.obs_scale > 0, "model.obs_scale", self.obs_scale, "must be positive")
+        require(self.hidden >= 1, "model.hidden", self.hidden, "must be at least 1")
+        require(all(c >= 1 for c in self.channels) and all(k >= 1 for k in self.kernels), "model.channels",
+                self.channels, "every layer needs at least one channel and a kernel of at least 1")
 
 
 @dataclass
