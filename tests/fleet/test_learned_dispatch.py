@@ -1,5 +1,5 @@
-"""The learned dispatcher: its prior is hungarian_urgency exactly, its TorchRL env is the SimPy
-shift (the return is minus the shift's cost), training writes a model the rule loads, and the
+"""The learned dispatcher (wh_rl.fleet.learned, wh_rl.fleet.dispatch_env, wh_rl.train_dispatch): its prior is
+hungarian_urgency exactly, its TorchRL env is the SimPy shift (the return is minus the shift's cost), training writes a model the rule loads, and the
 bad inputs of shift.rule=learned."""
 
 from __future__ import annotations

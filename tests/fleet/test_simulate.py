@@ -1,4 +1,5 @@
-"""The fleet shift (wh_rl.fleet.shift, wh_rl.fleet.rules, python -m wh_rl.simulate): a scripted shift
+"""The fleet shift (wh_rl.fleet.shift, wh_rl.fleet.rules, wh_rl.fleet.simulation, its report wh_rl.fleet.report,
+python -m wh_rl.simulate): a scripted shift
 worked out by hand, the rules' choices, common random numbers, determinism and bad input."""
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""The levers of training across layouts: 1-6 tasks a replication, a curriculum over map size, and
-a supervised warm start; each key's bad values get one clear error."""
+"""The levers of training across layouts: 1-6 tasks a replication, a curriculum over map size
+(wh_rl.learner.data.set_curriculum), and a supervised warm start (wh_rl.learner.warm_start); each key's bad
+values get one clear error."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""n-step transitions (loss.n_steps) against a brute-force computation on collected steps."""
+"""n-step transitions (loss.n_steps, wh_rl.learner.loss.NStepTransitions) against a brute-force computation on collected steps."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""python -m wh_rl.train end to end: smoke runs, sweeps, resume, interrupts and config errors."""
+"""python -m wh_rl.train end to end: smoke runs, sweeps, resume and its checkpoints (wh_rl.learner.checkpoint),
+interrupts and config errors."""
 
 from __future__ import annotations
 

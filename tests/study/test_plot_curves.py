@@ -1,4 +1,4 @@
-"""tools/plot_curves.py on a short smoke run's CSV logs."""
+"""tools/plot_curves.py (wh_rl.study.curves) on a short smoke run's CSV logs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""tools/reproduce_table1.py and the protocol it runs (``wh_rl.study.table1``, ``records``, ``table1_report``)
+"""tools/reproduce_table1.py and the protocol it runs (``wh_rl.study.table1``, ``wh_rl.study.records``,
+``wh_rl.study.table1_report``)
 end to end at toy scale, and the shipped models against their committed JSON."""
 
 from __future__ import annotations

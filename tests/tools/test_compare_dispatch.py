@@ -1,6 +1,6 @@
 """tools/compare_dispatch.py end to end at toy scale: capacity, tuning on training streams,
-scoring on held-out ones with common random numbers, the paired statistics, the report, the
-resume from kept jobs, and bad input before any work."""
+scoring on held-out ones with common random numbers, the paired statistics, the report
+(wh_rl.study.dispatch_report), the resume from kept jobs, and bad input before any work."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Layouts never seen in training: the held-out suite, env.frame and evaluation on other maps."""
+"""Layouts never seen in training: the held-out suite (wh_rl.warehouse.suite), env.frame and evaluation on other
+maps (wh_rl.learner.evaluation)."""
 
 from __future__ import annotations
 

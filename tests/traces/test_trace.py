@@ -1,4 +1,5 @@
-"""Episode traces: recording (wh_rl.traces), reading back and replay (wh_rl.replay).
+"""Episode traces: recording (wh_rl.traces.record, wh_rl.traces.writer, wh_rl.traces.scene, wh_rl.traces.spec),
+reading back (wh_rl.traces.reader) and replay (wh_rl.replay).
 
 Foxglove's topics are protobuf (foxglove-sdk); ``messages`` decodes them with the official
 Python decoder (mcap-protobuf-support) into the JSON shape Foxglove's JSON schemas describe.

@@ -1,4 +1,4 @@
-"""wh_rl.generate: seeded warehouse maps, valid for any seed, written as map files."""
+"""wh_rl.generate and wh_rl.warehouse.generator: seeded warehouse maps, valid for any seed, written as map files."""
 
 from __future__ import annotations
 
