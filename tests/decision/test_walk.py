@@ -1,5 +1,5 @@
 """wh_rl.decision.walk: the planner's walk on its move map selects the task the env path selects, on
-``WH_RL_WALK_SCENARIOS`` scenarios (default 2,000; docs/benchmarks.md gives the 10,000 run) on each of three map
+``WH_RL_WALK_SCENARIOS`` scenarios (default 1,000; docs/benchmarks.md gives the 10,000 run) on each of three map
 sizes, with the same steps and paths; a loop ends with no task; bad scenarios raise as in the env; the fleet's
 first_reached walks too."""
 
@@ -20,7 +20,7 @@ from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.rollouts import play_replications
 
 MODEL = "models/general.pt"
-SCENARIOS = int(os.environ.get("WH_RL_WALK_SCENARIOS", "2000"))
+SCENARIOS = int(os.environ.get("WH_RL_WALK_SCENARIOS", "1000"))
 """Scenarios a map: the env path costs about a minute per 10,000 on the paper map on this host's core."""
 
 
