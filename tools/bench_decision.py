@@ -3,7 +3,7 @@
 The paper argues its search is cheaper than A*-type path planning. Each method
 answers the same question for the same scenarios (which task is closest?):
 
-- ``dqn walk``: ``wh_rl.decision.selector.TaskSelector`` for a ``planner`` (``wh_rl.decision.walk``: one
+- ``dqn walk``: ``wh_rl.decision.selector.TaskSelector`` for a ``planner`` (``wh_rl.learner.walk``: one
   propagation, a greedy walk on the move map; ``distances=False``, no shortest path worked out);
 - ``dqn env steps``: the same ``TaskSelector`` with ``fused=False`` (greedy Q-network steps in the
   virtual warehouse until a task is reached; a batch runs until its longest search ends), as every

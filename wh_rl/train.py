@@ -61,6 +61,7 @@ from wh_rl.learner.loss import (
 from wh_rl.learner.models import make_actor, make_exploration_policy, with_resolved_precision
 from wh_rl.learner.progress import BudgetBar, Progress, StopRequest, budget_used
 from wh_rl.learner.symmetry import augment
+from wh_rl.learner.walk import play_walks, walking_network
 from wh_rl.learner.warm_start import WALK_SEED_OFFSET, warm_start
 from wh_rl.traces.live import check_port
 from wh_rl.warehouse.factory import make_env
@@ -284,9 +285,13 @@ def train(cfg: Config, run_dir: Path, resume_from: dict | None = None) -> dict:
 
 
 def evaluate_greedy(cfg: Config, eval_env, actor, cell_ft: float, blocks: int) -> dict:
-    """Table-1 figures of the greedy policy over ``blocks`` fresh blocks."""
-    played = play_blocks(eval_env, actor, blocks * cfg.eval.block_size, skip_finished=True,
-                        stop_loops=True)
+    """Table-1 figures of the greedy policy over ``blocks`` fresh blocks (a planner walks its move map:
+    ``wh_rl.learner.walk``, the same selections as the env's searches)."""
+    network = walking_network(actor, eval_env)
+    if network is not None:
+        played = torch.cat([play_walks(eval_env, network, cfg.policy.mask_obstacles) for _ in range(blocks)])
+    else:
+        played = play_blocks(eval_env, actor, blocks * cfg.eval.block_size, skip_finished=True, stop_loops=True)
     return block_report(played["selected_task"], played["task_distances"], played["steps"], cell_ft, cfg.eval.block_size)
 
 

@@ -1,4 +1,4 @@
-"""wh_rl.decision.walk: the planner's walk on its move map selects the task the env path selects, on
+"""wh_rl.learner.walk: the planner's walk on its move map selects the task the env path selects, on
 ``WH_RL_WALK_SCENARIOS`` scenarios (default 1,000; docs/benchmarks.md gives the 10,000 run) on each of three map
 sizes, with the same steps and paths; a loop ends with no task; bad scenarios raise as in the env; the fleet's
 first_reached walks too."""
@@ -14,7 +14,7 @@ import torch
 from wh_rl.config.warehouse import GeneratorConfig
 from wh_rl.decision.search import first_reached
 from wh_rl.decision.selector import TaskSelector
-from wh_rl.decision.walk import NO_TASK, walk
+from wh_rl.learner.walk import NO_TASK, walk
 from wh_rl.warehouse.generator import generate_layout
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.rollouts import play_replications
@@ -84,3 +84,27 @@ def test_a_bad_scenario_raises_as_in_the_env():
         walking([0, 0], [[4, 1], [9, 20]])
     with pytest.raises(ValueError, match=r"invalid scenario for env 0: two tasks share a cell"):
         walking([1, 1], [[4, 1], [4, 1]])
+
+
+def test_wh_rl_evaluate_and_the_training_evaluation_walk_to_the_env_paths_figures(monkeypatch):
+    from wh_rl import train as training
+    from wh_rl.config import EvaluateConfig
+    from wh_rl.learner import evaluation
+
+    run = EvaluateConfig(checkpoint=MODEL, task_count=4, replications=300, num_envs=100)
+    checkpoint, cfg = evaluation.policy_config(run)
+    walked = evaluation.evaluate_on(checkpoint, cfg, run, load_layout("paper"), 300)
+    monkeypatch.setattr(evaluation, "walking_network", lambda actor, env: None)
+    stepped = evaluation.evaluate_on(checkpoint, cfg, run, load_layout("paper"), 300)
+    assert walked[1] == stepped[1]  # every rule's report, the DQN's first
+    assert torch.equal(walked[0]["played"]["selected_task"], stepped[0]["played"]["selected_task"])
+    assert "return" not in walked[0]["played"].keys()
+    selector = TaskSelector.from_checkpoint(MODEL, layout=load_layout("paper"))
+    env = selector.env(100, 4)
+    reports = []
+    for walks in (True, False):
+        if not walks:
+            monkeypatch.setattr(training, "walking_network", lambda actor, env: None)
+        env.base_env.set_seed(5)
+        reports.append(training.evaluate_greedy(selector.cfg, env, selector.actor, 5.0, 2))
+    assert reports[0] == reports[1] and reports[0]["replications"] == 200

@@ -22,10 +22,10 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.config import config_from_saved
-from wh_rl.decision.walk import search
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.planner import ValuePropagationQ
 from wh_rl.learner.policy import load_actor, on_other_maps, with_fixed_task_count
+from wh_rl.learner.walk import search, walking_network
 from wh_rl.traces.writer import BATCH_KEYS
 from wh_rl.warehouse.env import scenario_cells
 from wh_rl.warehouse.factory import make_env
@@ -41,7 +41,7 @@ class TaskSelector:
     for ``model=fcn`` and ``planner``, one that fits the paper CNN's input frame for ``paper_cnn``
     (``on_other_maps``). One env is built per batch size and task count and kept, so
     repeated calls pay only for the search. A ``planner`` on one map walks its move map
-    instead of stepping the env (``wh_rl.decision.walk``: the same tasks, steps and paths to a
+    instead of stepping the env (``wh_rl.learner.walk``: the same tasks, steps and paths to a
     task; a search caught in a loop ends where the loop shows, its path there); ``fused=False``
     steps the env as every other network does.
     """
@@ -115,11 +115,9 @@ class TaskSelector:
 
 
     def walking_network(self, env) -> ValuePropagationQ | None:
-        """The planner network that ``wh_rl.decision.walk`` searches with, where this selector walks (``fused``, a
+        """The planner network that ``wh_rl.learner.walk`` searches with, where this selector walks (``fused``, a
         planner, one map); else None."""
-        layouts = env.base_env.layouts
-        network = next((m for m in self.actor.modules() if isinstance(m, ValuePropagationQ)), None)
-        return network if self.fused and len(layouts) == 1 else None
+        return walking_network(self.actor, env) if self.fused else None
 
     def _walk(self, network: ValuePropagationQ, layout: Layout, vehicle: torch.Tensor, tasks: torch.Tensor,
               distances: bool) -> TensorDict:

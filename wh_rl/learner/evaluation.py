@@ -13,6 +13,7 @@ from tensordict import TensorDict
 from wh_rl.config import Config, ConfigError, EvaluateConfig, config_from_saved
 from wh_rl.learner.checkpoint import load_checkpoint
 from wh_rl.learner.policy import load_actor, on_other_maps, with_fixed_task_count
+from wh_rl.learner.walk import WALKED, play_walks, walking_network
 from wh_rl.traces.record import record_replications
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import Layout
@@ -101,7 +102,8 @@ def policy_config(run: EvaluateConfig):
 def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | None, replications: int,
           trace_path: Path | None = None) -> tuple[TensorDict, float]:
     """Greedy replications of the checkpoint's policy, on ``layout`` when given
-    (``wh_rl.decision.selector.on_other_maps``). Returns the rows and the cell size."""
+    (``wh_rl.learner.policy.on_other_maps``); a planner on one map walks its move map
+    (``wh_rl.learner.walk``) where no trace records the replications. Returns the rows and the cell size."""
     if layout is not None:
         cfg = on_other_maps(cfg)
     if replications % run.num_envs:
@@ -116,8 +118,13 @@ def _play(checkpoint: dict, cfg: Config, run: EvaluateConfig, layout: Layout | N
         trace_path.parent.mkdir(parents=True, exist_ok=True)
         played.append(record_replications(env, actor, trace_path, replications=traced * run.num_envs, config=cfg,
                                           epsilon=0.0, live_port=run.trace.port if run.trace.live else None))
-    played += [play_replications(env, actor, skip_finished=True, stop_loops=not run.revisit_fallback,
-                                 revisit_fallback=run.revisit_fallback) for _ in range(batches - traced)]
+    network = None if run.revisit_fallback else walking_network(actor, env)
+    if network is not None:  # a planner walks its move map: the same selections as the env's searches
+        played = [rows.select(*WALKED) for rows in played]
+        played += [play_walks(env, network, cfg.policy.mask_obstacles) for _ in range(batches - traced)]
+    else:
+        played += [play_replications(env, actor, skip_finished=True, stop_loops=not run.revisit_fallback,
+                                     revisit_fallback=run.revisit_fallback) for _ in range(batches - traced)]
     return torch.cat(played), env.base_env.cell_ft
 
 

@@ -20,11 +20,15 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 
 from wh_rl.learner.planner import NEIGHBOURS, RATIO_CLIP, UNREACHED, VALUE_CLIP, ValuePropagationQ
 from wh_rl.warehouse.layout import Layout
+from wh_rl.warehouse.rollouts import step_limit
 
 NO_TASK = -1
+WALKED = ("vehicle_position", "task_positions", "task_distances", "selected_task", "steps")
+"""The rows ``play_walks`` gives (``play_replications``' without ``return``)."""
 
 
 @torch.no_grad()
@@ -130,3 +134,21 @@ def search(net: ValuePropagationQ, layout: Layout, vehicle: torch.Tensor, tasks:
     path = torch.from_numpy(path)
     cells = torch.stack((path // padded - 1, path % padded - 1), -1)
     return torch.from_numpy(selected), torch.from_numpy(steps), cells.masked_fill(path.unsqueeze(-1) < 0, -1)
+
+
+def walking_network(actor, env) -> ValuePropagationQ | None:
+    """The planner network inside ``actor`` where its searches on ``env`` (a ``make_env`` env) may be walks: a
+    planner on one map; else None (the env path)."""
+    network = next((m for m in actor.modules() if isinstance(m, ValuePropagationQ)), None)
+    return network if network is not None and len(env.base_env.layouts) == 1 else None
+
+
+def play_walks(env, network: ValuePropagationQ, masked: bool) -> TensorDict:
+    """``play_replications(env, actor, skip_finished=True, stop_loops=True)``'s rows for the walks of ``network``
+    from a fresh reset of ``env``: the start (``vehicle_position``, ``task_positions``, ``task_distances``),
+    ``selected_task`` and ``steps`` (no ``return``: nothing is played in the env)."""
+    start = env.reset().select("vehicle_position", "task_positions", "task_distances")
+    selected, steps, _ = search(network, env.base_env.layout, start["vehicle_position"], start["task_positions"],
+                                step_limit(env), masked)
+    start.update({"selected_task": selected.to(env.device), "steps": steps.to(env.device)})
+    return start
