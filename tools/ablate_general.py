@@ -39,7 +39,7 @@ ROWS = {
     "k20": ["model.iterations=20"],
     "warm_start": ["train.warm_start_updates=2000"],
     "unmasked": ["policy.mask_obstacles=false"],
-    "ungated": ["model.gated=false"],
+    "ungated": ["model.gated=false", "model.closed_obstacles=false"],
 }
 """Each row's overrides of ``experiment=generalize`` (``{frames}``: the row budget)."""
 WHY = {
@@ -49,7 +49,7 @@ WHY = {
     "k20": "K = 20 propagation steps in training and play, not until the values settle (model.iterations)",
     "warm_start": "2,000 updates of regression on exact Q* before the DQN (train.warm_start_updates)",
     "unmasked": "moves into obstacles not masked (policy.mask_obstacles=false), as the paper's DQN",
-    "ungated": "one learned gate for every cell, whatever its code (model.gated=false): values pass through racks",
+    "ungated": "one learned gate for every cell, whatever its code (model.gated=false model.closed_obstacles=false): values pass through racks",
 }
 TASKS = 4
 

@@ -1,18 +1,21 @@
 """The layout-general planner (``model=planner``): shapes on any map, value iteration by hand,
-what K means, its exact gradient, its symmetry, and its value-map cache."""
+closed obstacles, what K means, its exact gradient, its symmetry, and its value-map cache."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 import torch
 
 from wh_rl.config import CodesConfig, GeneratorConfig, ModelConfig, compose_config
 from wh_rl.learner.models import make_actor
-from wh_rl.learner.planner import ValuePropagationQ, _neighbours, propagate, set_value_iteration
+from wh_rl.learner.planner import LOGIT_SCALE, ValuePropagationQ, _neighbours, propagate, set_value_iteration
 from wh_rl.learner.symmetry import COUNT, action_permutation, transform_grid
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout
-from wh_rl.warehouse.oracle import UNREACHABLE
+from wh_rl.warehouse.layout import parse_layout
+from wh_rl.warehouse.oracle import UNREACHABLE, distances_on
 
 CODES = CodesConfig()
 
@@ -74,6 +77,31 @@ def test_hand_set_weights_give_bfs_distances_exactly_as_far_as_k_reaches(iterati
     assert bool(beyond.any()) == (iterations is not None and iterations < distance.max())
     assert torch.all(values[beyond] < -900)  # no usable value: none, or one through an obstacle
     assert torch.all(values[layout.obstacle.expand_as(values)] < -900)  # obstacles hold no usable value
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_closed_obstacles_let_no_path_through_a_rack_beat_a_detour(closed):
+    """A rack row of 20 cells between two aisles, open at one end only; a task at the rack's closed end in the
+    top aisle. With a weak obstacle gate (log -2 a cell, walking -0.25), a value through the rack (one cell)
+    beats the 42-cell detour round its open end unless the obstacles are closed: then the value map is
+    -0.25 x the BFS distance on every pathway cell."""
+    layout = parse_layout("\n".join(["#" * 24, "#" + "." * 22 + "#", "#" + "S" * 20 + "..#", "#" + "." * 22 + "#",
+                                      "#" * 24]), name="rack")
+    net = ValuePropagationQ(ModelConfig(name="planner", channels=[], kernels=[], strides=[], dilations=[], hidden=16,
+                                        closed_obstacles=closed), CODES)
+    set_value_iteration(net, step_cost=0.25)
+    with torch.no_grad():
+        net.encoder[-1].weight[0, 1, 0, 0] = -math.log(math.expm1(2.0)) / LOGIT_SCALE  # log gate -2 on obstacles
+        frame = torch.where(layout.obstacle, CODES.obstacle, CODES.free)
+        frame[1, 1] = CODES.task
+        values = net.value_map(torch.nn.functional.pad(frame, (1, 1, 1, 1), value=CODES.obstacle)[None])[0, 1:-1, 1:-1]
+    below = values[3, 1].item()  # the bottom aisle's cell under the task: 2 steps through the rack, 42 round it
+    distance = distances_on(layout.pathway, torch.tensor([[1, 1]]), torch.tensor([[[3, 1]]]))[0, 0].item()
+    assert distance == 42
+    if closed:
+        assert below == pytest.approx(-0.25 * 42) and bool((values[layout.obstacle] == -torch.inf).all())
+    else:
+        assert below == pytest.approx(-0.25 - 2.0)  # through the rack: a rack cell's gate and its own step
 
 
 def test_until_settled_runs_as_many_iterations_as_the_longest_path_needs():

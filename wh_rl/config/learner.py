@@ -32,8 +32,10 @@ class ModelConfig:
     encoder of "same"-padded conv layers (channels, kernel; strides and dilations unused)
     giving each cell a gate (the goals are the task cells), ``iterations`` steps of max-propagation (null: until the
     values settle), a head MLP of ``hidden`` units shared by the four moves: any map size,
-    always fp32 (``auto`` means fp32 for it); ``gated=false`` (an ablation) gives every cell the
-    same learned gate, whatever its code. ``precision`` ``bf16``: every layer
+    always fp32 (``auto`` means fp32 for it); ``closed_obstacles`` (default) shuts the gate of every
+    obstacle cell (log gate -inf), so values reach a cell only along pathway cells, the way a vehicle can
+    go, and no path through racks or walls outweighs a detour of any length; ``gated=false`` (an ablation)
+    gives every cell the same learned gate, whatever its code. ``precision`` ``bf16``: every layer
     but the last runs under bfloat16 autocast with channels-last memory (weights stay
     float32); the Q-values come out of a float32 last layer. ``auto``: ``bf16`` where the
     device computes bfloat16 natively, ``fp32`` elsewhere (``wh_rl.learner.models.resolve_precision``)."""
@@ -48,6 +50,7 @@ class ModelConfig:
     precision: str = "fp32"
     iterations: Optional[int] = None
     gated: bool = True
+    closed_obstacles: bool = True
 
     def __post_init__(self) -> None:
         require_choice("model.name", self.name, MODEL_NAMES)

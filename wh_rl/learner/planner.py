@@ -146,6 +146,7 @@ class ValuePropagationQ(nn.Module):
         self.codes = codes
         self.iterations = cfg.iterations
         self.gated = cfg.gated
+        self.closed_obstacles = cfg.closed_obstacles
         layers: list[nn.Module] = []
         channels = 3  # walkable, obstacle, task
         for out_channels, kernel in zip(cfg.channels, cfg.kernels):
@@ -171,7 +172,10 @@ class ValuePropagationQ(nn.Module):
         """The log goal map (0 on tasks, -inf elsewhere) and the log gate map ``[N, H, W]``."""
         goal = torch.where(static[:, 2] > 0, 0.0, -torch.inf)
         seen = static if self.gated else torch.zeros_like(static)  # ungated: one gate (the bias) for every cell
-        return goal, nn.functional.logsigmoid(LOGIT_SCALE * self.encoder(seen))[:, 0]
+        gate = nn.functional.logsigmoid(LOGIT_SCALE * self.encoder(seen))[:, 0]
+        if self.closed_obstacles:  # no value passes an obstacle: only the ways a vehicle can go
+            gate = gate.masked_fill(static[:, 1] > 0, -torch.inf)
+        return goal, gate
 
     def value_map(self, frame: torch.Tensor) -> torch.Tensor:
         """``[N, H, W]`` propagated log values of frames ``[N, H, W]``. The maps of the last call are
