@@ -5,6 +5,8 @@
                              [layout=crossdock]       # another map than the checkpoint's
                              [suite=heldout]          # each held-out map (wh_rl.warehouse.suite), pooled
                              [suite=large]            # maps larger than any in training (48x48 to 63x161)
+                             [suite=long]             # racks the length of the hall (serpentine, one long rack)
+                             [max_steps=N]            # longer searches than the checkpoint trained with
                              [revisit_fallback=true]  # leave loops by the next-best move (own row)
                              [precision=fp32]         # another precision than the model trained in (marked)
                              [weights=online]         # a checkpoint's online network, not its weight average (marked)

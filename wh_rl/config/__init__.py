@@ -155,7 +155,9 @@ class EvaluateConfig:
     precision than it trained in (None: its own, the figures a report pins): fp32 scores a
     bf16-trained model many times faster on a CPU that emulates bf16; marked in ``eval.json``.
     ``weights`` (``average``, ``online``) plays one of a training checkpoint's two networks where it
-    trained with ``optim.ema_decay`` (None: the average it plays); marked in ``eval.json``."""
+    trained with ``optim.ema_decay`` (None: the average it plays); marked in ``eval.json``.
+    ``max_steps`` (None: the checkpoint's ``env.max_steps``) lets a search run longer on a site whose
+    paths are longer than the training maps'."""
 
     checkpoint: str = MISSING
     task_count: Optional[int] = None
@@ -171,8 +173,11 @@ class EvaluateConfig:
     revisit_fallback: bool = False
     precision: Optional[str] = None
     weights: Optional[str] = None
+    max_steps: Optional[int] = None
 
     def __post_init__(self) -> None:
+        require(self.max_steps is None or self.max_steps >= 1, "max_steps", self.max_steps,
+                "must be at least 1 (or left out: the checkpoint's env.max_steps)")
         require(self.task_count is None or self.task_count >= 1, "task_count", self.task_count, "must be at least 1")
         require(self.weights in (None, *WEIGHTS), "weights", self.weights,
                  f"must be {one_of(WEIGHTS)} (or left out: the policy the checkpoint plays)")

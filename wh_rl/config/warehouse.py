@@ -24,7 +24,7 @@ LARGE_SEEDS = range(1_000_008, 1_000_011)
 RESERVED_SEEDS = range(HELDOUT_SEEDS.start, LARGE_SEEDS.stop)
 
 
-SUITES = ("heldout", "large")
+SUITES = ("heldout", "large", "long")
 """``suite=`` of ``wh_rl.evaluate`` (``wh_rl.warehouse.suite``)."""
 
 

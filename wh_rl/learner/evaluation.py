@@ -92,6 +92,8 @@ def policy_config(run: EvaluateConfig):
         cfg.task_count = run.task_count
     cfg = with_fixed_task_count(cfg)
     cfg.device = run.device
+    if run.max_steps is not None:
+        cfg.env = replace(cfg.env, max_steps=run.max_steps)
     if run.precision is not None:  # auto is resolved where the network is built (wh_rl.learner.models.make_q_network)
         cfg.model = replace(cfg.model, precision=run.precision)
     if run.num_envs % run.block_size and run.block_size % run.num_envs:

@@ -12,6 +12,9 @@ their generator seeds):
   side): generated 48x48 and 64x64 warehouses of ``LARGE_SEEDS`` with docks and diagonal cross
   aisles, and ``conf/layout/warehouse.yaml``, 63x161, the size of the warehouse maps of the public
   multi-agent path-finding benchmarks (generated from the last of those seeds by ``LARGE_WAREHOUSE``).
+- ``long``: sites whose racks run the length of the hall (``LONG_RACKS``): a 40x130 serpentine whose rack
+  rows open at alternate ends, and a 12x130 hall split by one 124-cell rack; the way round is up to ~250
+  cells longer than a path through the racks (give ``max_steps`` for searches that long).
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from wh_rl.warehouse.maps import load_layout
 
 HANDMADE = ("small", "crossdock")
 """The ``conf/layout/`` maps in the held-out suite."""
+
+LONG_RACKS = ("serpentine", "longrack")
+"""The ``conf/layout/`` maps of the long-rack suite."""
 
 ZERO_SHOT = "paper"
 """The layout scored apart from the suite: the paper's, never trained on across layouts."""
@@ -56,4 +62,6 @@ def suite_layouts(name: str) -> list[Layout]:
     """The maps of suite ``name`` (one of ``wh_rl.config.SUITES``)."""
     if name not in SUITES:
         raise ValueError(f"unknown suite {name!r}; the suites are: {', '.join(SUITES)}")
+    if name == "long":
+        return [load_layout(each) for each in LONG_RACKS]
     return heldout_layouts() if name == "heldout" else large_layouts()
