@@ -1,5 +1,5 @@
 # @package _global_
-# The default experiment: the paper's task (its layout, 250-step searches, the tasks of task_count, its
+# The paper's task (its layout, 250-step searches, the tasks of task_count, its
 # rewards, a frame-stacked env, double DQN with the target copied every target_update_frames action steps)
 # learned by the layout-general planner network (wh_rl.learner.planner, 261 weights) instead of the paper's
 # CNN, with the Table 1 recipe's levers that carry over (masked moves, unvisited-first random moves, 3-step
