@@ -14,7 +14,7 @@ their generator seeds):
   multi-agent path-finding benchmarks (generated from the last of those seeds by ``LARGE_WAREHOUSE``).
 - ``long``: sites whose racks run the length of the hall (``LONG_RACKS``): a 40x130 serpentine whose rack
   rows open at alternate ends, and a 12x130 hall split by one 124-cell rack; the way round is up to ~250
-  cells longer than a path through the racks (give ``max_steps`` for searches that long).
+  cells longer than a path through the racks (give ``max_steps=3000`` for searches that long).
 """
 
 from __future__ import annotations
