@@ -385,16 +385,17 @@ def test_optimal_action_values_on_a_scripted_position(tiny_layout):
     assert q == pytest.approx([-1 + value(1), -0.01 + (-0.01 + 1.0), 1.0, -1 + value(1)], abs=1e-6)
 
 
-def test_the_default_run_is_the_recipe_experiment_planner_the_planner_and_paper_the_literal_reading():
+def test_the_default_run_is_the_planner_table1_the_recipe_and_experiment_paper_the_literal_reading():
     from wh_rl.config import compose_config
 
-    planner = compose_config(["experiment=planner", "task_count=4"])
+    planner = compose_config(["task_count=4"])
     assert (planner.experiment, planner.model.name, planner.layout.name, planner.task_count) == (
         "planner", "planner", "paper", 4)
     assert (planner.loss.double_dqn, planner.env.frame_stack, planner.env.max_steps) == (True, 4, 250)
     assert (planner.eval.final_blocks, planner.eval.block_size) == (100, 100)  # the Table 1 protocol at the end
-    assert compose_config(["experiment=planner", "model=fcn"]).model.name == "fcn"  # the model group still overrides
-    default = compose_config(["task_count=4"])
+    assert (planner.train.max_frames, planner.optim.lr, planner.optim.lr_end) == (90_000, 0.001, 0.0001)
+    assert compose_config(["model=fcn"]).model.name == "fcn"  # the model group still overrides
+    default = compose_config(["experiment=table1", "task_count=4"])
     paper = compose_config(["experiment=paper"])
     assert (default.experiment, default.model.name, default.model.precision, default.policy.mask_obstacles) == (
         "table1", "paper_cnn", "auto", True)

@@ -273,7 +273,7 @@ def test_the_policy_is_read_from_a_checkpoint_without_the_loss():
 def test_a_network_that_does_not_fit_the_map_is_one_checkpoint_error():
     cfg = compose_config(["experiment=smoke", "device=cpu"])
     actor = make_actor(cfg, make_env(cfg, num_envs=1))
-    paper = compose_config(["device=cpu"])
+    paper = compose_config(["experiment=table1", "device=cpu"])
     with pytest.raises(CheckpointError) as err:
         load_actor({"actor": actor.state_dict()}, paper, make_env(paper, num_envs=1))
     message = str(err.value)
