@@ -1,7 +1,7 @@
 """wh_rl.learner.walk: the planner's walk on its move map selects the task the env path selects, on
 ``WH_RL_WALK_SCENARIOS`` scenarios (default 1,000; docs/benchmarks.md gives the 10,000 run) on each of three map
-sizes, with the same steps and paths; a loop ends with no task; bad scenarios raise as in the env; the fleet's
-first_reached walks too."""
+sizes, with the same steps and paths; a loop ends with no task; bad scenarios raise as in the env
+(wh_rl.warehouse.scenario); the fleet's first_reached, wh_rl.evaluate and the training evaluations walk too."""
 
 from __future__ import annotations
 

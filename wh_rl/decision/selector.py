@@ -27,11 +27,11 @@ from wh_rl.learner.planner import ValuePropagationQ
 from wh_rl.learner.policy import load_actor, on_other_maps, with_fixed_task_count
 from wh_rl.learner.walk import search, walking_network
 from wh_rl.traces.writer import BATCH_KEYS
-from wh_rl.warehouse.env import scenario_cells
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.oracle import shortest_distances
 from wh_rl.warehouse.rollouts import play_steps
+from wh_rl.warehouse.scenario import scenario_cells
 
 
 class TaskSelector:

@@ -27,6 +27,7 @@ from torchrl.envs import (
 from wh_rl.config import CodesConfig, RewardsConfig
 from wh_rl.warehouse.layout import WALL, Layout, LayoutError, parse_layout
 from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_fields, distance_table
+from wh_rl.warehouse.scenario import raise_for_first, scenario_cells
 
 ACTIONS = ("up", "down", "left", "right")
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -272,7 +273,7 @@ class WarehouseEnv(EnvBase):
         count = len(self.layouts)
         if given is not None and "layout_index" in given.keys():
             maps = given.get("layout_index").to(self.device).long().reshape(-1)[env_ids]
-            _raise_for_first((maps < 0) | (maps >= count), env_ids, f"layout_index is not in [0, {count})", maps)
+            raise_for_first((maps < 0) | (maps >= count), env_ids, f"layout_index is not in [0, {count})", maps)
             return maps
         if self.layout_sampling == "random" and count > 1:
             return torch.randint(self.sampled_layouts, (env_ids.numel(),), generator=self._generator, device=self.device)
@@ -435,30 +436,6 @@ def pad_layout(layout: Layout, frame: tuple[int, int] | None) -> Layout:
     return parse_layout("\n".join(rows), name=layout.name, cell_ft=layout.cell_ft, source=layout.source)
 
 
-def scenario_cells(pathway: torch.Tensor, candidate: torch.Tensor, width: int, vehicle_rc: torch.Tensor,
-                   tasks_rc: torch.Tensor, env_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Check given scenarios, each on its map's flat ``pathway`` and ``candidate`` masks ``[n, H*W]`` (the vehicle
-    on a pathway cell, the tasks on distinct candidates, none under the vehicle; a ``ValueError`` names the
-    first bad one by ``env_ids``), and return their flat cells: ``[n]`` and ``[n, K]``."""
-    height = pathway.shape[1] // width
-    size = torch.tensor([height, width], device=vehicle_rc.device)
-
-    def flat(rc: torch.Tensor) -> torch.Tensor:
-        return rc[..., 0].clamp(0, height - 1) * width + rc[..., 1].clamp(0, width - 1)
-
-    vehicle, tasks = flat(vehicle_rc), flat(tasks_rc)
-    vehicle_ok = ((vehicle_rc >= 0) & (vehicle_rc < size)).all(-1) & pathway.gather(1, vehicle.unsqueeze(1))[:, 0]
-    _raise_for_first(~vehicle_ok, env_ids, "vehicle_position is not a pathway cell of the layout", vehicle_rc)
-    tasks_ok = ((tasks_rc >= 0) & (tasks_rc < size)).all(-1) & candidate.gather(1, tasks)
-    _raise_for_first(~tasks_ok.all(1), env_ids, "a task is not on a task candidate cell", tasks_rc)
-    sorted_tasks = tasks.sort(dim=1).values
-    repeated = (sorted_tasks[:, 1:] == sorted_tasks[:, :-1]).any(1)
-    _raise_for_first(repeated, env_ids, "two tasks share a cell", tasks_rc)
-    under = (tasks == vehicle.unsqueeze(1)).any(1)
-    _raise_for_first(under, env_ids, "a task lies under the vehicle", tasks_rc)
-    return vehicle, tasks
-
-
 def _smallest_int_dtype(values) -> torch.dtype:
     """int8 when every observation code fits (a quarter of float32's bandwidth), else int16."""
     values = list(values)
@@ -467,9 +444,3 @@ def _smallest_int_dtype(values) -> torch.dtype:
     if min(values) >= -(2**15) and max(values) < 2**15:
         return torch.int16
     raise ValueError(f"observation codes {values} do not fit in int16")
-
-
-def _raise_for_first(bad: torch.Tensor, env_ids: torch.Tensor, what: str, positions: torch.Tensor) -> None:
-    if bad.any():
-        i = int(bad.nonzero()[0, 0])
-        raise ValueError(f"invalid scenario for env {int(env_ids[i])}: {what} ({positions[i].tolist()})")
