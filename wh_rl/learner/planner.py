@@ -213,13 +213,19 @@ class ValuePropagationQ(nn.Module):
         offsets = torch.tensor([dr * padded_w + dc for dr, dc in NEIGHBOURS], device=frame.device)
         cells = here.unsqueeze(1) + offsets  # [N, 4]
         u_next, u_here = values.gather(1, cells), values.gather(1, here.unsqueeze(1))
-        best = torch.maximum(u_next.max(1, keepdim=True).values, u_here)
         codes = frame.flatten(1).gather(1, cells)
         kinds = torch.stack([codes == getattr(self.codes, kind) for kind in self.NEIGHBOUR_KINDS], -1).float()
-        features = torch.cat((torch.stack(((u_next - best).clamp_min(-RATIO_CLIP),
-                                           (u_here - best).clamp_min(-RATIO_CLIP).expand(-1, 4),
-                                           best.clamp_min(-VALUE_CLIP).expand(-1, 4) / VALUE_CLIP), -1), kinds), -1)
+        features = torch.cat((value_features(u_next, u_here), kinds), -1)
         return self.head(features).squeeze(-1).reshape(*batch_shape, len(NEIGHBOURS))
+
+
+def value_features(u_next: torch.Tensor, u_here: torch.Tensor) -> torch.Tensor:
+    """The head's value features of each move ``[..., 4, 3]`` from the log values of the cells the moves lead to
+    ``[..., 4]`` and of the vehicle's cell ``[..., 1]``: each relative to the best of the cross (clipped at
+    ``-RATIO_CLIP``), and that best (clipped at ``-VALUE_CLIP``, scaled to [-1, 0])."""
+    best = torch.maximum(u_next.max(-1, keepdim=True).values, u_here)
+    return torch.stack(((u_next - best).clamp_min(-RATIO_CLIP), (u_here - best).clamp_min(-RATIO_CLIP).expand_as(u_next),
+                        best.clamp_min(-VALUE_CLIP).expand_as(u_next) / VALUE_CLIP), -1)
 
 
 @torch.no_grad()

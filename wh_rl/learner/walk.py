@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from wh_rl.learner.planner import NEIGHBOURS, RATIO_CLIP, UNREACHED, VALUE_CLIP, ValuePropagationQ
+from wh_rl.learner.planner import NEIGHBOURS, UNREACHED, ValuePropagationQ, value_features
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.rollouts import step_limit
 
@@ -49,11 +49,7 @@ def move_values(net: ValuePropagationQ, frames: torch.Tensor) -> tuple[torch.Ten
     walkable = (flat != codes.obstacle) & (flat != codes.task)  # cells a search stands on
     onto = flat[:, ahead] != codes.obstacle  # [B, P, 4]
     rows, bumps = walkable.unsqueeze(-1) & onto, walkable.unsqueeze(-1) & ~onto
-    u_next, u_here = values[:, ahead], values.unsqueeze(-1)  # [B, P, 4], [B, P, 1]
-    best = torch.maximum(u_next.max(-1, keepdim=True).values, u_here)
-    measured = torch.stack(((u_next - best).clamp_min(-RATIO_CLIP),
-                            (u_here - best).clamp_min(-RATIO_CLIP).expand(-1, -1, 4),
-                            best.clamp_min(-VALUE_CLIP).expand(-1, -1, 4) / VALUE_CLIP), -1)
+    measured = value_features(values[:, ahead], values.unsqueeze(-1))  # [B, P, 4, 3]
     kinds = torch.stack([flat[:, ahead] == getattr(codes, kind) for kind in net.NEIGHBOUR_KINDS], -1).float()
     tables = []
     for kind in (kinds[rows], torch.tensor([0.0, 0.0, 1.0]).expand(int(rows.sum()), 3)):
