@@ -9,9 +9,10 @@ from wh_rl.warehouse.maps import layout_from_config, load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS, block_report, within_ft
 from wh_rl.warehouse.oracle import shortest_distances
 from wh_rl.warehouse.rollouts import play_blocks, play_replications, play_steps
+from wh_rl.warehouse.scenario import scenario_cells
 from wh_rl.warehouse.suite import suite_layouts
 
 __all__ = ["ACTIONS", "MOVES", "WarehouseEnv", "make_env", "generate_layout", "generate_layouts", "write_layout",
            "Layout", "LayoutError", "layout_from_config", "load_layout", "parse_layout", "FT_THRESHOLDS",
            "block_report", "within_ft", "shortest_distances", "play_blocks", "play_replications", "play_steps",
-           "suite_layouts"]
+           "scenario_cells", "suite_layouts"]
