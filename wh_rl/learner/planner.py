@@ -201,6 +201,10 @@ class ValuePropagationQ(nn.Module):
         self._cache = (weights, keys, values)
         return values
 
+    def neighbour_kinds(self, codes: torch.Tensor) -> torch.Tensor:
+        """The one-hot ``NEIGHBOUR_KINDS`` of the cells of ``codes`` ``[...]`` (a move's cell): ``[..., 3]``."""
+        return torch.stack([codes == getattr(self.codes, kind) for kind in self.NEIGHBOUR_KINDS], -1).float()
+
     # -------------------------------------------------------------- forward
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         batch_shape, (height, width) = observation.shape[:-3], observation.shape[-2:]
@@ -213,9 +217,7 @@ class ValuePropagationQ(nn.Module):
         offsets = torch.tensor([dr * padded_w + dc for dr, dc in NEIGHBOURS], device=frame.device)
         cells = here.unsqueeze(1) + offsets  # [N, 4]
         u_next, u_here = values.gather(1, cells), values.gather(1, here.unsqueeze(1))
-        codes = frame.flatten(1).gather(1, cells)
-        kinds = torch.stack([codes == getattr(self.codes, kind) for kind in self.NEIGHBOUR_KINDS], -1).float()
-        features = torch.cat((value_features(u_next, u_here), kinds), -1)
+        features = torch.cat((value_features(u_next, u_here), self.neighbour_kinds(frame.flatten(1).gather(1, cells))), -1)
         return self.head(features).squeeze(-1).reshape(*batch_shape, len(NEIGHBOURS))
 
 

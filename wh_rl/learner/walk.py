@@ -23,10 +23,10 @@ import torch
 from tensordict import TensorDict
 
 from wh_rl.learner.planner import NEIGHBOURS, UNREACHED, ValuePropagationQ, value_features
+from wh_rl.warehouse.env import NO_TASK
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.rollouts import step_limit
 
-NO_TASK = -1
 WALKED = ("vehicle_position", "task_positions", "task_distances", "selected_task", "steps")
 """The rows ``play_walks`` gives (``play_replications``' without ``return``)."""
 
@@ -50,7 +50,7 @@ def move_values(net: ValuePropagationQ, frames: torch.Tensor) -> tuple[torch.Ten
     onto = flat[:, ahead] != codes.obstacle  # [B, P, 4]
     rows, bumps = walkable.unsqueeze(-1) & onto, walkable.unsqueeze(-1) & ~onto
     measured = value_features(values[:, ahead], values.unsqueeze(-1))  # [B, P, 4, 3]
-    kinds = torch.stack([flat[:, ahead] == getattr(codes, kind) for kind in net.NEIGHBOUR_KINDS], -1).float()
+    kinds = net.neighbour_kinds(flat[:, ahead])
     tables = []
     for kind in (kinds[rows], torch.tensor([0.0, 0.0, 1.0]).expand(int(rows.sum()), 3)):
         table = torch.full((batch, cells, 4), -torch.inf)
