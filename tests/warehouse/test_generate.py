@@ -49,6 +49,17 @@ def test_orientation_sets_the_rack_direction():
     assert runs(horizontal) < runs(vertical)
 
 
+def test_a_serpentine_opens_its_rack_rows_at_alternate_ends():
+    cfg = GeneratorConfig(seed=5, height=[11, 11], width=[12, 12], orientation="horizontal", rack_depth=[1, 1],
+                          aisle_width=[1, 1], cross_aisle_width=[1, 1], blocked_fraction=0.0, internal_walls=[0, 0],
+                          serpentine=True)
+    open_left, open_right = "#." + "S" * 9 + "#", "#" + "S" * 9 + ".#"
+    aisle = "#" + "." * 10 + "#"
+    assert generate_layout(cfg).rows == ("#" * 12, aisle, open_left, aisle, open_right, aisle, open_left, aisle,
+                                         open_right, aisle, "#" * 12)
+    assert generate_layout(GeneratorConfig(**{**vars(cfg), "serpentine": False})).rows[2].count(".S") >= 1
+
+
 def test_written_map_file_loads_back(tmp_path):
     layout = generate_layout(GeneratorConfig(seed=11))
     path = write_layout(layout, tmp_path / "maps" / "g11.yaml")
@@ -85,6 +96,7 @@ def test_layout_generated_config_builds_the_env():
     (dict(width=[5, 10]), "layout.generator.width=[5, 10]: must be [min, max]"),
     (dict(orientation="diagonal"), "layout.generator.orientation='diagonal': must be horizontal, vertical or random"),
     (dict(blocked_fraction=0.9), "layout.generator.blocked_fraction=0.9: must lie in [0, 0.3]"),
+    (dict(serpentine="yes"), "layout.generator.serpentine='yes': must be true or false"),
 ])
 def test_bad_parameters_name_the_key(override, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):

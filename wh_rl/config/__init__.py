@@ -39,6 +39,7 @@ from wh_rl.config.traces import LiveConfig
 from wh_rl.config.warehouse import (
     HELDOUT_SEEDS,
     LARGE_SEEDS,
+    LONG_SEEDS,
     MAX_SIDE,
     RESERVED_SEEDS,
     SUITES,
@@ -54,7 +55,7 @@ __all__ = [  # the run's schema, and the areas' schemas it is composed of
     "compose_config", "config_from_saved", "validate", "ConfigError",
     "MODEL_NAMES", "PRECISIONS", "RANDOM_MOVE_MASKS", "WEIGHTS", "BufferConfig", "CheckpointConfig", "CollectorConfig",
     "EvalConfig", "ExplorationConfig", "LoggerConfig", "LossConfig", "ModelConfig", "OptimConfig", "PolicyConfig",
-    "TraceConfig", "TrainConfig", "HELDOUT_SEEDS", "LARGE_SEEDS", "MAX_SIDE", "RESERVED_SEEDS", "SUITES", "CodesConfig",
+    "TraceConfig", "TrainConfig", "HELDOUT_SEEDS", "LARGE_SEEDS", "LONG_SEEDS", "MAX_SIDE", "RESERVED_SEEDS", "SUITES", "CodesConfig",
     "EnvConfig", "GeneratorConfig", "LayoutConfig", "RewardsConfig",
 ]
 

@@ -21,7 +21,12 @@ LARGE_SEEDS = range(1_000_008, 1_000_011)
 63x161 ``conf/layout/warehouse.yaml``); training refuses them too."""
 
 
-RESERVED_SEEDS = range(HELDOUT_SEEDS.start, LARGE_SEEDS.stop)
+LONG_SEEDS = range(1_000_011, 1_000_016)
+"""Generator seeds of the generated long-rack sites (``suite=long``: racks the hall's length at 64, 128 and
+256 cells a side, serpentines at 64 and 128); training refuses them too."""
+
+
+RESERVED_SEEDS = range(HELDOUT_SEEDS.start, LONG_SEEDS.stop)
 
 
 SUITES = ("heldout", "large", "long")
@@ -31,6 +36,7 @@ SUITES = ("heldout", "large", "long")
 @dataclass
 class GeneratorConfig:
     """``wh_rl.generate``: seeded warehouses. Ranges are inclusive ``[min, max]`` in cells;
+    ``serpentine``: each rack row the hall's length, open at alternate ends (``rack_length`` unused).
     ``count`` > 1 gives that many maps (seeds ``seed`` .. ``seed + count - 1``), one per
     sub-env or drawn at every reset (``env.layout_sampling``), padded to ``height[1]`` x
     ``width[1]``."""
@@ -47,6 +53,7 @@ class GeneratorConfig:
     internal_walls: list[int] = field(default_factory=lambda: [0, 1])
     dock_depth: list[int] = field(default_factory=lambda: [0, 0])
     diagonal_aisles: list[int] = field(default_factory=lambda: [0, 0])
+    serpentine: bool = False
     count: int = 1
 
     def __post_init__(self) -> None:
@@ -59,6 +66,7 @@ class GeneratorConfig:
         require_range("layout.generator.internal_walls", self.internal_walls, 0, 8)
         require_range("layout.generator.dock_depth", self.dock_depth, 0, 16)
         require_range("layout.generator.diagonal_aisles", self.diagonal_aisles, 0, 4)
+        require(isinstance(self.serpentine, bool), "layout.generator.serpentine", self.serpentine, "must be true or false")
         require(self.count >= 1, "layout.generator.count", self.count, "must be at least 1")
         require(0.0 <= self.blocked_fraction <= 0.3, "layout.generator.blocked_fraction", self.blocked_fraction,
                  "must lie in [0, 0.3]")

@@ -3,8 +3,9 @@
 ``layout=generated`` builds a map from ``layout.generator`` (``GeneratorConfig``):
 a size drawn from the height/width ranges, an open staging/dock band ``dock_depth``
 rows deep along one side, parallel rack rows (``rack_depth`` cells deep,
-``rack_length`` cells long between cross aisles) separated by aisles, horizontal or
-vertical, ``diagonal_aisles`` staircase cross aisles cut through the racks (two make
+``rack_length`` cells long between cross aisles; with ``serpentine`` one rack the
+hall's length a row, open at alternate ends, so the way between neighbouring aisles runs
+round the end of the rack) separated by aisles, horizontal or vertical, ``diagonal_aisles`` staircase cross aisles cut through the racks (two make
 a fishbone), then a share of aisle cells blocked (pillars, parked equipment) and
 internal walls with a doorway. The dock band and diagonal aisles are drawn only when
 their range is above 0, so the maps of older seeds (the held-out suite's) are unchanged. Every map goes through
@@ -67,16 +68,20 @@ def _draw(cfg: GeneratorConfig, rng: random.Random) -> list[str]:
     grid = [[WALL] * width] + [[WALL] + [PATHWAY] * (width - 2) + [WALL] for _ in range(height - 2)] + [[WALL] * width]
     depth, aisle, cross = _pick(rng, cfg.rack_depth), _pick(rng, cfg.aisle_width), _pick(rng, cfg.cross_aisle_width)
     dock = _pick(rng, cfg.dock_depth) if cfg.dock_depth[1] else 0  # no draw when off: older maps stay as they were
-    row = 1 + aisle + dock
+    row, rack_row = 1 + aisle + dock, 0
     while row + depth <= height - 1 - aisle:  # rack rows with an aisle on both sides
-        col = 1 + cross
-        while col < width - 1 - cross:
-            length = min(_pick(rng, cfg.rack_length), width - 1 - cross - col)
+        if cfg.serpentine:  # one rack the hall's length, against the wall at one end, open at the other
+            spans = [(1 + cross, width - 2 - cross) if rack_row % 2 == 0 else (1, width - 2 - cross)]
+        else:
+            spans, col = [], 1 + cross
+            while col < width - 1 - cross:
+                spans.append((col, min(_pick(rng, cfg.rack_length), width - 1 - cross - col)))
+                col += spans[-1][1] + cross
+        for col, length in spans:
             for r in range(row, row + depth):
                 for c in range(col, col + length):
                     grid[r][c] = STORAGE
-            col += length + cross
-        row += depth + aisle
+        row, rack_row = row + depth + aisle, rack_row + 1
     if cfg.diagonal_aisles[1]:
         for _ in range(_pick(rng, cfg.diagonal_aisles)):
             _diagonal_aisle(grid, rng)
