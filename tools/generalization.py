@@ -1,7 +1,7 @@
 """One selector for every layout: the shipped model scored on maps it never saw, beside the rules.
 
 For each map (the held-out suite, the paper layout zero-shot, the maps larger than any in
-training: ``wh_rl.warehouse.suite``) and each task count (``--tasks``), ``--replications`` greedy
+training, the long-rack sites: ``wh_rl.warehouse.suite``) and each task count (``--tasks``), ``--replications`` greedy
 replications of ``--model`` (by default ``models/general.pt``) in blocks of 100, and the exact,
 rectilinear and random rules on the same scenarios; on the paper layout also the paper's network
 trained on that very map (``models/paper-<k>tasks.pt``, 2-4 tasks), on the same scenarios (checked).
@@ -31,7 +31,7 @@ from wh_rl.config import EvaluateConfig
 from wh_rl.learner.evaluation import evaluate_on, format_stat, policy_config
 from wh_rl.warehouse.maps import load_layout
 from wh_rl.warehouse.metrics import FT_THRESHOLDS
-from wh_rl.warehouse.suite import ZERO_SHOT, heldout_layouts, large_layouts
+from wh_rl.warehouse.suite import ZERO_SHOT, heldout_layouts, large_layouts, long_layouts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,17 +39,25 @@ RULES = ("shortest_path", "rectilinear", "random")
 GENERAL = "general"
 TRAINED_ON_PAPER = "paper_cnn on paper"
 """The paper's network trained on the paper layout for each task count (Table 1's models)."""
-GROUPS = ("held-out suite", "paper layout (zero-shot)", "larger than any in training")
+GROUPS = ("held-out suite", "paper layout (zero-shot)", "larger than any in training", "long-rack sites")
 
 
 def map_groups() -> dict[str, list]:
-    return {GROUPS[0]: heldout_layouts(), GROUPS[1]: [load_layout(ZERO_SHOT)], GROUPS[2]: large_layouts()}
+    return {GROUPS[0]: heldout_layouts(), GROUPS[1]: [load_layout(ZERO_SHOT)], GROUPS[2]: large_layouts(),
+            GROUPS[3]: long_layouts()}
 
 
-def score(model: Path, task_count: int, layout, args) -> dict:
-    """``{"dqn": report, "<rule>": report}`` of ``model`` on ``layout`` with ``task_count`` tasks."""
+def max_steps(layout, group: str) -> int | None:
+    """The search limit: the checkpoint's on most maps; on the long-rack sites, whose ways round are far longer
+    than any training map's, the map's pathway cells (no shortest path visits more)."""
+    return layout.num_pathway_cells if group == GROUPS[3] else None
+
+
+def score(model: Path, task_count: int, layout, args, steps: int | None = None) -> dict:
+    """``{"dqn": report, "<rule>": report}`` of ``model`` on ``layout`` with ``task_count`` tasks, searches of
+    at most ``steps`` moves (None: the checkpoint's ``env.max_steps``)."""
     run = EvaluateConfig(checkpoint=str(model), task_count=task_count, replications=args.replications,
-                         seed=args.seed, device="cpu")
+                         seed=args.seed, device="cpu", max_steps=steps)
     checkpoint, cfg = policy_config(run)
     return evaluate_on(checkpoint, cfg, run, layout, args.replications)[1]
 
@@ -62,7 +70,7 @@ def collect(args) -> dict:
             name = ZERO_SHOT if group == GROUPS[1] else layout.name
             for task_count in args.tasks:
                 started = time.monotonic()
-                reports = score(args.model, task_count, layout, args)
+                reports = score(args.model, task_count, layout, args, max_steps(layout, group))
                 for key, report in reports.items():
                     results.setdefault(GENERAL if key == "dqn" else key, {}).setdefault(name, {})[str(task_count)] = report
                 reference = args.models_dir / f"paper-{task_count}tasks.pt"
@@ -93,6 +101,9 @@ def markdown(args, results: dict, seconds: float) -> str:
         names = [ZERO_SHOT if group == GROUPS[1] else layout.name for layout in layouts]
         sizes = {name: f"{layout.height}x{layout.width}" for name, layout in zip(names, layouts)}
         lines += [f"## {group[0].upper()}{group[1:]}", ""]
+        if group == GROUPS[3]:
+            lines += ["Racks the length of the hall (`suite=long`: `wh_rl.warehouse.suite`), searched for at most as many",
+                      "moves as the map has pathway cells (`max_steps`; the checkpoint trained with 250).", ""]
         for task_count in map(str, args.tasks):
             columns = [GENERAL] + ([TRAINED_ON_PAPER] if group == GROUPS[1] else []) + list(RULES)
             lines += [f"| {task_count} tasks, within 0 ft | size | " + " | ".join(columns)
@@ -145,7 +156,9 @@ def goals(args, results: dict) -> list[str]:
         figure = general[name][four]["0"]["mean"]
         row(f"{name} (larger than any in training) >= 95%", figure >= 95, f"{figure:.2f}%")
     every = min(general[n][k]["0"]["mean"] for n in general for k in general[n])
-    row("moonshot: >= 99.5% on every map and task count", every >= 99.5, f"lowest {every:.2f}%")
+    row(">= 99.5% on every map and task count, long-rack sites included", every >= 99.5, f"lowest {every:.2f}%")
+    unselected = max(general[n][k]["no_selection"] for n in general for k in general[n])
+    row("0% no selection on every map and task count", unselected == 0, f"at most {unselected:.2f}% on a map")
     return lines
 
 

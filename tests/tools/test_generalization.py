@@ -13,6 +13,7 @@ import pytest
 from wh_rl.config import (
     HELDOUT_SEEDS,
     LARGE_SEEDS,
+    LONG_SEEDS,
     RESERVED_SEEDS,
     Config,
     ConfigError,
@@ -73,11 +74,13 @@ def test_training_refuses_heldout_seeds(tmp_path, run_main):
         return Config(layout=LayoutConfig(name="generated", generator=GeneratorConfig(seed=seed, count=count)))
 
     cfg(HELDOUT_SEEDS.start - 5, 5)  # seeds up to 999,999: fine
-    cfg(RESERVED_SEEDS.stop, 3)  # after the large suite's seeds: fine
+    cfg(RESERVED_SEEDS.stop, 3)  # after the long-rack suite's seeds: fine
     with pytest.raises(ConfigError, match=r"seeds 1000010..1000010 overlap"):  # the 63x161 warehouse's
         cfg(LARGE_SEEDS[-1], 1)
+    with pytest.raises(ConfigError, match=r"seeds 1000015..1000015 overlap"):  # the 128x128 serpentine's
+        cfg(LONG_SEEDS[-1], 1)
     with pytest.raises(ConfigError, match=r"layout.generator.seed=999995: seeds 999995..1000004 overlap the "
-                                          r"held-out suites' seeds 1000000..1000010"):
+                                          r"held-out suites' seeds 1000000..1000015"):
         cfg(HELDOUT_SEEDS.start - 5, 10)
     out = run_main(train_main, "wh_rl.train", "layout=generated", "layout.generator.seed=1000003",
                    f"hydra.run.dir={tmp_path / 'never'}", cwd=tmp_path)
