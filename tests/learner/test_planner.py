@@ -10,7 +10,16 @@ import torch
 
 from wh_rl.config import CodesConfig, GeneratorConfig, ModelConfig, compose_config
 from wh_rl.learner.models import make_actor
-from wh_rl.learner.planner import LOGIT_SCALE, ValuePropagationQ, _neighbours, propagate, set_value_iteration
+from wh_rl.learner.planner import (
+    LOGIT_SCALE,
+    ValuePropagationQ,
+    _iterate,
+    _neighbours,
+    _Propagate,
+    propagate,
+    set_value_iteration,
+    settled,
+)
 from wh_rl.learner.symmetry import COUNT, action_permutation, transform_grid
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.generator import generate_layout
@@ -112,6 +121,38 @@ def test_until_settled_runs_as_many_iterations_as_the_longest_path_needs():
     assert torch.equal(settled, -torch.arange(12.0).view(1, 1, 12))
     assert torch.equal(propagate(goal, gate, 11), settled)
     assert propagate(goal, gate, 10)[0, 0, 11] == -torch.inf
+
+
+def test_the_settled_map_is_one_shortest_path_search_with_the_recurrences_values():
+    generator = torch.Generator().manual_seed(3)
+    goal = torch.full((3, 9, 14), -torch.inf)
+    goal.view(3, -1)[torch.arange(3).repeat_interleave(2), torch.randint(0, 126, (6,), generator=generator)] = 0.0
+    gate = -0.05 - torch.rand((3, 9, 14), generator=generator)
+    gate[torch.rand((3, 9, 14), generator=generator) < 0.25] = -torch.inf  # closed obstacles
+    gate[0, 4, :] = 0.0  # a gate that lets everything through is still a way
+    iterated = _iterate(goal, gate, None)[0]
+    found, before = settled(goal, gate, predecessors=True)
+    assert torch.equal(torch.isfinite(found), torch.isfinite(iterated))
+    assert torch.allclose(found[torch.isfinite(found)], iterated[torch.isfinite(iterated)], rtol=0, atol=1e-5)
+    assert torch.equal(found, propagate(goal, gate, None))
+    # each reached cell's predecessor is a neighbour one gate better; goal cells and unreached ones have none
+    flat, previous = found.reshape(-1), before
+    moved = previous >= 0
+    assert torch.equal(~moved, (flat == 0) | (flat == -torch.inf))
+    assert torch.allclose(flat[moved], flat[previous[moved]] + gate.reshape(-1)[moved], atol=1e-5)
+    assert torch.equal(settled(torch.full((1, 3, 3), -torch.inf), gate[:1, :3, :3])[0], torch.full((1, 3, 3), -torch.inf))
+    other = goal.masked_fill(goal == 0, -2.0)  # not a planner's goal map: iterated
+    assert torch.equal(propagate(other, gate, None), _iterate(other, gate, None)[0])
+    # its gradient is the recurrence's (the argmax paths are the shortest paths; random gates leave no ties,
+    # the open row of map 0 many: maps 1 and 2 only)
+    weights = torch.rand(found.shape, generator=generator) * torch.isfinite(found)
+    weights[0] = 0.0
+    grads = []
+    for run in (lambda g: propagate(goal, g, None), lambda g: _Propagate.apply(goal, g, None)):
+        leaf = gate.clone().requires_grad_()
+        (run(leaf).clamp_min(-1e4) * weights).sum().backward()
+        grads.append(leaf.grad)
+    assert torch.allclose(grads[0], grads[1], atol=1e-6) and grads[0].abs().sum() > 0
 
 
 def reference_propagate(goal, gate, iterations):

@@ -39,6 +39,7 @@ from __future__ import annotations
 import functools
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -61,13 +62,93 @@ UNREACHED = -1e4
 def propagate(goal: torch.Tensor, gate: torch.Tensor, iterations: int | None) -> torch.Tensor:
     """``iterations`` steps of ``u <- max(goal, gate + max over 4 neighbours of u)`` from ``u = goal``
     (log goal and log gate maps ``[N, H, W]``; cells off the map count as -inf). ``None``: until
-    ``u`` stops changing, at most ``H * W`` steps (``u`` only grows, so it settles after as many
-    steps as the longest best path).
-    With gradients it runs as ``_Propagate``, whose backward walks the argmax paths back instead of
-    autograd's graph of a few hundred small ops per map."""
-    if torch.is_grad_enabled() and (goal.requires_grad or gate.requires_grad):
+    ``u`` stops changing (``u`` only grows, so it settles after as many steps as the longest best path),
+    found as one shortest-path search (``settled``; ``_Settled`` with gradients).
+    With gradients a fixed count runs as ``_Propagate``, whose backward walks the argmax paths back
+    instead of autograd's graph of a few hundred small ops per map."""
+    grad = torch.is_grad_enabled() and (goal.requires_grad or gate.requires_grad)
+    if iterations is None and _shortest_path_maps(goal, gate):
+        return _Settled.apply(goal, gate) if grad else settled(goal, gate)[0]
+    if grad:
         return _Propagate.apply(goal, gate, iterations)
     return _iterate(goal, gate, iterations)[0]
+
+
+def _shortest_path_maps(goal: torch.Tensor, gate: torch.Tensor) -> bool:
+    """Whether the settled map is a shortest-path search's: a planner's goal map (0 or -inf) and gates <= 0."""
+    finite = torch.isfinite(goal)
+    return not bool((goal[finite] != 0).any() or (gate > 0).any())
+
+
+def settled(goal: torch.Tensor, gate: torch.Tensor, predecessors: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The map the recurrence of ``propagate`` settles on (``_shortest_path_maps`` only), found by Dijkstra's
+    algorithm (``scipy.sparse.csgraph.dijkstra``) instead of iterating: ``-u`` is the shortest path from the
+    nearest goal cell where entering cell ``c`` costs ``-gate(c)`` (-inf gates, closed obstacles, are no way
+    in), so the fixed point of ``u <- max(goal, gate + max over the neighbours)`` is one multi-source
+    shortest-path search, not as many whole-map iterations as the longest best path. The same values as
+    ``_iterate`` to float rounding (float64 sums, then float32). With ``predecessors`` also each cell's
+    previous cell on its best path, as a flat index into the batch (-1 at goal cells and cells no value
+    reaches)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n, height, width = goal.shape
+    cells = height * width
+    ahead, off = _grid_neighbours(height, width)
+    # entering a neighbour costs -gate there (an obstacle's -inf gate, or off the map: an infinite cost); a
+    # cost of exactly 0 must stay an edge (scipy reads a stored 0 as none)
+    cost = np.maximum(-gate.detach().reshape(n, -1).double().numpy()[:, ahead], np.finfo(np.float64).tiny)
+    cost[:, off] = np.inf
+    # the batch's maps as one graph of n disconnected grids, each cell's four edges in a row of the CSR matrix
+    columns = (ahead[None] + (np.arange(n) * cells)[:, None, None]).ravel()
+    graph = csr_matrix((cost.ravel(), columns, np.arange(0, 4 * n * cells + 1, 4)), shape=(n * cells,) * 2)
+    sources = np.flatnonzero(torch.isfinite(goal).reshape(-1).numpy())
+    if not sources.size:
+        return goal.detach().clone(), torch.full((n * cells,), -1) if predecessors else None
+    found = dijkstra(graph, directed=True, indices=sources, min_only=True, return_predecessors=predecessors)
+    distance, before = found[:2] if predecessors else (found, None)
+    values = torch.from_numpy(-distance).float().reshape(n, height, width)
+    return values, None if before is None else torch.from_numpy(np.maximum(before, -1)).long()
+
+
+class _Settled(torch.autograd.Function):
+    """``settled`` with gradients: each value is one sum ``goal(t) + gate(c1) + ... + gate(c)`` along its best
+    path, so the backward follows each cell's predecessors back to its goal cell, adding the cell's share to
+    every gate on the way and to the goal at the end (as ``_Propagate`` does along the argmax paths)."""
+
+    @staticmethod
+    def forward(ctx, goal, gate):
+        values, before = settled(goal, gate, predecessors=True)
+        ctx.save_for_backward(before)
+        return values
+
+    @staticmethod
+    def backward(ctx, grad):
+        (before,) = ctx.saved_tensors
+        flat = grad.reshape(-1)
+        grad_goal, grad_gate = torch.zeros_like(flat), torch.zeros_like(flat)
+        cells = flat.nonzero().squeeze(1)
+        carried = flat[cells]
+        while cells.numel():
+            previous = before[cells]
+            moved = previous >= 0
+            grad_goal.index_put_((cells[~moved],), carried[~moved], accumulate=True)
+            grad_gate.index_put_((cells[moved],), carried[moved], accumulate=True)
+            cells, carried = previous[moved], carried[moved]
+        return grad_goal.view_as(grad), grad_gate.view_as(grad)
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_neighbours(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each flat cell's neighbour up, down, left and right ``[H * W, 4]`` (the cell itself off the map) and
+    which of them are off the map."""
+    cells = np.arange(height * width).reshape(height, width)
+    none = np.full_like(cells, -1)
+    ahead = np.stack([np.vstack([none[:1], cells[:-1]]), np.vstack([cells[1:], none[:1]]),
+                      np.hstack([none[:, :1], cells[:, :-1]]), np.hstack([cells[:, 1:], none[:, :1]])], -1)
+    ahead = ahead.reshape(-1, 4)
+    off = ahead < 0
+    return np.where(off, np.arange(height * width)[:, None], ahead), off
 
 
 def _iterate(goal: torch.Tensor, gate: torch.Tensor, iterations: int | None,
