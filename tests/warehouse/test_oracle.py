@@ -7,7 +7,7 @@ from collections import deque
 import torch
 
 from wh_rl.warehouse.maps import load_layout
-from wh_rl.warehouse.oracle import UNREACHABLE, closest_mask, distances_on, shortest_distances
+from wh_rl.warehouse.oracle import UNREACHABLE, closest_mask, distance_fields, distances_on, shortest_distances
 
 
 def brute_force(pathway: torch.Tensor, source, target) -> int:
@@ -69,6 +69,9 @@ def test_random_maps_match_brute_force():
             -1,
         )
         got = distances_on(pathway, sources, targets)
+        # one map shared by every source is searched by scipy, one map a source by the wavefront: the same
+        fields = distance_fields(pathway, sources)
+        assert fields.dtype == torch.int32 and torch.equal(fields, distance_fields(pathway.expand(batch, -1, -1), sources))
         for b in range(batch):
             for j in range(k):
                 want = brute_force(pathway, tuple(sources[b].tolist()), tuple(targets[b, j].tolist()))

@@ -259,11 +259,17 @@ class WarehouseEnv(EnvBase):
 
     def _fields_from(self, maps: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
         """``[n, K, H*W]`` exact steps from each of the tasks to every cell (the grid is undirected): rows of
-        the all-pairs table of a single small map, else one batched BFS wavefront from all the tasks."""
+        the all-pairs table of a single small map, else on the CPU one search per map (``distance_fields`` on
+        one map), elsewhere one batched BFS wavefront from all the tasks."""
         if self._table is not None:
             return self._table[tasks].int()
-        sources = self._positions(tasks.reshape(-1))
-        fields = distance_fields(self._pathway_grids[maps.repeat_interleave(self.task_count)], sources)
+        sources, of_map = self._positions(tasks.reshape(-1)), maps.repeat_interleave(self.task_count)
+        if self.device.type != "cpu":
+            return distance_fields(self._pathway_grids[of_map], sources).view(tasks.shape[0], self.task_count, -1)
+        fields = torch.empty((sources.shape[0], *self._pathway_grids.shape[1:]), dtype=torch.int32)
+        for index in of_map.unique().tolist():
+            rows = of_map == index
+            fields[rows] = distance_fields(self._pathway_grids[index], sources[rows])
         return fields.view(tasks.shape[0], self.task_count, -1)
 
     def _reset_maps(self, given: TensorDictBase | None, env_ids: torch.Tensor) -> torch.Tensor:

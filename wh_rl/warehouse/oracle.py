@@ -2,7 +2,8 @@
 
 Distances are 4-connected path lengths in cells over pathway cells, found by a
 breadth-first wavefront that advances every source of the batch at once (one
-tensor step per distance ring, never one Python search per environment). On this
+tensor step per distance ring, never one Python search per environment), or, where
+every source shares one map on the CPU, by scipy's breadth-first search in C. On this
 unit-cost grid BFS returns the same lengths as A* with the Manhattan heuristic,
 which the paper used to score.
 """
@@ -40,10 +41,12 @@ def distance_fields(pathway: torch.Tensor, sources: torch.Tensor) -> torch.Tenso
     """
     batch = sources.shape[0]
     height, width = pathway.shape[-2:]
-    pathway = pathway.to(sources.device).expand(batch, height, width)
     rows, cols = sources[:, 0].long(), sources[:, 1].long()
     inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     flat = (rows.clamp(0, height - 1) * width + cols.clamp(0, width - 1)).unsqueeze(1)
+    if pathway.ndim == 2 and sources.device.type == "cpu":
+        return _fields_on_one_map(pathway, flat.squeeze(1), inside)
+    pathway = pathway.to(sources.device).expand(batch, height, width)
     frontier = torch.zeros(batch, height * width, dtype=torch.bool, device=sources.device)
     frontier.scatter_(1, flat, inside.unsqueeze(1))
     frontier = frontier.view(batch, height, width) & pathway
@@ -56,6 +59,31 @@ def distance_fields(pathway: torch.Tensor, sources: torch.Tensor) -> torch.Tenso
         reached |= frontier
         step += 1
     return dist
+
+
+def _fields_on_one_map(pathway: torch.Tensor, flat: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+    """``distance_fields`` on one map shared by every source, on the CPU: one breadth-first search a distinct
+    source cell in C (``scipy.sparse.csgraph.shortest_path``, unweighted) over the pathway graph, instead of a
+    wavefront over the whole batch that takes as many whole-map steps as the longest path (minutes on a
+    256x256 site with long racks). The same lengths."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    height, width = pathway.shape
+    walkable = pathway.cpu().numpy()
+    cells = np.arange(height * width).reshape(height, width)
+    down = walkable[:-1] & walkable[1:]
+    right = walkable[:, :-1] & walkable[:, 1:]
+    ends = (np.concatenate([cells[:-1][down], cells[:, :-1][right]]), np.concatenate([cells[1:][down], cells[:, 1:][right]]))
+    graph = coo_matrix((np.ones(ends[0].size), ends), shape=(height * width,) * 2).tocsr()
+    valid = (inside & torch.from_numpy(walkable.reshape(-1))[flat]).numpy()
+    dist = np.full((flat.numel(), height * width), UNREACHABLE, dtype=np.int32)
+    if valid.any():
+        starts, row_of = np.unique(flat.numpy()[valid], return_inverse=True)
+        found = shortest_path(graph, method="D", directed=False, unweighted=True, indices=starts)
+        lengths = np.where(np.isfinite(found), found, UNREACHABLE).astype(np.int32)
+        dist[valid] = lengths[row_of]
+    return torch.from_numpy(dist).view(-1, height, width)
 
 
 def shortest_distances(layout: Layout, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
