@@ -10,6 +10,8 @@ which the paper used to score.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 
@@ -66,16 +68,11 @@ def _fields_on_one_map(pathway: torch.Tensor, flat: torch.Tensor, inside: torch.
     source cell in C (``scipy.sparse.csgraph.shortest_path``, unweighted) over the pathway graph, instead of a
     wavefront over the whole batch that takes as many whole-map steps as the longest path (minutes on a
     256x256 site with long racks). The same lengths."""
-    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import shortest_path
 
     height, width = pathway.shape
     walkable = pathway.cpu().numpy()
-    cells = np.arange(height * width).reshape(height, width)
-    down = walkable[:-1] & walkable[1:]
-    right = walkable[:, :-1] & walkable[:, 1:]
-    ends = (np.concatenate([cells[:-1][down], cells[:, :-1][right]]), np.concatenate([cells[1:][down], cells[:, 1:][right]]))
-    graph = coo_matrix((np.ones(ends[0].size), ends), shape=(height * width,) * 2).tocsr()
+    graph = _pathway_graph(walkable.tobytes(), height, width)
     valid = (inside & torch.from_numpy(walkable.reshape(-1))[flat]).numpy()
     dist = np.full((flat.numel(), height * width), UNREACHABLE, dtype=np.int32)
     if valid.any():
@@ -84,6 +81,19 @@ def _fields_on_one_map(pathway: torch.Tensor, flat: torch.Tensor, inside: torch.
         lengths = np.where(np.isfinite(found), found, UNREACHABLE).astype(np.int32)
         dist[valid] = lengths[row_of]
     return torch.from_numpy(dist).view(-1, height, width)
+
+
+@functools.lru_cache(maxsize=512)
+def _pathway_graph(walkable: bytes, height: int, width: int):
+    """The pathway grid ``walkable`` (a ``[H, W]`` bool array's bytes) as a sparse graph of its 4-neighbour
+    steps, kept for the maps of the last calls (a run's maps are few and fixed)."""
+    from scipy.sparse import coo_matrix
+
+    grid = np.frombuffer(walkable, dtype=bool).reshape(height, width)
+    cells = np.arange(height * width).reshape(height, width)
+    down, right = grid[:-1] & grid[1:], grid[:, :-1] & grid[:, 1:]
+    ends = (np.concatenate([cells[:-1][down], cells[:, :-1][right]]), np.concatenate([cells[1:][down], cells[:, 1:][right]]))
+    return coo_matrix((np.ones(ends[0].size), ends), shape=(height * width,) * 2).tocsr()
 
 
 def shortest_distances(layout: Layout, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
