@@ -8,8 +8,9 @@ answers the same question for the same scenarios (which task is closest?):
 - ``dqn env steps``: the same ``TaskSelector`` with ``fused=False`` (greedy Q-network steps in the
   virtual warehouse until a task is reached; a batch runs until its longest search ends), as every
   other network decides;
-- ``bfs wavefront``: ``wh_rl.warehouse.oracle.shortest_distances`` (exact distances to every task
-  from one breadth-first wavefront, as batched tensor ops);
+- ``bfs (ours)``: ``wh_rl.warehouse.oracle.shortest_distances`` (exact distances to every task; on one
+  map on the CPU scipy's breadth-first search from each vehicle, the whole field, elsewhere a batched
+  wavefront of tensor ops);
 - ``a* per task``: a textbook A* (Manhattan heuristic, ``heapq``) from the vehicle to
   each task in turn, one scenario at a time: what a dispatcher with a path planner runs;
 - ``scipy csgraph bfs``: ``scipy.sparse.csgraph.shortest_path`` (unweighted, so a breadth-first search in
@@ -20,7 +21,10 @@ answers the same question for the same scenarios (which task is closest?):
   its one-off build time is printed separately; not built above ``TABLE_MAX_CELLS`` cells,
   where it would hold hundreds of MB).
 
-"batched" answers ``--batch`` decisions per call, "unbatched" one per call. Times are per
+With ``--variants`` the network's rows are timed again under ``torch.inference_mode()`` (instead of the
+selector's ``no_grad``) and with the network's modules through ``torch.compile`` (``dynamic=True``: the walk's
+head sees a different row count each call; the warm-up call compiles). "batched" answers ``--batch`` decisions
+per call, "unbatched" one per call. Times are per
 decision, CPU, ``torch.get_num_threads()`` threads.
 
     python tools/bench_decision.py --checkpoint models/paper-4tasks.pt
@@ -44,6 +48,7 @@ import torch
 from wh_rl.common.cli import at_least_one
 from wh_rl.common.errors import UserError
 from wh_rl.decision.selector import TaskSelector
+from wh_rl.learner.planner import ValuePropagationQ
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import load_layout
@@ -92,6 +97,18 @@ def csgraph_nearest(graph, width: int, vehicles: torch.Tensor, tasks: torch.Tens
     return np.take_along_axis(distances, targets, axis=1).argmin(1)
 
 
+def _compile_networks(actor) -> None:
+    """Put the Q-network of ``actor`` through ``torch.compile``: a planner's encoder and head (the walk calls
+    them, not the network's forward), any other network whole."""
+    planner = next((m for m in actor.modules() if isinstance(m, ValuePropagationQ)), None)
+    if planner is not None:
+        planner.encoder = torch.compile(planner.encoder, dynamic=True)
+        planner.head = torch.compile(planner.head, dynamic=True)
+        return
+    holder = actor.module[0]
+    holder.module = torch.compile(holder.module, dynamic=True)
+
+
 def per_decision(fn, calls: int, decisions_per_call: int) -> float:
     """Milliseconds per decision, best of two passes (after one warm-up call)."""
     fn(0)
@@ -112,6 +129,8 @@ def main() -> None:
     parser.add_argument("--decisions", type=at_least_one, default=500, help="scenarios timed per method (a multiple of --batch)")
     parser.add_argument("--unbatched", type=at_least_one, default=100, help="scenarios timed one at a time")
     parser.add_argument("--layout", default=None, help="a map name or file to decide on (default: the checkpoint's own)")
+    parser.add_argument("--variants", action="store_true",
+                        help="also time the network under torch.inference_mode() and through torch.compile")
     args = parser.parse_args()
     if args.decisions % args.batch:
         parser.error(f"--decisions {args.decisions} is not a multiple of --batch {args.batch}")
@@ -143,18 +162,44 @@ def main() -> None:
         lengths = networkx.single_source_shortest_path_length(nx_graph, int(flat(vehicles[i])))
         return min(range(task_count), key=lambda k: lengths.get(int(flat(tasks[i, k])), 1 << 30))
 
+    def network_rows(name: str, decide) -> list:
+        """The walk's or the env path's row, and with ``--variants`` its inference-mode and compiled rows."""
+        def batched(i):
+            return decide(*batches[i])
+
+        def unbatched(i):
+            return decide(vehicles[i], tasks[i])
+
+        def inference(fn):
+            def run(i):
+                with torch.inference_mode():
+                    return fn(i)
+            return run
+
+        variants = [(name, batched, unbatched)]
+        if args.variants:
+            variants.append((f"{name}, inference_mode", inference(batched), inference(unbatched)))
+        return variants
+
+    if args.variants:
+        compiled_walk = TaskSelector.from_checkpoint(args.checkpoint, layout=other)
+        compiled_steps = TaskSelector.from_checkpoint(args.checkpoint, layout=other, fused=False)
+        for compiled in (compiled_walk, compiled_steps):
+            compiled(vehicles[:1], tasks[:1])  # builds its actor
+            _compile_networks(compiled.actor)
+
     choice = stepping(vehicles, tasks)
     found = int((choice["selected_task"] >= 0).sum())
     walks = selector.walking_network(selector.env(args.batch, task_count)) is not None
     rows = []
+    networks = network_rows("dqn walk", lambda v, t: selector(v, t, distances=False))
+    networks += network_rows("dqn env steps", stepping)
+    if args.variants:  # compiled: the plain rows only
+        networks += network_rows("dqn walk, torch.compile", lambda v, t: compiled_walk(v, t, distances=False))[:1]
+        networks += network_rows("dqn env steps, torch.compile", compiled_steps)[:1]
     for name, batched, unbatched in [
-        ("dqn walk",
-         lambda i: selector(*batches[i], distances=False),
-         lambda i: selector(vehicles[i], tasks[i], distances=False)),
-        ("dqn env steps",
-         lambda i: stepping(*batches[i]),
-         lambda i: stepping(vehicles[i], tasks[i])),
-        ("bfs wavefront",
+        *networks,
+        ("bfs (ours)",
          lambda i: shortest_distances(layout, *batches[i]).argmin(1),
          lambda i: shortest_distances(layout, vehicles[i:i + 1], tasks[i:i + 1]).argmin(1)),
         ("scipy csgraph bfs",
@@ -171,7 +216,7 @@ def main() -> None:
          lambda i: table[flat(batches[i][0]).unsqueeze(1), flat(batches[i][1])].argmin(1),
          lambda i: table[flat(vehicles[i]), flat(tasks[i])].argmin()),
     ]:
-        if (name == "table lookup" and table is None) or (name == "dqn walk" and not walks):
+        if (name == "table lookup" and table is None) or (name.startswith("dqn walk") and not walks):
             continue
         ms_batched = per_decision(batched, len(batches), args.batch) if batched else None
         ms_single = per_decision(unbatched, args.unbatched, 1)

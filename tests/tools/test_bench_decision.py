@@ -61,3 +61,24 @@ def test_the_field_librarys_search_gives_the_exact_distances():
     assert np.array_equal(np.take_along_axis(shortest_path(graph, unweighted=True, indices=sources), targets, 1), exact)
     nearest = bench_decision.csgraph_nearest(graph, layout.width, vehicles, tasks)
     assert np.array_equal(exact[np.arange(200), nearest], exact.min(1))
+
+
+def test_variants_compile_what_each_network_runs():
+    """A planner's walk calls its encoder and head, so those are compiled; any other network whole."""
+    from torch._dynamo.eval_frame import OptimizedModule
+
+    from wh_rl.config import compose_config
+    from wh_rl.learner.models import make_actor
+    from wh_rl.warehouse.factory import make_env
+
+    for experiment, compiled in (("generalize", ("encoder", "head")), ("smoke", ())):
+        cfg = compose_config([f"experiment={experiment}", "layout.generator.count=2", "device=cpu"]
+                             if experiment == "generalize" else [f"experiment={experiment}", "device=cpu"])
+        actor = make_actor(cfg, make_env(cfg, num_envs=1))
+        bench_decision._compile_networks(actor)
+        network = actor.module[0].module
+        if compiled:
+            assert all(isinstance(getattr(network, name), OptimizedModule) for name in compiled)
+            assert not isinstance(network, OptimizedModule)
+        else:
+            assert isinstance(network, OptimizedModule)
