@@ -70,11 +70,15 @@ def test_a_walk_caught_in_a_loop_ends_with_no_task():
     table = np.full((1, cells, 4), -np.inf)
     table[0, 8] = [0, 0, 0, 1]  # right from (0, 0)
     table[0, 9] = [0, 0, 1, 0]  # left from (0, 1)
-    selected, steps, path = walk(table, table, walkable, np.array([8]), np.array([[10]]), width, max_steps=50)
+
+    def moves(rows, cells):  # the same table as on the map and visited
+        return table[rows, cells], table[rows, cells]
+
+    selected, steps, path = walk(moves, walkable, np.array([8]), np.array([[10]]), width, max_steps=50)
     assert selected.tolist() == [NO_TASK] and steps.tolist() == [50]
     assert path[0, :5].tolist() == [8, 9, 8, 9, 8] and (path[0, 5:] == -1).all()
     table[0, 9] = [0, 0, 0, 1]  # right from (0, 1) too: onto the task at (0, 2) in two steps
-    selected, steps, path = walk(table, table, walkable, np.array([8]), np.array([[10]]), width, max_steps=50)
+    selected, steps, path = walk(moves, walkable, np.array([8]), np.array([[10]]), width, max_steps=50)
     assert selected.tolist() == [0] and steps.tolist() == [2] and path[0, :3].tolist() == [8, 9, 10]
 
 

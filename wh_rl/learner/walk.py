@@ -4,9 +4,9 @@
 (walls, pathway, tasks), which a search never changes, and of each move only its cell's value, the
 vehicle's cell's value, the best of the cross, and whether the cell is free, an obstacle or already
 visited. So every Q-value a search can see is known once the map is propagated: for each cell and
-move, one value with the neighbour as on the map and one with it visited (``move_values``). A
-search is then a walk on those tables (``walk``): at each step the greedy move among the moves that
-stay on the pathway (``policy.mask_obstacles``; else every move, a bump leaving the vehicle where
+move, one value with the neighbour as on the map and one with it visited (``MoveValues``, worked out
+around the cells a walk reaches). A search is then a walk on those values (``walk``): at each step the
+greedy move among the moves that stay on the pathway (``policy.mask_obstacles``; else every move, a bump leaving the vehicle where
 it is), onto a task or the next cell, marking it visited. It selects exactly the task the env path
 (``TaskSelector`` over the TorchRL env) selects, with no env step at all.
 
@@ -31,43 +31,63 @@ WALKED = ("vehicle_position", "task_positions", "task_distances", "selected_task
 """The rows ``play_walks`` gives (``play_replications``' without ``return``)."""
 
 
-@torch.no_grad()
-def move_values(net: ValuePropagationQ, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every Q-value the greedy search of ``net`` can see on ``frames`` ``[B, H, W]`` (the env's codes at the
-    start of the search): ``[B, (H + 2) * (W + 2), 4]`` with each move's cell as on the map and with it visited,
-    over the map padded by an obstacle ring (the flat cells of ``walk``). Only the moves from the cells a search
-    stands on are worked out (-inf elsewhere: the head is most of the cost), a bump into an obstacle once (a
-    visit cannot change it)."""
-    codes = net.codes
-    frame = torch.nn.functional.pad(frames, (1, 1, 1, 1), value=codes.obstacle)
-    batch, height, width = frame.shape
-    values = net.value_map(frame).flatten(1).clamp_min(UNREACHED)
-    cells = height * width
-    offsets = torch.tensor([dr * width + dc for dr, dc in NEIGHBOURS], device=frame.device)
-    ahead = (torch.arange(cells, device=frame.device).unsqueeze(1) + offsets).clamp(0, cells - 1)  # [P, 4]
-    flat = frame.flatten(1)
-    walkable = (flat != codes.obstacle) & (flat != codes.task)  # cells a search stands on
-    onto = flat[:, ahead] != codes.obstacle  # [B, P, 4]
-    rows, bumps = walkable.unsqueeze(-1) & onto, walkable.unsqueeze(-1) & ~onto
-    measured = value_features(values[:, ahead], values.unsqueeze(-1))  # [B, P, 4, 3]
-    kinds = net.neighbour_kinds(flat[:, ahead])
-    tables = []
-    for kind in (kinds[rows], torch.tensor([0.0, 0.0, 1.0]).expand(int(rows.sum()), 3)):
-        table = torch.full((batch, cells, 4), -torch.inf)
-        table[rows] = net.head(torch.cat((measured[rows], kind), -1)).squeeze(-1)
-        tables.append(table)
-    if bumps.any():  # a bump's value, for a policy that does not mask them (visits do not change it)
-        bumped = net.head(torch.cat((measured[bumps], kinds[bumps]), -1)).squeeze(-1)
-        for table in tables:
-            table[bumps] = bumped
-    return tables[0], tables[1]
+AHEAD = 5
+"""``MoveValues`` works out the cells up to this many rows and columns around a cell a walk first reaches with it:
+the walk goes on there, and a few larger head calls cost less than one call a step."""
 
 
-def walk(fresh: np.ndarray, visited_values: np.ndarray, walkable: np.ndarray, vehicle: np.ndarray,
+class MoveValues:
+    """Every Q-value the greedy search of ``net`` can see on ``frames`` ``[B, H, W]`` (the env's codes at the start
+    of the search), worked out when a walk first stands on a cell: for each of its four moves, one value with the
+    move's cell as on the map and one with it visited (a bump into an obstacle the same in both: a visit cannot
+    change it). Called with the rows and flat cells (over the map padded by an obstacle ring, ``walk``'s cells) a
+    walk stands on, it gives ``(as on the map, visited)`` ``[L, 4]`` each. The value map is propagated once, here;
+    the head is run only near the cells a walk reaches (a few hundred, of thousands on a large map)."""
+
+    @torch.no_grad()
+    def __init__(self, net: ValuePropagationQ, frames: torch.Tensor):
+        self.net = net
+        frame = torch.nn.functional.pad(frames, (1, 1, 1, 1), value=net.codes.obstacle)
+        batch, height, width = frame.shape
+        self.values = net.value_map(frame).flatten(1).clamp_min(UNREACHED)
+        self.codes = frame.flatten(1)
+        self.offsets = torch.tensor([dr * width + dc for dr, dc in NEIGHBOURS])
+        near = np.arange(-AHEAD, AHEAD + 1)
+        self.near = (near[:, None] * width + near[None, :]).ravel()  # the square of cells around a cell
+        self.standable = ((self.codes != net.codes.obstacle) & (self.codes != net.codes.task)).numpy()
+        self.fresh = np.zeros((batch, height * width, 4), dtype=np.float32)
+        self.visited = np.zeros_like(self.fresh)
+        self.known = np.zeros((batch, height * width), dtype=bool)
+
+    def __call__(self, rows: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        todo = ~self.known[rows, cells]
+        if todo.any():  # the cells around too, that a walk stands on: it goes on there in its next steps
+            around = (cells[todo, None] + self.near).clip(0, self.known.shape[1] - 1)
+            pairs = np.unique(rows[todo, None] * self.known.shape[1] + around)
+            rows_, cells_ = np.divmod(pairs, self.known.shape[1])
+            wanted = self.standable[rows_, cells_] & ~self.known[rows_, cells_]
+            self._work_out(rows_[wanted], cells_[wanted])
+        return self.fresh[rows, cells], self.visited[rows, cells]
+
+    @torch.no_grad()
+    def _work_out(self, rows: np.ndarray, cells: np.ndarray) -> None:
+        net, r, c = self.net, torch.from_numpy(rows), torch.from_numpy(cells)
+        ahead = c.unsqueeze(1) + self.offsets  # a cell a walk stands on is never on the ring
+        codes = self.codes[r.unsqueeze(1), ahead]
+        measured = value_features(self.values[r.unsqueeze(1), ahead], self.values[r, c].unsqueeze(1))  # [L, 4, 3]
+        as_on_map = net.head(torch.cat((measured, net.neighbour_kinds(codes)), -1)).squeeze(-1)
+        visited = net.head(torch.cat((measured, torch.tensor([0.0, 0.0, 1.0]).expand_as(measured)), -1)).squeeze(-1)
+        visited = torch.where(codes != net.codes.obstacle, visited, as_on_map)
+        self.fresh[rows, cells] = as_on_map.numpy()
+        self.visited[rows, cells] = visited.numpy()
+        self.known[rows, cells] = True
+
+
+def walk(moves, walkable: np.ndarray, vehicle: np.ndarray,
          tasks: np.ndarray, width: int, max_steps: int, masked: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The greedy searches on ``move_values``' tables (``fresh``, ``visited_values`` ``[B, P, 4]``) over the
-    flat cells of the map padded by one ring (``width`` its width): ``walkable`` ``[B, P]`` the pathway,
-    ``vehicle`` ``[B]`` the start, ``tasks`` ``[B, K]`` the task cells (distinct). Returns the task each
+    """The greedy searches on the Q-values ``moves(rows, cells)`` gives (``MoveValues``: each move's value as on
+    the map and visited, ``[L, 4]`` each) over the flat cells of the map padded by one ring (``width`` its
+    width): ``walkable`` ``[B, P]`` the pathway, ``vehicle`` ``[B]`` the start, ``tasks`` ``[B, K]`` the task cells (distinct). Returns the task each
     search reaches (``NO_TASK``: none within ``max_steps`` steps), its steps (``max_steps`` where it reached
     none) and the cells it walked ``[B, max_steps + 1]`` (the start first, -1 after its end)."""
     batch, cells = walkable.shape
@@ -90,7 +110,8 @@ def walk(fresh: np.ndarray, visited_values: np.ndarray, walkable: np.ndarray, ve
         here = at[live]
         ahead = here[:, None] + offsets
         open_ = walkable[live[:, None], ahead]
-        q = np.where(seen[live[:, None], ahead], visited_values[live, here], fresh[live, here])
+        fresh, visited = moves(live, here)
+        q = np.where(seen[live[:, None], ahead], visited, fresh)
         if masked:
             q = np.where(open_, q, -np.inf)
         move = q.argmax(1)
@@ -121,10 +142,10 @@ def search(net: ValuePropagationQ, layout: Layout, vehicle: torch.Tensor, tasks:
     flat_tasks = tasks[..., 0] * width + tasks[..., 1]
     frames.scatter_(1, flat_tasks, codes.task)
     frames.scatter_(1, (vehicle[:, 0] * width + vehicle[:, 1]).unsqueeze(1), codes.vehicle)
-    fresh, visited = move_values(net, frames.view(batch, height, width))
+    moves = MoveValues(net, frames.view(batch, height, width))
     padded = width + 2
     walkable = torch.nn.functional.pad(layout.pathway, (1, 1, 1, 1), value=False).flatten().numpy()
-    selected, steps, path = walk(fresh.numpy(), visited.numpy(), np.broadcast_to(walkable, (batch, walkable.size)),
+    selected, steps, path = walk(moves, np.broadcast_to(walkable, (batch, walkable.size)),
                                  ((vehicle[:, 0] + 1) * padded + vehicle[:, 1] + 1).numpy(),
                                  ((tasks[..., 0] + 1) * padded + tasks[..., 1] + 1).numpy(), padded, max_steps, masked)
     path = torch.from_numpy(path)
