@@ -93,18 +93,15 @@ def settled(goal: torch.Tensor, gate: torch.Tensor, predecessors: bool = False) 
     from scipy.sparse.csgraph import dijkstra
 
     n, height, width = goal.shape
-    cells = height * width
-    ahead, off = _grid_neighbours(height, width)
+    ahead, off, columns, starts = _batch_grid(n, height, width)
     # entering a neighbour costs -gate there (an obstacle's -inf gate, or off the map: an infinite cost); a
     # cost of exactly 0 must stay an edge (scipy reads a stored 0 as none)
-    cost = np.maximum(-gate.detach().reshape(n, -1).double().numpy()[:, ahead], np.finfo(np.float64).tiny)
+    cost = np.maximum(np.take(-gate.detach().reshape(n, -1).double().numpy(), ahead, axis=1), np.finfo(np.float64).tiny)
     cost[:, off] = np.inf
-    # the batch's maps as one graph of n disconnected grids, each cell's four edges in a row of the CSR matrix
-    columns = (ahead[None] + (np.arange(n) * cells)[:, None, None]).ravel()
-    graph = csr_matrix((cost.ravel(), columns, np.arange(0, 4 * n * cells + 1, 4)), shape=(n * cells,) * 2)
+    graph = csr_matrix((cost.reshape(-1), columns, starts), shape=(columns.size // 4,) * 2)
     sources = np.flatnonzero(torch.isfinite(goal).reshape(-1).numpy())
     if not sources.size:
-        return goal.detach().clone(), torch.full((n * cells,), -1) if predecessors else None
+        return goal.detach().clone(), torch.full((n * height * width,), -1) if predecessors else None
     found = dijkstra(graph, directed=True, indices=sources, min_only=True, return_predecessors=predecessors)
     distance, before = found[:2] if predecessors else (found, None)
     values = torch.from_numpy(-distance).float().reshape(n, height, width)
@@ -136,6 +133,19 @@ class _Settled(torch.autograd.Function):
             grad_gate.index_put_((cells[moved],), carried[moved], accumulate=True)
             cells, carried = previous[moved], carried[moved]
         return grad_goal.view_as(grad), grad_gate.view_as(grad)
+
+
+@functools.lru_cache(maxsize=16)
+def _batch_grid(n: int, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``_grid_neighbours`` and the CSR structure of ``n`` such grids as one graph of disconnected grids: each
+    cell's four edges a row (their columns and the rows' starts); only the costs change from call to call."""
+    ahead, off = _grid_neighbours(height, width)
+    cells = height * width
+    columns = (ahead[None] + (np.arange(n) * cells)[:, None, None]).reshape(-1)
+    kept = (ahead, off, columns, np.arange(0, 4 * n * cells + 1, 4))
+    for array in kept:  # shared by every call: nothing may write to them
+        array.setflags(write=False)
+    return kept
 
 
 @functools.lru_cache(maxsize=16)
