@@ -52,7 +52,7 @@ from wh_rl.learner.planner import ValuePropagationQ
 from wh_rl.warehouse.factory import make_env
 from wh_rl.warehouse.layout import parse_layout
 from wh_rl.warehouse.maps import load_layout
-from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_table, shortest_distances
+from wh_rl.warehouse.oracle import TABLE_MAX_CELLS, distance_table, pathway_graph, shortest_distances
 
 
 def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, int]) -> int:
@@ -73,27 +73,13 @@ def astar(pathway: list[list[bool]], start: tuple[int, int], goal: tuple[int, in
     return -1
 
 
-def pathway_graph(layout):
-    """The pathway as a sparse adjacency matrix over flat cells (4-neighbours both ways)."""
-    from scipy.sparse import coo_matrix
-
-    pathway = layout.pathway.numpy()
-    height, width = pathway.shape
-    cells = pathway.flatten().nonzero()[0]
-    edges = [(c, c + step) for c in cells for step, ok in ((1, c % width < width - 1), (width, c // width < height - 1))
-             if ok and pathway.flat[c + step]]
-    a, b = (np.array(x, dtype=np.int64) for x in zip(*edges))
-    size = height * width
-    return coo_matrix((np.ones(2 * len(a)), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(size, size)).tocsr()
-
-
 def csgraph_nearest(graph, width: int, vehicles: torch.Tensor, tasks: torch.Tensor) -> np.ndarray:
     """Each decision's nearest task (the lowest index among ties) by scipy's breadth-first distances."""
     from scipy.sparse.csgraph import shortest_path
 
     sources = (vehicles[..., 0] * width + vehicles[..., 1]).reshape(-1).numpy()
     targets = (tasks[..., 0] * width + tasks[..., 1]).reshape(len(sources), -1).numpy()
-    distances = shortest_path(graph, method="D", unweighted=True, indices=sources)
+    distances = shortest_path(graph, method="D", directed=False, unweighted=True, indices=sources)
     return np.take_along_axis(distances, targets, axis=1).argmin(1)
 
 
@@ -152,7 +138,7 @@ def main() -> None:
     table = distance_table(fresh) if layout.height * layout.width <= TABLE_MAX_CELLS else None
     build_ms = 1e3 * (time.perf_counter() - build)
 
-    graph = pathway_graph(layout)
+    graph = pathway_graph(layout.pathway)
     nx_graph = networkx.from_scipy_sparse_array(graph)
 
     def flat(positions: torch.Tensor) -> torch.Tensor:

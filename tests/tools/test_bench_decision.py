@@ -49,16 +49,16 @@ def test_the_field_librarys_search_gives_the_exact_distances():
     from wh_rl.config import Config
     from wh_rl.warehouse.factory import make_env
     from wh_rl.warehouse.maps import load_layout
-    from wh_rl.warehouse.oracle import shortest_distances
+    from wh_rl.warehouse.oracle import pathway_graph, shortest_distances
 
     layout = load_layout("paper")
     scenarios = make_env(Config(task_count=4), num_envs=200, seed=3).reset()
     vehicles, tasks = scenarios["vehicle_position"], scenarios["task_positions"]
-    graph = bench_decision.pathway_graph(layout)
+    graph = pathway_graph(layout.pathway)
     sources = (vehicles[:, 0] * layout.width + vehicles[:, 1]).numpy()
     targets = (tasks[..., 0] * layout.width + tasks[..., 1]).numpy()
     exact = shortest_distances(layout, vehicles, tasks).numpy()
-    assert np.array_equal(np.take_along_axis(shortest_path(graph, unweighted=True, indices=sources), targets, 1), exact)
+    assert np.array_equal(np.take_along_axis(shortest_path(graph, directed=False, unweighted=True, indices=sources), targets, 1), exact)
     nearest = bench_decision.csgraph_nearest(graph, layout.width, vehicles, tasks)
     assert np.array_equal(exact[np.arange(200), nearest], exact.min(1))
 

@@ -72,7 +72,7 @@ def _fields_on_one_map(pathway: torch.Tensor, flat: torch.Tensor, inside: torch.
 
     height, width = pathway.shape
     walkable = pathway.cpu().numpy()
-    graph = _pathway_graph(walkable.tobytes(), height, width)
+    graph = pathway_graph(pathway)
     valid = (inside & torch.from_numpy(walkable.reshape(-1))[flat]).numpy()
     dist = np.full((flat.numel(), height * width), UNREACHABLE, dtype=np.int32)
     if valid.any():
@@ -83,10 +83,16 @@ def _fields_on_one_map(pathway: torch.Tensor, flat: torch.Tensor, inside: torch.
     return torch.from_numpy(dist).view(-1, height, width)
 
 
+def pathway_graph(pathway: torch.Tensor):
+    """The pathway grid ``[H, W]`` as a sparse graph over its flat cells, each 4-neighbour step once (search it
+    with ``directed=False``), kept for the maps of the last calls (a run's maps are few and fixed)."""
+    height, width = pathway.shape
+    return _pathway_graph(pathway.cpu().numpy().tobytes(), height, width)
+
+
 @functools.lru_cache(maxsize=512)
 def _pathway_graph(walkable: bytes, height: int, width: int):
-    """The pathway grid ``walkable`` (a ``[H, W]`` bool array's bytes) as a sparse graph of its 4-neighbour
-    steps, kept for the maps of the last calls (a run's maps are few and fixed)."""
+    """``pathway_graph`` of a ``[H, W]`` bool array's bytes."""
     from scipy.sparse import coo_matrix
 
     grid = np.frombuffer(walkable, dtype=bool).reshape(height, width)
