@@ -76,8 +76,7 @@ def propagate(goal: torch.Tensor, gate: torch.Tensor, iterations: int | None) ->
 
 def _shortest_path_maps(goal: torch.Tensor, gate: torch.Tensor) -> bool:
     """Whether the settled map is a shortest-path search's: a planner's goal map (0 or -inf) and gates <= 0."""
-    finite = torch.isfinite(goal)
-    return not bool((goal[finite] != 0).any() or (gate > 0).any())
+    return not bool(((goal != 0) & (goal != -torch.inf)).any() or (gate > 0).any())
 
 
 def settled(goal: torch.Tensor, gate: torch.Tensor, predecessors: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -135,7 +134,7 @@ class _Settled(torch.autograd.Function):
         return grad_goal.view_as(grad), grad_gate.view_as(grad)
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=4)
 def _batch_grid(n: int, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``_grid_neighbours`` and the CSR structure of ``n`` such grids as one graph of disconnected grids: each
     cell's four edges a row (their columns and the rows' starts); only the costs change from call to call."""
@@ -148,7 +147,6 @@ def _batch_grid(n: int, height: int, width: int) -> tuple[np.ndarray, np.ndarray
     return kept
 
 
-@functools.lru_cache(maxsize=16)
 def _grid_neighbours(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     """Each flat cell's neighbour up, down, left and right ``[H * W, 4]`` (the cell itself off the map) and
     which of them are off the map."""
