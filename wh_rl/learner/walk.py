@@ -6,8 +6,8 @@ vehicle's cell's value, the best of the cross, and whether the cell is free, an 
 visited. So every Q-value a search can see is known once the map is propagated: for each cell and
 move, one value with the neighbour as on the map and one with it visited (``MoveValues``, worked out
 around the cells a walk reaches). A search is then a walk on those values (``walk``): at each step the
-greedy move among the moves that stay on the pathway (``policy.mask_obstacles``; else every move, a bump leaving the vehicle where
-it is), onto a task or the next cell, marking it visited. It selects exactly the task the env path
+greedy move among the moves that stay on the pathway (``policy.mask_obstacles``; else every move, a
+bump leaving the vehicle where it is), onto a task or the next cell, marking it visited. It selects exactly the task the env path
 (``TaskSelector`` over the TorchRL env) selects, with no env step at all.
 
 A walk that makes more steps without visiting a new cell than it has visited cells is in a loop: the
