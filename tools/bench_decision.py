@@ -148,8 +148,9 @@ def main() -> None:
         lengths = networkx.single_source_shortest_path_length(nx_graph, int(flat(vehicles[i])))
         return min(range(task_count), key=lambda k: lengths.get(int(flat(tasks[i, k])), 1 << 30))
 
-    def network_rows(name: str, decide) -> list:
-        """The walk's or the env path's row, and with ``--variants`` its inference-mode and compiled rows."""
+    def network_rows(name: str, decide, inference_too: bool = False) -> list:
+        """The row of a network's decisions ``decide(vehicles, tasks)``, and with ``inference_too`` the same row
+        under ``torch.inference_mode()``."""
         def batched(i):
             return decide(*batches[i])
 
@@ -162,10 +163,8 @@ def main() -> None:
                     return fn(i)
             return run
 
-        variants = [(name, batched, unbatched)]
-        if args.variants:
-            variants.append((f"{name}, inference_mode", inference(batched), inference(unbatched)))
-        return variants
+        rows = [(name, batched, unbatched)]
+        return rows + [(f"{name}, inference_mode", inference(batched), inference(unbatched))] if inference_too else rows
 
     if args.variants:
         compiled_walk = TaskSelector.from_checkpoint(args.checkpoint, layout=other)
@@ -178,11 +177,11 @@ def main() -> None:
     found = int((choice["selected_task"] >= 0).sum())
     walks = selector.walking_network(selector.env(args.batch, task_count)) is not None
     rows = []
-    networks = network_rows("dqn walk", lambda v, t: selector(v, t, distances=False))
-    networks += network_rows("dqn env steps", stepping)
-    if args.variants:  # compiled: the plain rows only
-        networks += network_rows("dqn walk, torch.compile", lambda v, t: compiled_walk(v, t, distances=False))[:1]
-        networks += network_rows("dqn env steps, torch.compile", compiled_steps)[:1]
+    networks = (network_rows("dqn walk", lambda v, t: selector(v, t, distances=False), args.variants)
+                + network_rows("dqn env steps", stepping, args.variants))
+    if args.variants:
+        networks += (network_rows("dqn walk, torch.compile", lambda v, t: compiled_walk(v, t, distances=False))
+                     + network_rows("dqn env steps, torch.compile", compiled_steps))
     for name, batched, unbatched in [
         *networks,
         ("bfs (ours)",
