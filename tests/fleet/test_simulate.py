@@ -9,6 +9,7 @@ import math
 import re
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import pytest
 from wh_rl.config import ConfigError, LayoutConfig
 from wh_rl.config.fleet import ShiftConfig, ShiftError, SimulateConfig
 from wh_rl.fleet.factory import make_rule
-from wh_rl.fleet.simulation import prepare, run
+from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.fleet.tasks import Task, read_tasks_csv
 from wh_rl.simulate import main as simulate_main
 
@@ -365,3 +366,12 @@ def test_a_rule_sweep_puts_the_rules_side_by_side(script, tmp_path):
     assert table[0] == "| metric | shift.rule=nearest | shift.rule=fcfs |"
     assert "| wait_s_mean | 4.667 ± 0 | 4.667 ± 0 |" in table  # the script leaves fcfs no other choice
     assert [json.loads((tmp_path / "sweep" / n / "shift.json").read_text())["rule"] for n in "01"] == ["nearest", "fcfs"]
+
+
+def test_threads_of_one_process_compose_their_own_configs_at_once():
+    """A Dask worker runs study jobs on several threads of one process, and Hydra's search path is one
+    per-process global: each thread still gets the config of its own overrides."""
+    with ThreadPoolExecutor(4) as pool:
+        fleets = list(pool.map(lambda n: compose(["shift=paper", f"shift.vehicles={n}"]).shift.vehicles,
+                               [1 + i % 5 for i in range(16)]))
+    assert fleets == [1 + i % 5 for i in range(16)]

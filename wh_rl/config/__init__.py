@@ -7,11 +7,13 @@ the config as plain dataclasses. Each range error names the key at fault.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from typing import Optional
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -203,12 +205,25 @@ def register_schemas() -> None:
     ConfigStore.instance().store(name=EVALUATE_SCHEMA_NAME, node=EvaluateConfig)
 
 
+_COMPOSE_LOCK = threading.Lock()
+
+
+def compose_in_process(config_name: str, overrides: list[str] = ()) -> DictConfig:
+    """``config_name`` composed with ``overrides`` in this process, one thread at a time: Hydra keeps its
+    search path in one per-process global, which the threads of a Dask worker share. Inside a Hydra app
+    of this project the app's search path serves; otherwise this project's config folder."""
+    with _COMPOSE_LOCK:
+        if GlobalHydra.instance().is_initialized():
+            return compose(config_name, overrides=list(overrides))
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            return compose(config_name, overrides=list(overrides))
+
+
 def compose_config(overrides: list[str] = ()) -> Config:
     """The validated config that ``python -m wh_rl.train <overrides>`` would run (for tools and
     tests that compose it outside a Hydra app; raises Hydra's errors or ``ConfigError``)."""
     register_schemas()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return validate(compose("config", overrides=list(overrides)))
+    return validate(compose_in_process("config", overrides))
 
 
 def config_from_saved(saved: dict, overrides: list[str] = (), source: str = "checkpoint") -> Config:

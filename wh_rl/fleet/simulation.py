@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 
 from omegaconf import OmegaConf
 
-from wh_rl.common.paths import config_dir
+from wh_rl.config import compose_in_process
 from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
 from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.learned import load_model
@@ -72,15 +72,8 @@ def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dic
 def compose(overrides: list[str]) -> SimulateConfig:
     """The config that ``python -m wh_rl.simulate <overrides>`` runs, composed in this process
     (for tools that run many shifts); raises ``ConfigError`` like the command line."""
-    from hydra import compose as compose_config
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
     register_schemas()
-    if GlobalHydra.instance().is_initialized():  # inside a Hydra app of this project: its config search path
-        return OmegaConf.to_object(compose_config("simulate", overrides=list(overrides)))
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return OmegaConf.to_object(compose_config("simulate", overrides=list(overrides)))
+    return OmegaConf.to_object(compose_in_process("simulate", overrides))
 
 
 def report(plan: Plan, figures: list[dict], overrides: list[str] = ()) -> dict:
