@@ -52,6 +52,7 @@ from wh_rl.common.cli import absolute_path
 from wh_rl.common.engine import check_cluster, optuna_storage
 from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
+from wh_rl.config.fleet import MAX_HINDSIGHT_EVALUATIONS
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     BASELINES,
@@ -85,6 +86,9 @@ def parse(argv):
                              "point's best baseline)")
     parser.add_argument("--hindsight-seconds", type=float, default=5.0,
                         help="the hindsight solver's time a replication (shift.hindsight_seconds)")
+    parser.add_argument("--hindsight-evaluations", type=int, default=0,
+                        help="executed plans a replication the hindsight search may try beyond its candidates "
+                             "(shift.hindsight_evaluations; 0: none)")
     parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,
                         help="the learned rule's model (default: shift.model's, models/dispatch.pt)")
     parser.add_argument("--hours", type=float, default=1.0)
@@ -113,6 +117,9 @@ def parse(argv):
     if not (math.isfinite(args.hindsight_seconds) and 0 < args.hindsight_seconds <= 3600):
         parser.error(f"--hindsight-seconds {args.hindsight_seconds:g}: give the solver's seconds a replication, "
                      "in (0, 3600]")
+    if not 0 <= args.hindsight_evaluations <= MAX_HINDSIGHT_EVALUATIONS:
+        parser.error(f"--hindsight-evaluations {args.hindsight_evaluations}: give the executed plans a replication, "
+                     f"in [0, {MAX_HINDSIGHT_EVALUATIONS}]")
     args.fleets_by_map = {shift: args.fleets if i == 0 else args.other_fleets for i, shift in enumerate(args.maps)}
     args.loads_by_map = {shift: args.loads if i == 0 else args.other_loads for i, shift in enumerate(args.maps)}
     return args
@@ -172,14 +179,16 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
         for point, figures in zip(points, figures_of(args, jobs)):
             starts = {rule: point["weights"].get(rule, {}) for rule in front(point)}
-            point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds},
+            point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds,
+                                                    "evaluations": args.hindsight_evaluations},
                                          "per_replication": per_replication(figures)}
     for point in points:
         del point["weights"]
     arguments = " ".join(sys.argv[1:] if argv is None else map(str, argv))
     setup = {"arguments": arguments, "maps": args.maps, "hours": args.hours, "replications": args.replications,
              "seed": args.seed, "jobs": args.jobs, "cluster": args.cluster is not None,
-             "hindsight_seconds": args.hindsight_seconds, "minutes": (time.monotonic() - started) / 60,
+             "hindsight_seconds": args.hindsight_seconds, "hindsight_evaluations": args.hindsight_evaluations,
+             "minutes": (time.monotonic() - started) / 60,
              "job_count": JOBS["count"], "reused": JOBS["reused"],
              "provenance": provenance(), "overrides": args.overrides}
     result = {"setup": setup,

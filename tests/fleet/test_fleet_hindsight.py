@@ -17,6 +17,7 @@ from wh_rl.config.fleet import HindsightStartConfig, ShiftConfig, ShiftError  # 
 from wh_rl.fleet import hindsight  # noqa: E402
 from wh_rl.fleet.factory import make_rule  # noqa: E402
 from wh_rl.fleet.metrics import replication_metrics  # noqa: E402
+from wh_rl.fleet.rules import class_weight  # noqa: E402
 from wh_rl.fleet.shift import run_shift  # noqa: E402
 from wh_rl.fleet.simulation import compose, prepare, run  # noqa: E402
 from wh_rl.fleet.tasks import Task  # noqa: E402
@@ -29,6 +30,16 @@ def busy_shift():
     cfg = compose(["shift=paper", "shift.vehicles=3", "shift.hours=0.25", "shift.arrivals_per_hour=250",
                    "shift.replications=1", "shift.rule=hindsight", "shift.hindsight_seconds=1",
                    "shift.urgency_weight_s=1000", "shift.horizon_s=80"])
+    return prepare(cfg)
+
+
+@pytest.fixture(scope="module")
+def late_shift():
+    """``busy_shift`` with tight due times (600, 300 and 120 s by class): rolling horizon has the lowest p95 wait
+    (307 s), hungarian_urgency at 300 s the lowest weighted tardiness (0 s against 7.7)."""
+    cfg = compose(["shift=paper", "shift.vehicles=3", "shift.hours=0.25", "shift.arrivals_per_hour=250",
+                   "shift.replications=1", "shift.rule=hindsight", "shift.hindsight_seconds=1",
+                   "shift.urgency_weight_s=1000", "shift.horizon_s=80", "shift.due_after_s=[600,300,120]"])
     return prepare(cfg)
 
 
@@ -68,6 +79,52 @@ def test_the_warm_starts_orders_repeat_its_rules_run_and_hindsight_is_never_wors
     for online in onlines:
         assert score(figures) <= score(replication_metrics(run_shift(site, online, tasks, make_rule(online, site, 0)),
                                                            online, 5.0))
+
+
+def _figures(record, shift) -> tuple[float, float]:
+    figures = replication_metrics(record, shift, 1.0)
+    return figures["wait_s_p95"], figures["weighted_tardiness_s"]
+
+
+def test_the_search_ends_no_farther_from_the_candidates_ideal_point_within_its_budget(late_shift):
+    """Rolling horizon and hungarian_urgency each best on one figure; the solver's plan stood in for by fcfs's run
+    (no OR-Tools: deterministic). The search's plan is feasible, executes within its budget, and is no farther
+    from (lowest p95, lowest weighted tardiness) of the two than either; one candidate alone is its own target."""
+    site, shift, tasks = late_shift.site, replace(late_shift.cfg.shift, hindsight_evaluations=6), late_shift.tasks[0]
+    onlines = [replace(shift, rule="rolling_horizon"), replace(shift, rule="hungarian_urgency", urgency_weight_s=300.0)]
+    records = [run_shift(site, o, tasks, make_rule(o, site, 0)) for o in onlines + [replace(shift, rule="fcfs")]]
+    runs = [(hindsight.executed_orders(r), r) for r in records]
+    shown = [_figures(r, shift) for r in records[:2]]
+    target = (min(p for p, _ in shown), min(t for _, t in shown))
+    assert shown[0] != target and shown[1] != target  # each best on one figure only
+
+    def distance(figures):
+        return max(figures[0] - target[0], 0) + hindsight.SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0)
+    orders, evaluations = hindsight.search(site, shift, tasks, onlines, runs[:2], runs[2],
+                                           lambda o: make_rule(o, site, 0))
+    assert sorted(t for order in orders for t in order) == list(range(len(tasks))) and 0 < evaluations <= 6
+    found = _figures(run_shift(site, shift, tasks, hindsight.PlanRule(orders)), shift)
+    assert distance(found) <= min(distance(f) for f in shown + [_figures(records[2], shift)])
+    alone = hindsight.search(site, shift, tasks, onlines[:1], runs[:1], runs[2], lambda o: make_rule(o, site, 0))
+    assert alone == (runs[0][0], 0)  # at its own target: nothing to search
+
+
+def test_a_repair_moves_the_worst_late_task_to_the_vehicle_free_soonest_after_its_arrival(late_shift):
+    site, shift, tasks = late_shift.site, late_shift.cfg.shift, late_shift.tasks[0]
+    online = replace(shift, rule="rolling_horizon")
+    record = run_shift(site, online, tasks, make_rule(online, site, 0))
+    orders = hindsight.executed_orders(record)
+    late = [d for d in record.deliveries if d.task.due_s is not None and d.done_s > d.task.due_s]
+    worst = max(late, key=lambda d: class_weight(shift, d.task.priority) * (d.done_s - d.task.due_s))
+    taken = {d.task.id: d.assigned_s for d in record.deliveries}
+    first_after = {v: next(t for t in order if t != worst.task.id and taken[t] >= worst.task.arrival_s)
+                   for v, order in enumerate(orders)
+                   if any(t != worst.task.id and taken[t] >= worst.task.arrival_s for t in order)}
+    soonest = min(first_after, key=lambda v: taken[first_after[v]])
+    moved = next(hindsight._repairs(record, orders, shift, (0.0, 0.0), set()))
+    assert moved[soonest][moved[soonest].index(worst.task.id) + 1] == first_after[soonest]  # just before it
+    assert [[t for t in order if t != worst.task.id] for order in moved] == \
+        [[t for t in order if t != worst.task.id] for order in orders]  # the rest as they were
 
 
 def test_the_due_margin_plans_each_due_time_early():
@@ -142,11 +199,22 @@ def test_hindsight_needs_the_replications_tasks(busy_shift):
      "shift.hindsight_starts[1].horizon_s=-1.0: must be null (the shift's) or a number of seconds in [0, 86400]"),
     ("hindsight_due_margin_s", float("nan"), "shift.hindsight_due_margin_s=nan: must be a number of seconds in "
                                              "[0, 3600]"),
+    ("hindsight_evaluations", -1, "shift.hindsight_evaluations=-1: must be the executed plans a replication, "
+                                  "in [0, 1000]"),
 ])
 def test_bad_hindsight_keys_name_the_key(key, value, message):
     with pytest.raises(ConfigError) as raised:
         ShiftConfig(**{key: value})
     assert str(raised.value) == message
+
+
+def test_a_search_needs_candidates():
+    with pytest.raises(ConfigError) as raised:
+        ShiftConfig(hindsight_evaluations=4, hindsight_starts=[])
+    assert str(raised.value) == ("shift.hindsight_evaluations=4: searches toward the candidates' figures: give "
+                                 "shift.hindsight_starts")
+
+
 
 
 def test_a_bad_hindsight_key_is_one_line_on_the_command_line(tmp_path, run_main):

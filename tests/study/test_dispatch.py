@@ -66,7 +66,9 @@ def test_hindsights_candidates_are_the_baselines_no_other_beats_on_both_figures(
     assert front(point) == ["hungarian", "nearest", "rolling_horizon"]
 
     class Args:
-        hindsight_seconds = 5.0
+        hindsight_seconds, hindsight_evaluations = 5.0, 0
     assert hindsight_overrides(Args, point) == [
         "shift.rule=hindsight", "shift.hindsight_starts=[{rule:hungarian},{rule:nearest},"
         "{rule:rolling_horizon,urgency_weight_s:847.3,horizon_s:77.5}]", "shift.hindsight_seconds=5"]
+    Args.hindsight_evaluations = 12
+    assert hindsight_overrides(Args, point)[-2:] == ["shift.hindsight_seconds=5", "shift.hindsight_evaluations=12"]

@@ -51,7 +51,8 @@ def test_toy_comparison(tmp_path, run_main):
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
         starts = dispatch.front(point)
         assert starts[0] == dispatch.best_baseline(point)
-        assert rules["hindsight"]["params"] == {"starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5}
+        assert rules["hindsight"]["params"] == {"starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5,
+                                                "evaluations": 0}
         # the best of the solver's plan and the front baselines' runs: never worse than one of them on a replication
         score = {rule: [p + hindsight.SCORE_TARDINESS_WEIGHT * w for p, w in zip(
             rules[rule]["per_replication"]["wait_s_p95"], rules[rule]["per_replication"]["weighted_tardiness_s"])]
@@ -107,6 +108,8 @@ def test_bad_input_is_refused_before_any_work(tmp_path, run_main):
 
 @pytest.mark.parametrize("flag, value, message", [
     ("--hindsight-seconds", "0", "--hindsight-seconds 0: give the solver's seconds a replication, in (0, 3600]"),
+    ("--hindsight-evaluations", "-2", "--hindsight-evaluations -2: give the executed plans a replication, "
+                                      "in [0, 1000]"),
     ("--jobs", "0", "--jobs 0: give at least one process"),
 ])
 def test_bad_engine_values_are_one_line(tmp_path, run_main, flag, value, message):

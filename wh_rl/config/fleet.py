@@ -30,6 +30,7 @@ HINDSIGHT_STARTS = ("nearest", "rectilinear", "fcfs", "priority_nearest", "hunga
 """The online rules a hindsight plan may start from (those that need no model)."""
 MAX_HINDSIGHT_SECONDS = 3600.0
 MAX_DUE_MARGIN_S = 3600.0
+MAX_HINDSIGHT_EVALUATIONS = 1000
 MAX_WEIGHT_S = 86_400.0
 """The largest ``urgency_weight_s`` and ``horizon_s``: a day."""
 MAX_POLICY_WEIGHT = 100.0
@@ -123,7 +124,9 @@ class ShiftConfig:
     ``hindsight_seconds``, planning each due time ``hindsight_due_margin_s`` early), warm-started from
     the best run of the online rules ``hindsight_starts`` (each with its weights; empty: from the
     solver's own first solution), executes the plan and keeps the best of it and those runs:
-    a reference for the online rules, not one of them (``wh_rl.fleet.hindsight``).
+    a reference for the online rules, not one of them (``wh_rl.fleet.hindsight``); with
+    ``hindsight_evaluations`` it executes up to that many more plans a replication (the candidates at other
+    weights, repairs) toward the candidates' lowest p95 wait and lowest weighted tardiness at once.
     ``trace`` records replication 0 to ``<run dir>/traces/shift.mcap``, a scene every
     ``trace_step_s`` simulated seconds.
     """
@@ -154,6 +157,7 @@ class ShiftConfig:
     hindsight_seconds: float = 10.0
     hindsight_starts: list[HindsightStartConfig] = field(default_factory=lambda: [HindsightStartConfig()])
     hindsight_due_margin_s: float = 180.0
+    hindsight_evaluations: int = 0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
@@ -189,6 +193,10 @@ class ShiftConfig:
         require(math.isfinite(self.hindsight_due_margin_s) and 0 <= self.hindsight_due_margin_s <= MAX_DUE_MARGIN_S,
                 "shift.hindsight_due_margin_s", self.hindsight_due_margin_s,
                 f"must be a number of seconds in [0, {MAX_DUE_MARGIN_S:g}]")
+        require(0 <= self.hindsight_evaluations <= MAX_HINDSIGHT_EVALUATIONS, "shift.hindsight_evaluations",
+                self.hindsight_evaluations, f"must be the executed plans a replication, in [0, {MAX_HINDSIGHT_EVALUATIONS}]")
+        require(not (self.hindsight_evaluations and not self.hindsight_starts), "shift.hindsight_evaluations",
+                self.hindsight_evaluations, "searches toward the candidates' figures: give shift.hindsight_starts")
         require(self.trace_step_s > 0, "shift.trace_step_s", self.trace_step_s, "must be positive")
         _cells("shift.stations", self.stations)
         _cells("shift.start_cells", self.start_cells)

@@ -43,5 +43,6 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, task
         return LearnedRule(site, shift, model if model is not None else load_model(shift))
     if shift.rule == "hindsight":
         onlines = [start_shift(shift, start) for start in shift.hindsight_starts]
-        return hindsight_rule(site, shift, tasks, [(online, make_rule(online, site, replication)) for online in onlines])
+        return hindsight_rule(site, shift, tasks, [(online, make_rule(online, site, replication)) for online in onlines],
+                              lambda online: make_rule(online, site, replication))
     raise ShiftError(f"shift.rule={shift.rule!r}: unknown rule")

@@ -39,12 +39,21 @@ that score (executing a rule's orders repeats its run exactly: a vehicle takes e
 soon as the rule gave it). Choosing between executed plans is open to a planner that knows
 the future; it keeps the reference at or below every rule it is given, on that score, on
 every replication.
+
+Search beyond the candidates (``shift.hindsight_evaluations`` executed plans a replication, 0: none):
+a choice by one score cannot be at or below two rules that are each best on one figure, so the search
+aims at the candidates' ideal point (the lowest p95 wait and the lowest weighted tardiness of their
+runs; ``search``). It tries the candidate rules at other urgency weights first (``WEIGHT_FACTORS``),
+then repairs of the plan nearest the target: its worst late task (or, once none is late past the
+target, its longest wait past the target's p95) moved to one of the ``REPAIR_SLOTS`` vehicles free
+soonest after that task's arrival. Each try is executed in the shift and kept if it is nearer the
+target; the search stops when the target is reached or the evaluations are spent.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -52,7 +61,7 @@ import numpy as np
 from wh_rl.config.fleet import ShiftConfig, ShiftError
 from wh_rl.fleet.metrics import replication_metrics
 from wh_rl.fleet.rules import Choice, class_weight
-from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.shift import ShiftRecord, run_shift
 from wh_rl.fleet.site import Site
 from wh_rl.fleet.tasks import Task
 
@@ -69,6 +78,10 @@ rules' tardiness is near zero at most study points, and a plan that trades a lat
 tail is not better on both figures."""
 WINDOW_TASKS = 120
 """Tasks a routing problem holds at once (``solve_in_windows``); a shift with no more is solved whole."""
+WEIGHT_FACTORS = (0.5, 1.5, 2.0, 3.0)
+"""The other urgency weights, as factors of a candidate's own, whose runs ``search`` tries first."""
+REPAIR_SLOTS = 3
+"""The vehicles (free soonest after the task's arrival) a repair may move a task to."""
 
 
 @dataclass(frozen=True)
@@ -240,22 +253,26 @@ def executed_orders(record) -> list[list[int]]:
 
 @dataclass(frozen=True)
 class HindsightPlan:
-    """A hindsight plan: each vehicle's task ids in order, whether they are the solver's (else the best
-    rule's run; None without a rule), the rule whose run warm-started the solver, and the model's cost of
-    that run's orders and of the solver's plan."""
+    """A hindsight plan: each vehicle's task ids in order, whether the solver's plan beat the best rule's run
+    (None without a rule), the rule whose run warm-started the solver, the model's cost of that run's orders
+    and of the solver's plan, and the executed plans ``search`` tried (its orders are then the nearest the
+    target of all, which may be neither the solver's nor a run's)."""
 
     orders: list[list[int]]
     solver_kept: bool | None
     start: str | None
     start_cost: int | None
     solved_cost: int
+    evaluations: int = 0
 
 
 def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence[tuple[ShiftConfig, object]] = (),
-         window: int = WINDOW_TASKS) -> HindsightPlan:
+         window: int = WINDOW_TASKS, make_online: Callable[[ShiftConfig], object] | None = None) -> HindsightPlan:
     """The hindsight plan of ``tasks`` (ids 0..n-1; see the module): ``starts`` are (its shift, the rule) of each
     online rule whose run is a candidate, the best of them the solver's warm start (none: the solver's own first
-    solution); ``window`` tasks a routing problem (0: the whole shift in one)."""
+    solution); ``window`` tasks a routing problem (0: the whole shift in one); ``make_online`` builds an online
+    rule for a shift (``search`` tries the candidates at other weights with it; needed where
+    ``shift.hindsight_evaluations`` is positive)."""
     if not starts:
         model = build_model(site, shift, tasks)
         solved = solve(model, shift.hindsight_seconds, None)  # no warm start to roll a window over
@@ -266,8 +283,99 @@ def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence
     warm, start = runs[best], executed_orders(runs[best])
     model = with_tail(build_model(site, shift, tasks, float(np.mean([d.blocked_s for d in warm.deliveries]))), start)
     solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
-    kept = _score(run_shift(site, shift, list(tasks), PlanRule(solved)), shift) <= scores[best]
-    return HindsightPlan(solved if kept else start, kept, starts[best][0].rule, model.cost(start), model.cost(solved))
+    executed = run_shift(site, shift, list(tasks), PlanRule(solved))
+    kept = _score(executed, shift) <= scores[best]
+    orders, evaluations = solved if kept else start, 0
+    if shift.hindsight_evaluations:
+        if make_online is None:
+            raise ShiftError("shift.hindsight_evaluations: this caller gave no way to build the online rules")
+        runs_orders = [(executed_orders(record), record) for record in runs]
+        orders, evaluations = search(site, shift, tasks, [online for online, _ in starts], runs_orders,
+                                     (solved, executed), make_online)
+    return HindsightPlan(orders, kept, starts[best][0].rule, model.cost(start), model.cost(solved), evaluations)
+
+
+def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
+    """A shift's p95 wait and weighted tardiness (0 without due times), seconds."""
+    figures = replication_metrics(record, shift, 1.0)
+    return figures["wait_s_p95"], figures["weighted_tardiness_s"] or 0.0
+
+
+def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Sequence[ShiftConfig],
+           runs: Sequence[tuple[list[list[int]], ShiftRecord]], solved: tuple[list[list[int]], ShiftRecord],
+           make_online: Callable[[ShiftConfig], object]) -> tuple[list[list[int]], int]:
+    """The plan nearest the candidates' ideal point (see the module) found in ``shift.hindsight_evaluations``
+    executed plans, from the candidates' ``runs`` (orders and record, one per shift of ``onlines``) and the
+    solver's plan; and how many it executed. Nearness: the p95 wait past the target's plus
+    ``SCORE_TARDINESS_WEIGHT`` times the weighted tardiness past it, then the choice's score."""
+    shown = [_figures(record, shift) for _, record in runs]
+    target = (min(p95 for p95, _ in shown), min(late for _, late in shown))
+
+    def distance(figures: tuple[float, float]) -> tuple[float, float]:
+        return (max(figures[0] - target[0], 0.0) + SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0.0),
+                figures[0] + SCORE_TARDINESS_WEIGHT * figures[1])
+
+    pool = [(distance(_figures(record, shift)), orders, record) for orders, record in [*runs, solved]]
+    best = min(pool, key=lambda entry: entry[0])
+    budget = shift.hindsight_evaluations
+    for online in _reweighted(onlines):
+        if budget == 0 or best[0][0] == 0:
+            break
+        record = run_shift(site, online, list(tasks), make_online(online))
+        budget -= 1
+        best = min(best, (distance(_figures(record, shift)), executed_orders(record), record), key=lambda e: e[0])
+    tried: set[tuple[int, int, int]] = set()
+    while budget and best[0][0] > 0:
+        for orders in _repairs(best[2], best[1], shift, target, tried):
+            record = run_shift(site, shift, list(tasks), PlanRule(orders))
+            budget -= 1
+            nearness = distance(_figures(record, shift))
+            if nearness < best[0]:
+                best = (nearness, orders, record)
+                break
+            if budget == 0:
+                break
+        else:
+            break  # no repair left to try
+    return best[1], shift.hindsight_evaluations - budget
+
+
+def _reweighted(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
+    """The candidate rules that weigh urgency, at each of ``WEIGHT_FACTORS`` times their own weight."""
+    for factor in WEIGHT_FACTORS:
+        for online in onlines:
+            if online.rule in ("hungarian_urgency", "rolling_horizon") and online.urgency_weight_s > 0:
+                yield replace(online, urgency_weight_s=online.urgency_weight_s * factor)
+
+
+def _repairs(record: ShiftRecord, orders: list[list[int]], shift: ShiftConfig, target: tuple[float, float],
+             tried: set[tuple[int, int, int]]) -> Iterator[list[list[int]]]:
+    """Plans that move one offending task of ``record`` (the executed ``orders``) to a vehicle free sooner:
+    the late tasks, worst weighted lateness first, while the weighted tardiness is past the target's; else the
+    tasks waiting past the target's p95, longest first. Each (task, vehicle, position) once (``tried``)."""
+    deliveries = {d.task.id: d for d in record.deliveries}
+    if _figures(record, shift)[1] > target[1]:
+        offenders = sorted((d for d in record.deliveries if d.task.due_s is not None and d.done_s > d.task.due_s),
+                           key=lambda d: -class_weight(shift, d.task.priority) * (d.done_s - d.task.due_s))
+    else:
+        offenders = sorted((d for d in record.deliveries if d.pickup_s - d.task.arrival_s > target[0]),
+                           key=lambda d: d.task.arrival_s - d.pickup_s)
+    for offender in offenders:
+        task = offender.task.id
+        slots = []  # per vehicle: the first of its tasks taken at or after this task's arrival
+        for vehicle, order in enumerate(orders):
+            slot = next(((deliveries[t].assigned_s, vehicle, k) for k, t in enumerate(order)
+                         if t != task and deliveries[t].assigned_s >= offender.task.arrival_s), None)
+            if slot is not None:
+                slots.append(slot)
+        for _, vehicle, position in sorted(slots)[:REPAIR_SLOTS]:
+            if (task, vehicle, position) in tried:
+                continue
+            tried.add((task, vehicle, position))
+            moved = [[t for t in order if t != task] for order in orders]
+            moved[vehicle].insert(position - (vehicle == offender.vehicle and orders[vehicle].index(task) < position),
+                                  task)
+            yield moved
 
 
 def _score(record, shift: ShiftConfig) -> float:
@@ -309,8 +417,10 @@ def start_shift(shift: ShiftConfig, start) -> ShiftConfig:
                    horizon_s=shift.horizon_s if start.horizon_s is None else start.horizon_s)
 
 
-def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None, starts=()) -> PlanRule:
-    """``shift.rule=hindsight`` for one replication's ``tasks``, with the candidate rules ``starts`` (``plan``)."""
+def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None, starts=(),
+                   make_online: Callable[[ShiftConfig], object] | None = None) -> PlanRule:
+    """``shift.rule=hindsight`` for one replication's ``tasks``, with the candidate rules ``starts`` and the
+    builder of online rules ``make_online`` (``plan``)."""
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
-    return PlanRule(plan(site, shift, tasks, starts).orders)
+    return PlanRule(plan(site, shift, tasks, starts, make_online=make_online).orders)

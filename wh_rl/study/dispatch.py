@@ -95,12 +95,14 @@ def point_overrides(args, point: dict) -> list[str]:
 
 def hindsight_overrides(args, point: dict) -> list[str]:
     """The hindsight job of a scored point: its candidates are the baselines no other baseline beats on both
-    mean p95 wait and mean weighted tardiness (``front``), each with its tuned weights."""
+    mean p95 wait and mean weighted tardiness (``front``), each with its tuned weights; the search's
+    evaluations only where asked for (so the jobs kept without one are reused)."""
     starts = ",".join("{" + ",".join([f"rule:{rule}"] + [f"{key}:{value:.6g}" for key, value in
                                                          point["weights"].get(rule, {}).items()]) + "}"
                       for rule in front(point))
+    search = [f"shift.hindsight_evaluations={args.hindsight_evaluations}"] if args.hindsight_evaluations else []
     return [f"shift.rule={REFERENCE}", f"shift.hindsight_starts=[{starts}]",
-            f"shift.hindsight_seconds={args.hindsight_seconds:g}"]
+            f"shift.hindsight_seconds={args.hindsight_seconds:g}", *search]
 
 
 def front(point: dict) -> list[str]:

@@ -97,6 +97,14 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _search(setup: dict) -> str:
+    """The room text's words on the hindsight search, where the study ran one."""
+    evaluations = setup.get("hindsight_evaluations", 0)
+    return (f", then up to {evaluations} more executed plans a replication (the candidates at other weights, "
+            "repairs of late and long-waiting tasks) toward the candidates' lowest p95 wait and lowest weighted "
+            "tardiness at once (`shift.hindsight_evaluations`)") if evaluations else ""
+
+
 def room(result: dict) -> list[str]:
     """Each point's hindsight check (at or below every online rule's mean p95 wait and weighted
     tardiness) and every rule's gap to hindsight: the paired difference rule - hindsight, its
@@ -109,7 +117,8 @@ def room(result: dict) -> list[str]:
              f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, each due time planned early by "
              "`shift.hindsight_due_margin_s`; `wh_rl.fleet.hindsight`), executed in the same congested shift, and per "
              "replication the best of it and the runs of the point's front baselines (those no other baseline beats "
-             "on both figures; the best of them warm-starts the solver). It is a reference, not an "
+             "on both figures; the best of them warm-starts the solver)" + _search(result['setup']) + ". It is a "
+             "reference, not an "
              "online rule: no dispatcher knows the future. A rule's gap is its mean minus hindsight's, paired by "
              "replication (± the 95 % interval; the share is of the rule's mean).", "",
              "| map | vehicles | load | best baseline | hindsight at or below every rule | "
