@@ -72,3 +72,11 @@ def test_hindsights_candidates_are_the_baselines_no_other_beats_on_both_figures(
         "{rule:rolling_horizon,urgency_weight_s:847.3,horizon_s:77.5}]", "shift.hindsight_seconds=5"]
     Args.hindsight_evaluations = 12
     assert hindsight_overrides(Args, point)[-2:] == ["shift.hindsight_seconds=5", "shift.hindsight_evaluations=12"]
+
+
+def test_the_reports_command_leaves_out_the_machines_folders():
+    from wh_rl.study.dispatch_report import portable
+
+    assert portable("--jobs 2 --sweep /root/s/sweep --out=/root/s/out --hindsight-evaluations 12") == \
+        "--jobs 2 --hindsight-evaluations 12"
+    assert portable("--maps paper 'shift.hours=0.5'") == "--maps paper shift.hours=0.5"

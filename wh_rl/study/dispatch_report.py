@@ -4,6 +4,7 @@ the goals of the learned rule, sustained rates, a table per point) and the plot 
 from __future__ import annotations
 
 import math
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -44,10 +45,26 @@ def difference_text(mu: float, half: float, relative: float) -> str:
     return f"{format_value(mu)} ± {format_value(half)}{rel} ({verdict})"
 
 
+FOLDER_FLAGS = ("--sweep", "--out")
+"""The arguments naming where a run kept its jobs and wrote its report: the machine's, left out of the command
+the report shows (the defaults write ``docs/results`` from ``runs/compare_dispatch``)."""
+
+
+def portable(arguments: str) -> str:
+    """``arguments`` less the folder flags and their values: the command that remakes the committed report."""
+    words, kept = shlex.split(arguments), []
+    for k, word in enumerate(words):
+        if word in FOLDER_FLAGS or (k and words[k - 1] in FOLDER_FLAGS) or word.startswith(tuple(f"{f}=" for f in
+                                                                                                   FOLDER_FLAGS)):
+            continue
+        kept.append(word)
+    return shlex.join(kept)
+
+
 def markdown(result: dict) -> str:
     setup = result["setup"]
     lines = ["# Dispatching rules over congested shifts", "",
-             f"Regenerate with `tools/run python tools/compare_dispatch.py {setup['arguments']}`; this run took "
+             f"Regenerate with `tools/run python tools/compare_dispatch.py {portable(setup['arguments'])}`; this run took "
              f"{setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} of its "
              f"{setup['job_count']} jobs already kept under the sweep folder. {setup['provenance']}.", "",
              f"Setup: congestion on (`wh_rl.fleet.traffic`: one vehicle a cell, trips planned around each other, "
