@@ -27,6 +27,9 @@ def test_a_jobs_key_is_its_overrides_in_any_order_and_its_models_content(tmp_pat
     first = job_key([f"shift.model={model}"])
     model.write_bytes(b"two")  # a retrained model is a new job
     assert job_key([f"shift.model={model}"]) != first and len(first) == 16
+    value = job_key([f"shift.policy.value_model={model}"])
+    model.write_bytes(b"three")  # so is a refit value model
+    assert job_key([f"shift.policy.value_model={model}"]) != value
 
 
 def test_interval_and_the_paired_difference_by_hand():

@@ -68,7 +68,9 @@ class PolicyConfig:
     slack left after the trip (class weight x exp(-max(slack, 0) / ``slack_scale_s``)), ``next_weight`` a
     second of the expected empty leg from the drop-off to the next pickup, ``traffic_weight_s`` a reserved
     vehicle tick near the pickup a tick of the next minute, ``idle_cost_s`` the cost of keeping a vehicle
-    free (null: never). All zero (and null) decide as ``rolling_horizon``."""
+    free (null: never). ``value_weight_s`` seconds a unit of the learned value of each vehicle's post-decision
+    state (``value_model``, written by ``tools/fit_dispatch_value.py``; ``wh_rl.fleet.value``), discounted to
+    when the vehicle is free. All zero (and null) decide as ``rolling_horizon``."""
 
     loaded_weight: float = 0.0
     slack_weight_s: float = 0.0
@@ -76,13 +78,15 @@ class PolicyConfig:
     next_weight: float = 0.0
     traffic_weight_s: float = 0.0
     idle_cost_s: Optional[float] = None
+    value_weight_s: float = 0.0
+    value_model: Optional[str] = None
 
     def __post_init__(self) -> None:
         for key in ("loaded_weight", "next_weight"):
             value = getattr(self, key)
             require(math.isfinite(value) and abs(value) <= MAX_POLICY_WEIGHT, f"shift.policy.{key}", value,
                     f"must be a weight in [-{MAX_POLICY_WEIGHT:g}, {MAX_POLICY_WEIGHT:g}]")
-        for key in ("slack_weight_s", "traffic_weight_s"):
+        for key in ("slack_weight_s", "traffic_weight_s", "value_weight_s"):
             value = getattr(self, key)
             require(math.isfinite(value) and 0 <= value <= MAX_WEIGHT_S, f"shift.policy.{key}", value,
                     f"must be a number of seconds in [0, {MAX_WEIGHT_S:g}]")
@@ -90,6 +94,8 @@ class PolicyConfig:
                 "shift.policy.slack_scale_s", self.slack_scale_s, f"must be seconds in (0, {MAX_WEIGHT_S:g}]")
         require(self.idle_cost_s is None or (math.isfinite(self.idle_cost_s) and 0 <= self.idle_cost_s <= MAX_WEIGHT_S),
                 "shift.policy.idle_cost_s", self.idle_cost_s, f"must be null or seconds in [0, {MAX_WEIGHT_S:g}]")
+        require(not self.value_weight_s or bool(self.value_model), "shift.policy.value_weight_s", self.value_weight_s,
+                "weighs a learned value: give shift.policy.value_model=<a file of tools/fit_dispatch_value.py>")
 
 
 def _cells(key: str, cells: Optional[list[list[int]]]) -> None:

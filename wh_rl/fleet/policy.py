@@ -14,6 +14,9 @@ The cost of vehicle row ``v`` taking task ``j`` (seconds; ``linear_sum_assignmen
   the arrivals draw them (the mean over the task candidates);
 - ``+ traffic_weight_s * reserved_j``: the vehicle ticks reserved near the pickup, a tick of the next
   minute (``wh_rl.fleet.traffic.Traffic.reserved_near``; 0 without congestion);
+- ``+ value_weight_s * gamma ** free_in * V(after)``: the learned cost to go of the vehicle's post-decision
+  state (at ``j``'s drop-off, free in ``free_in`` = reach + service seconds, the other open tasks by class;
+  ``wh_rl.fleet.value``), discounted to when it is free; the model is read only where the weight is set;
 - with ``idle_cost_s`` set, each row may also stay free at that cost (a vehicle takes no task dearer).
 
 A task given to a soon-free vehicle stays open for now, as in ``rolling_horizon``. With every term at zero
@@ -44,6 +47,11 @@ class PolicyRule(AssignmentRule):
         self.traffic = None  # the shift's reservations, set by wh_rl.fleet.shift.start_shift
         self._candidates = site.layout.task_candidate.flatten().nonzero().flatten().numpy()
         self._next: dict[int, float] = {}  # drop-off cell -> its mean empty leg to a task candidate
+        self.value = None
+        if self.policy.value_weight_s:
+            from wh_rl.fleet.value import Features, load_value
+
+            self.value, self.features = load_value(self.policy.value_model, shift), Features(site, shift)
 
     def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
         policy, shift = self.policy, self.shift
@@ -64,7 +72,19 @@ class PolicyRule(AssignmentRule):
         if policy.traffic_weight_s and self.traffic is not None:
             pickups = [t.pickup for t in tasks]
             cost = cost + policy.traffic_weight_s * self.traffic.reserved_near(pickups, int(now / shift.cell_seconds))[None]
+        if self.value is not None:
+            cost = cost + policy.value_weight_s * self.after_value(reach, loaded, tasks, now)
         return cost
+
+    def after_value(self, reach: np.ndarray, loaded: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:
+        """``gamma ** free_in * V(after)`` of each row taking each task (``[rows, tasks]``)."""
+        free_in = reach + (self.shift.pickup_seconds + loaded + self.shift.dropoff_seconds)[None]
+        onehot = np.eye(self.features.classes)[[t.priority for t in tasks]]
+        open_by_class = onehot.sum(axis=0)[None] - onehot  # the others still open, by class: [tasks, classes]
+        dropoffs = np.broadcast_to(np.array([t.dropoff for t in tasks]), reach.shape)
+        after = self.features.of(dropoffs, free_in, np.broadcast_to(open_by_class, (*reach.shape, onehot.shape[1])),
+                                 now)
+        return self.value.gamma_per_s ** free_in * self.value(after)
 
     def _next_leg(self, dropoff: int) -> float:
         """The mean empty leg from ``dropoff`` to a task candidate, seconds."""

@@ -45,12 +45,16 @@ JOBS = {"count": 0, "reused": 0, "started": time.monotonic()}
 """This run's jobs, and how many of them an earlier run had finished."""
 
 
+MODEL_KEYS = ("shift.model=", "shift.policy.value_model=")
+"""The overrides that name a model file, whose content is part of a job's key."""
+
+
 def job_key(overrides: list[str]) -> str:
     """A job's name in the sweep: its overrides and the content of the model file it names
     (a retrained model is a new job)."""
     parts = sorted(overrides)
     for override in overrides:
-        if override.startswith("shift.model=") and Path(override.split("=", 1)[1]).is_file():
+        if override.startswith(MODEL_KEYS) and Path(override.split("=", 1)[1]).is_file():
             parts.append(hashlib.sha256(Path(override.split("=", 1)[1]).read_bytes()).hexdigest())
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
