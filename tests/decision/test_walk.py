@@ -60,6 +60,28 @@ def test_the_walks_paths_and_distances_are_the_env_paths():
     assert one.batch_size == torch.Size([]) and int(one["selected_task"]) == int(stepped["selected_task"][0])
 
 
+def test_the_walks_inference_tensors_leave_training_and_later_decisions_alone():
+    """The walk works under inference_mode and the planner keeps its last value maps: a training step after it
+    still gets gradients, and a no_grad call after it (reusing those maps) gives the values of a fresh network."""
+    layout = load_layout("paper")
+    walking = TaskSelector.from_checkpoint(MODEL, layout=layout)
+    env = walking.env(8, 4)
+    scenarios = env.reset()
+    network = walking.walking_network(env)
+    walking(scenarios["vehicle_position"], scenarios["task_positions"], distances=False)
+    observation = scenarios["observation"]
+    with torch.no_grad():
+        reused = network(observation)
+    network._cache = None
+    with torch.no_grad():
+        fresh = network(observation)
+    assert torch.equal(reused, fresh)
+    walking(scenarios["vehicle_position"], scenarios["task_positions"], distances=False)
+    network(observation).sum().backward()
+    grads = [p.grad for p in network.parameters() if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads) and any(g.abs().sum() > 0 for g in grads)
+
+
 def test_a_walk_caught_in_a_loop_ends_with_no_task():
     """A 1x4 corridor (padded: width 6), the vehicle on cell 1, the task on cell 4; the tables send it right from
     1 and left from 2, whatever is visited: 1, 2, 1, 2, ... After its 3rd step without a new cell (2 visited)

@@ -44,8 +44,8 @@ class MoveValues:
     walk stands on, it gives ``(as on the map, visited)`` ``[L, 4]`` each. The value map is propagated once, here;
     the head is run only near the cells a walk reaches (a few hundred, of thousands on a large map)."""
 
-    @torch.no_grad()
-    def __init__(self, net: ValuePropagationQ, frames: torch.Tensor):
+    @torch.inference_mode()  # 8-17 % cheaper than no_grad here (docs/benchmarks.md); training's later calls
+    def __init__(self, net: ValuePropagationQ, frames: torch.Tensor):  # never read the planner's cache (tested)
         self.net = net
         frame = torch.nn.functional.pad(frames, (1, 1, 1, 1), value=net.codes.obstacle)
         batch, height, width = frame.shape
@@ -69,7 +69,7 @@ class MoveValues:
             self._work_out(rows_[wanted], cells_[wanted])
         return self.fresh[rows, cells], self.visited[rows, cells]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def _work_out(self, rows: np.ndarray, cells: np.ndarray) -> None:
         net, r, c = self.net, torch.from_numpy(rows), torch.from_numpy(cells)
         ahead = c.unsqueeze(1) + self.offsets  # a cell a walk stands on is never on the ring
