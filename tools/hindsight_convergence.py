@@ -46,7 +46,7 @@ def replication(job: tuple[list[str], int, list[tuple[float, int]]]) -> dict:
     for seconds, window in limits:
         planned = hindsight.plan(site, replace(shift, hindsight_seconds=seconds), tasks,
                                  [(online, make_rule(online, site, r))], window)
-        figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders)), shift, 1.0)
+        figures = replication_metrics(run_shift(site, shift, tasks, hindsight.PlanRule(planned.orders, planned.not_before)), shift, 1.0)
         rows[seconds, window] = {"cost_ratio": planned.solved_cost / planned.start_cost, "kept": planned.solver_kept,
                          **{key: figures[key] or 0.0 for key in FIGURES}}
     return {"rule": {key: rule[key] or 0.0 for key in FIGURES}, "limits": rows}

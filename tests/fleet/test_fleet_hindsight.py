@@ -57,15 +57,10 @@ def test_the_plan_is_feasible_and_executed_in_each_vehicles_order(busy_shift):
     assert [d.task.id for d in record.deliveries] == list(range(len(tasks)))  # every task delivered, once
 
 
-def test_the_warm_starts_orders_repeat_its_rules_run_and_hindsight_is_never_worse(busy_shift):
+def test_hindsight_is_never_worse_than_its_candidates_runs_on_the_choices_score(busy_shift):
     """Candidates rolling horizon at the shift's weights, fcfs, and hungarian_urgency at its own weight: the
     reference is at or below each of their runs on the choice's score."""
     site, shift, tasks = busy_shift.site, busy_shift.cfg.shift, busy_shift.tasks[0]
-    online = replace(shift, rule="rolling_horizon")
-    ruled = run_shift(site, online, tasks, make_rule(online, site, 0))
-    replayed = run_shift(site, shift, tasks, hindsight.PlanRule(hindsight.executed_orders(ruled)))
-    assert [(d.vehicle, d.assigned_s, d.pickup_s, d.done_s) for d in replayed.deliveries] == \
-        [(d.vehicle, d.assigned_s, d.pickup_s, d.done_s) for d in ruled.deliveries]
     starts = [HindsightStartConfig("rolling_horizon"), HindsightStartConfig("fcfs"),
               HindsightStartConfig("hungarian_urgency", urgency_weight_s=300.0)]
     onlines = [hindsight.start_shift(shift, start) for start in starts]
@@ -93,20 +88,20 @@ def test_the_search_ends_no_farther_from_the_candidates_ideal_point_within_its_b
     site, shift, tasks = late_shift.site, replace(late_shift.cfg.shift, hindsight_evaluations=6), late_shift.tasks[0]
     onlines = [replace(shift, rule="rolling_horizon"), replace(shift, rule="hungarian_urgency", urgency_weight_s=300.0)]
     records = [run_shift(site, o, tasks, make_rule(o, site, 0)) for o in onlines + [replace(shift, rule="fcfs")]]
-    runs = [(hindsight.executed_orders(r), r) for r in records]
+    solved = (hindsight.executed_orders(records[2]), records[2])
     shown = [_figures(r, shift) for r in records[:2]]
     target = (min(p for p, _ in shown), min(t for _, t in shown))
     assert shown[0] != target and shown[1] != target  # each best on one figure only
 
     def distance(figures):
         return max(figures[0] - target[0], 0) + hindsight.SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0)
-    orders, evaluations = hindsight.search(site, shift, tasks, onlines, runs[:2], runs[2],
-                                           lambda o: make_rule(o, site, 0))
+    orders, not_before, evaluations = hindsight.search(site, shift, tasks, onlines, records[:2], solved,
+                                                       lambda o: make_rule(o, site, 0))
     assert sorted(t for order in orders for t in order) == list(range(len(tasks))) and 0 < evaluations <= 6
-    found = _figures(run_shift(site, shift, tasks, hindsight.PlanRule(orders)), shift)
+    found = _figures(run_shift(site, shift, tasks, hindsight.PlanRule(orders, not_before)), shift)
     assert distance(found) <= min(distance(f) for f in shown + [_figures(records[2], shift)])
-    alone = hindsight.search(site, shift, tasks, onlines[:1], runs[:1], runs[2], lambda o: make_rule(o, site, 0))
-    assert alone == (runs[0][0], 0)  # at its own target: nothing to search
+    alone = hindsight.search(site, shift, tasks, onlines[:1], records[:1], solved, lambda o: make_rule(o, site, 0))
+    assert alone == (hindsight.executed_orders(records[0]), hindsight.assigned_times(records[0]), 0)  # at its target
 
 
 def test_a_repair_moves_the_worst_late_task_to_the_vehicle_free_soonest_after_its_arrival(late_shift):
@@ -121,10 +116,28 @@ def test_a_repair_moves_the_worst_late_task_to_the_vehicle_free_soonest_after_it
                    for v, order in enumerate(orders)
                    if any(t != worst.task.id and taken[t] >= worst.task.arrival_s for t in order)}
     soonest = min(first_after, key=lambda v: taken[first_after[v]])
-    moved = next(hindsight._repairs(record, orders, shift, (0.0, 0.0), set()))
+    task, moved = next(hindsight._repairs(record, orders, shift, (0.0, 0.0), set()))
+    assert task == worst.task.id
     assert moved[soonest][moved[soonest].index(worst.task.id) + 1] == first_after[soonest]  # just before it
     assert [[t for t in order if t != worst.task.id] for order in moved] == \
         [[t for t in order if t != worst.task.id] for order in orders]  # the rest as they were
+
+
+def test_a_runs_orders_with_its_assignment_times_repeat_it_exactly():
+    """Paper map, 10 vehicles, 500 tasks an hour: rolling horizon keeps vehicles waiting for soon-free ones, so its
+    orders alone replay it differently; with the moments it took each task they repeat it tick for tick."""
+    plan = prepare(compose(["shift=paper", "shift.vehicles=10", "shift.hours=0.25", "shift.arrivals_per_hour=500",
+                            "shift.replications=1", "shift.rule=rolling_horizon", "shift.urgency_weight_s=875.2",
+                            "shift.horizon_s=107"]))
+    site, shift, tasks = plan.site, plan.cfg.shift, plan.tasks[0]
+    ruled = run_shift(site, shift, tasks, make_rule(shift, site, 0))
+
+    def timeline(record):
+        return [(d.vehicle, d.assigned_s, d.pickup_s, d.done_s) for d in record.deliveries]
+    orders = hindsight.executed_orders(ruled)
+    assert timeline(run_shift(site, shift, tasks, hindsight.PlanRule(orders))) != timeline(ruled)
+    assert timeline(run_shift(site, shift, tasks, hindsight.PlanRule(orders, hindsight.assigned_times(ruled)))) == \
+        timeline(ruled)
 
 
 def test_the_due_margin_plans_each_due_time_early():

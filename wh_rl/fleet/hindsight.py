@@ -35,10 +35,9 @@ own weights) runs on the same stream; the best run by the choice's score (p95 wa
 its vehicles' orders. The solver's plan is then executed (``PlanRule``: each vehicle takes
 the tasks of its route in order, each as soon as it has arrived and the vehicle is free,
 with congestion as in every shift), and the plan is the best of it and the rules' runs by
-that score (executing a rule's orders repeats its run exactly: a vehicle takes each task as
-soon as the rule gave it). Choosing between executed plans is open to a planner that knows
-the future; it keeps the reference at or below every rule it is given, on that score, on
-every replication.
+that score (executing a rule's orders with its assignment times repeats its run exactly).
+Choosing between executed plans is open to a planner that knows the future; it keeps the
+reference at or below every rule it is given, on that score, on every replication.
 
 Search beyond the candidates (``shift.hindsight_evaluations`` executed plans a replication, 0: none):
 a choice by one score cannot be at or below two rules that are each best on one figure, so the search
@@ -54,7 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -243,6 +242,12 @@ def solve_in_windows(model: Model, seconds: float, start: Sequence[Sequence[int]
     return orders
 
 
+def assigned_times(record) -> dict[int, float]:
+    """When each task was taken in a simulated shift (``ShiftRecord``): with its ``executed_orders``, a plan that
+    replays the shift exactly (``PlanRule``)."""
+    return {delivery.task.id: delivery.assigned_s for delivery in record.deliveries}
+
+
 def executed_orders(record) -> list[list[int]]:
     """Each vehicle's tasks in the order it took them in a simulated shift (``ShiftRecord``)."""
     orders: list[list[tuple[float, int]]] = [[] for _ in range(record.vehicles)]
@@ -264,6 +269,9 @@ class HindsightPlan:
     start_cost: int | None
     solved_cost: int
     evaluations: int = 0
+    not_before: dict[int, float] = field(default_factory=dict)
+    """The earliest moment a vehicle may take each of these tasks (a run's own assignment times, so that its
+    orders replay the run exactly; none for the solver's plan)."""
 
 
 def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence[tuple[ShiftConfig, object]] = (),
@@ -285,14 +293,14 @@ def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence
     solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
     executed = run_shift(site, shift, list(tasks), PlanRule(solved))
     kept = _score(executed, shift) <= scores[best]
-    orders, evaluations = solved if kept else start, 0
+    orders, not_before, evaluations = (solved, {}, 0) if kept else (start, assigned_times(warm), 0)
     if shift.hindsight_evaluations:
         if make_online is None:
             raise ShiftError("shift.hindsight_evaluations: this caller gave no way to build the online rules")
-        runs_orders = [(executed_orders(record), record) for record in runs]
-        orders, evaluations = search(site, shift, tasks, [online for online, _ in starts], runs_orders,
-                                     (solved, executed), make_online)
-    return HindsightPlan(orders, kept, starts[best][0].rule, model.cost(start), model.cost(solved), evaluations)
+        orders, not_before, evaluations = search(site, shift, tasks, [online for online, _ in starts], runs,
+                                                 (solved, executed), make_online)
+    return HindsightPlan(orders, kept, starts[best][0].rule, model.cost(start), model.cost(solved), evaluations,
+                         not_before)
 
 
 def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
@@ -302,42 +310,46 @@ def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
 
 
 def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Sequence[ShiftConfig],
-           runs: Sequence[tuple[list[list[int]], ShiftRecord]], solved: tuple[list[list[int]], ShiftRecord],
-           make_online: Callable[[ShiftConfig], object]) -> tuple[list[list[int]], int]:
+           runs: Sequence[ShiftRecord], solved: tuple[list[list[int]], ShiftRecord],
+           make_online: Callable[[ShiftConfig], object]) -> tuple[list[list[int]], dict[int, float], int]:
     """The plan nearest the candidates' ideal point (see the module) found in ``shift.hindsight_evaluations``
-    executed plans, from the candidates' ``runs`` (orders and record, one per shift of ``onlines``) and the
-    solver's plan; and how many it executed. Nearness: the p95 wait past the target's plus
-    ``SCORE_TARDINESS_WEIGHT`` times the weighted tardiness past it, then the choice's score."""
-    shown = [_figures(record, shift) for _, record in runs]
+    executed plans, from the candidates' ``runs`` (one per shift of ``onlines``) and the solver's plan (its
+    orders and executed record): its orders, its tasks' earliest moments (``PlanRule``) and how many plans it
+    executed. Nearness: the p95 wait past the target's plus ``SCORE_TARDINESS_WEIGHT`` times the weighted
+    tardiness past it, then the choice's score."""
+    shown = [_figures(record, shift) for record in runs]
     target = (min(p95 for p95, _ in shown), min(late for _, late in shown))
 
     def distance(figures: tuple[float, float]) -> tuple[float, float]:
         return (max(figures[0] - target[0], 0.0) + SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0.0),
                 figures[0] + SCORE_TARDINESS_WEIGHT * figures[1])
 
-    pool = [(distance(_figures(record, shift)), orders, record) for orders, record in [*runs, solved]]
-    best = min(pool, key=lambda entry: entry[0])
+    def entry(record: ShiftRecord, orders=None, not_before=None) -> tuple:
+        orders = executed_orders(record) if orders is None else orders
+        return distance(_figures(record, shift)), orders, assigned_times(record) if not_before is None else \
+            not_before, record
+
+    best = min([entry(record) for record in runs] + [entry(solved[1], solved[0], {})], key=lambda e: e[0])
     budget = shift.hindsight_evaluations
     for online in _reweighted(onlines):
         if budget == 0 or best[0][0] == 0:
             break
-        record = run_shift(site, online, list(tasks), make_online(online))
         budget -= 1
-        best = min(best, (distance(_figures(record, shift)), executed_orders(record), record), key=lambda e: e[0])
+        best = min(best, entry(run_shift(site, online, list(tasks), make_online(online))), key=lambda e: e[0])
     tried: set[tuple[int, int, int]] = set()
     while budget and best[0][0] > 0:
-        for orders in _repairs(best[2], best[1], shift, target, tried):
-            record = run_shift(site, shift, list(tasks), PlanRule(orders))
+        for task, orders in _repairs(best[3], best[1], shift, target, tried):
+            not_before = {t: when for t, when in best[2].items() if t != task}
             budget -= 1
-            nearness = distance(_figures(record, shift))
-            if nearness < best[0]:
-                best = (nearness, orders, record)
+            repaired = entry(run_shift(site, shift, list(tasks), PlanRule(orders, not_before)), orders, not_before)
+            if repaired[0] < best[0]:
+                best = repaired
                 break
             if budget == 0:
                 break
         else:
             break  # no repair left to try
-    return best[1], shift.hindsight_evaluations - budget
+    return best[1], best[2], shift.hindsight_evaluations - budget
 
 
 def _reweighted(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
@@ -349,8 +361,9 @@ def _reweighted(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
 
 
 def _repairs(record: ShiftRecord, orders: list[list[int]], shift: ShiftConfig, target: tuple[float, float],
-             tried: set[tuple[int, int, int]]) -> Iterator[list[list[int]]]:
-    """Plans that move one offending task of ``record`` (the executed ``orders``) to a vehicle free sooner:
+             tried: set[tuple[int, int, int]]) -> Iterator[tuple[int, list[list[int]]]]:
+    """(the task, the plan) that move one offending task of ``record`` (the executed ``orders``) to a vehicle free
+    sooner:
     the late tasks, worst weighted lateness first, while the weighted tardiness is past the target's; else the
     tasks waiting past the target's p95, longest first. Each (task, vehicle, position) once (``tried``)."""
     deliveries = {d.task.id: d for d in record.deliveries}
@@ -375,7 +388,7 @@ def _repairs(record: ShiftRecord, orders: list[list[int]], shift: ShiftConfig, t
             moved = [[t for t in order if t != task] for order in orders]
             moved[vehicle].insert(position - (vehicle == offender.vehicle and orders[vehicle].index(task) < position),
                                   task)
-            yield moved
+            yield task, moved
 
 
 def _score(record, shift: ShiftConfig) -> float:
@@ -387,14 +400,18 @@ def _score(record, shift: ShiftConfig) -> float:
 
 class PlanRule:
     """Executes a plan: a free vehicle takes the next task of its order once that task has
-    arrived (else it stays free: with congestion it heads home and is asked again at the
-    next arrival or release). Answers for every free vehicle at once, by vehicle id."""
+    arrived and, where ``not_before`` names it, not before that moment (else it stays free:
+    with congestion it heads home and is asked again at the next arrival or release). An online
+    rule's ``executed_orders`` with its ``assigned_times`` repeat its run exactly: without the
+    times a vehicle the rule kept waiting would take its next task sooner. Answers for every free
+    vehicle at once, by vehicle id."""
 
     batchable, joint, by_vehicle = True, True, True
 
-    def __init__(self, orders: Sequence[Sequence[int]]):
+    def __init__(self, orders: Sequence[Sequence[int]], not_before: dict[int, float] | None = None):
         self.orders = [list(order) for order in orders]
         self.next = [0] * len(self.orders)
+        self.not_before = not_before or {}
 
     def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=(), *,
                vehicles: Sequence[int]) -> list[Choice | None]:
@@ -403,6 +420,8 @@ class PlanRule:
         for vehicle in vehicles:
             order, k = self.orders[vehicle], self.next[vehicle]
             task = open_tasks.get(order[k]) if k < len(order) else None
+            if task is not None and now < self.not_before.get(task.id, now):
+                task = None
             if task is not None:
                 self.next[vehicle] += 1
             choices.append(None if task is None else Choice(task, frozenset()))
@@ -423,4 +442,5 @@ def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None,
     builder of online rules ``make_online`` (``plan``)."""
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
-    return PlanRule(plan(site, shift, tasks, starts, make_online=make_online).orders)
+    planned = plan(site, shift, tasks, starts, make_online=make_online)
+    return PlanRule(planned.orders, planned.not_before)
