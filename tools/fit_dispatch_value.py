@@ -10,7 +10,9 @@ study's: mean p95 wait plus weighted tardiness) is below the best so far, the po
 Validation jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``; each round's
 model is kept there too. Writes ``--model`` (the kept value; none where no round beat the policy alone) and
 ``--out`` (JSON: each round's TD losses and validation objective by θ, the kept round and θ, and the paired
-difference of the shipped policy against the policy alone on validation).
+difference of the shipped policy against the policy alone on validation and on ``--test-replications`` of the
+study's held-out streams, ``--seed``: the same streams as ``tools/compare_dispatch.py`` scores, so that the
+policy alone there is the study's tuned rule where the overrides give its weights).
 
     tools/run python tools/fit_dispatch_value.py --jobs 2 --map paper --vehicles 3 --rate 281 \\
         shift.urgency_weight_s=1097.6 shift.horizon_s=85.8
@@ -42,6 +44,14 @@ ROOT = Path(__file__).resolve().parents[1]
 VALIDATION_SEED_OFFSET = 2000
 
 
+def against_alone(alone: list[dict], with_value: list[dict]) -> dict:
+    """The paired difference (with the value - alone) of the goal figures, per replication; relative None where 0/0."""
+    point = {"rules": {"alone": {"per_replication": kept_figures(alone)},
+                       "with_value": {"per_replication": kept_figures(with_value)}}}
+    return {key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
+        point, "with_value", "alone", key)))) for key in ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fit_dispatch_value.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -52,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=2, help="rounds of fitting V on the policy's own shifts")
     parser.add_argument("--replications", type=int, default=10, help="training streams a round")
     parser.add_argument("--validation-replications", type=int, default=10)
+    parser.add_argument("--test-replications", type=int, default=30, help="held-out streams (the study's) scored")
     parser.add_argument("--weights", type=float, nargs="+", default=[10.0, 30.0, 100.0, 300.0],
                         help="the value's weights θ (seconds a unit of V) tried on validation")
     parser.add_argument("--gamma-per-s", type=float, default=0.999, help="the discount a second between decisions")
@@ -65,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=absolute_path, default=ROOT / "runs" / "fit_dispatch_value" / "fit.json")
     parser.add_argument("overrides", nargs="*", help="the policy: shift.* overrides beside shift.rule=policy")
     args = parser.parse_args(argv)
-    for flag in ("vehicles", "rounds", "replications", "validation_replications", "fit_rounds", "jobs"):
+    for flag in ("vehicles", "rounds", "replications", "validation_replications", "test_replications", "fit_rounds",
+                 "jobs"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')} {getattr(args, flag)}: must be at least 1")
     if not 0 < args.gamma_per_s <= 1:
@@ -116,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     if kept["model"] is not None:
         args.model.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(kept["model"], args.model)
-    point = {"rules": {"alone": {"per_replication": kept_figures(alone)},
-                       "with_value": {"per_replication": kept_figures(kept["figures"])}}}
+    test = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed, args.test_replications) + policy
+    tested = figures_of(study_args, [test, test + value_overrides(kept["model"], kept["weight_s"])])
     result = {"setup": {"map": args.map, "vehicles": args.vehicles, "rate": args.rate, "hours": args.hours,
                         "policy": policy, "replications": args.replications,
                         "validation_replications": args.validation_replications, "weights": args.weights,
@@ -126,10 +138,9 @@ def main(argv: list[str] | None = None) -> int:
               "alone_objective": objective(alone), "rounds": rounds,
               "kept": {k: kept[k] for k in ("round", "weight_s", "objective")},
               "model": str(shown(args.model)) if kept["model"] is not None else None,
-              "with_value_against_alone": {  # paired on the validation streams; relative None where 0/0
-                  key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
-                      point, "with_value", "alone", key)))) for key in ("wait_s_p95", "weighted_tardiness_s",
-                                                                         "wait_s_mean")}}
+              "validation": against_alone(alone, kept["figures"]),
+              "held_out": {"alone_objective": objective(tested[0]), "objective": objective(tested[1]),
+                           **against_alone(*tested)}}
     write_text(args.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
     print(f"fit_dispatch_value: wrote {shown(args.out)}" + (f" and {shown(args.model)}" if kept["model"] else
                                                             " (no round beat the policy alone: no model)"))

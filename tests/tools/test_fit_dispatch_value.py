@@ -18,7 +18,7 @@ from wh_rl.config.fleet import PolicyConfig  # noqa: E402
 from wh_rl.fleet.simulation import compose, prepare, run  # noqa: E402
 
 TOY = ["--map", "paper", "--vehicles", "3", "--rate", "250", "--hours", "0.2", "--replications", "2",
-       "--validation-replications", "2", "--rounds", "2", "--weights", "10", "100", "--fit-rounds", "5",
+       "--validation-replications", "2", "--test-replications", "2", "--rounds", "2", "--weights", "10", "100", "--fit-rounds", "5",
        "shift.urgency_weight_s=1000", "shift.horizon_s=80"]
 
 
@@ -34,7 +34,11 @@ def test_toy_fit(tmp_path):
         best = min(best, *r["validation_objective_by_weight"].values())
         assert r["states"] > 0 and len(r["td_loss"]) == 5
     assert result["kept"]["objective"] == best
-    assert set(result["with_value_against_alone"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}
+    assert set(result["validation"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}
+    assert set(result["held_out"]) == {"alone_objective", "objective", "wait_s_p95", "weighted_tardiness_s",
+                                       "wait_s_mean"}
+    if result["kept"]["round"] is None:  # no value: the held-out runs are the policy alone's, twice
+        assert result["held_out"]["objective"] == result["held_out"]["alone_objective"]
     if result["kept"]["round"] is None:
         assert not model.exists() and result["model"] is None
     else:  # the kept model decides in the policy's assignment
