@@ -320,7 +320,7 @@ def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Seque
     shown = [_figures(record, shift) for record in runs]
     target = (min(p95 for p95, _ in shown), min(late for _, late in shown))
 
-    def distance(figures: tuple[float, float]) -> tuple[float, float]:
+    def distance(figures: tuple[float, float]) -> tuple[float, float]:  # then the choice's score
         return (max(figures[0] - target[0], 0.0) + SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0.0),
                 figures[0] + SCORE_TARDINESS_WEIGHT * figures[1])
 
@@ -394,8 +394,8 @@ def _repairs(record: ShiftRecord, orders: list[list[int]], shift: ShiftConfig, t
 def _score(record, shift: ShiftConfig) -> float:
     """What the choice between executed plans minimises: p95 wait plus ``SCORE_TARDINESS_WEIGHT`` times weighted
     tardiness, seconds."""
-    figures = replication_metrics(record, shift, 1.0)
-    return figures["wait_s_p95"] + SCORE_TARDINESS_WEIGHT * (figures["weighted_tardiness_s"] or 0.0)
+    p95, late = _figures(record, shift)
+    return p95 + SCORE_TARDINESS_WEIGHT * late
 
 
 class PlanRule:
