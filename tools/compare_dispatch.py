@@ -19,8 +19,10 @@
 5. **Hindsight** (``shift.rule=hindsight``, ``wh_rl.fleet.hindsight``): at every point a plan
    made knowing every arrival, executed in the same congested shift, per replication the best of
    it and the runs of that point's front baselines (those no other beats on both figures), each
-   with its weights, the best of which warm-starts the solver. A reference, not an online rule:
-   each rule's gap to it (paired, per replication) is the room a dispatcher has there.
+   with its weights, the best of which warm-starts the solver, then up to ``--hindsight-evaluations``
+   more executed plans a replication toward those baselines' lowest p95 wait and lowest weighted
+   tardiness at once. A reference, not an online rule: each rule's gap to it (paired, per
+   replication) is the room a dispatcher has there.
 
 Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
 ``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
@@ -86,7 +88,7 @@ def parse(argv):
                              "point's best baseline)")
     parser.add_argument("--hindsight-seconds", type=float, default=5.0,
                         help="the hindsight solver's time a replication (shift.hindsight_seconds)")
-    parser.add_argument("--hindsight-evaluations", type=int, default=0,
+    parser.add_argument("--hindsight-evaluations", type=int, default=16,
                         help="executed plans a replication the hindsight search may try beyond its candidates "
                              "(shift.hindsight_evaluations; 0: none)")
     parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replications", type=int, default=10, help="training streams a round")
     parser.add_argument("--validation-replications", type=int, default=10)
     parser.add_argument("--test-replications", type=int, default=30, help="held-out streams (the study's) scored")
-    parser.add_argument("--weights", type=float, nargs="+", default=[10.0, 30.0, 100.0, 300.0],
+    parser.add_argument("--weights", type=float, nargs="+", default=[0.03, 0.1, 0.3, 1.0, 3.0],
                         help="the value's weights θ (seconds a unit of V) tried on validation")
     parser.add_argument("--gamma-per-s", type=float, default=0.999, help="the discount a second between decisions")
     parser.add_argument("--lmbda", type=float, default=0.9, help="TD(λ)'s λ")

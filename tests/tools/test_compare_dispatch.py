@@ -26,7 +26,8 @@ from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
 from wh_rl.study import dispatch  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
-       "hungarian_urgency", "learned", "hindsight", "--hindsight-seconds", "0.5", "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
+       "hungarian_urgency", "learned", "hindsight", "--hindsight-seconds", "0.5", "--hindsight-evaluations", "0",
+       "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
        "--capacity-replications", "1", "--overload", "600"]
 
 
