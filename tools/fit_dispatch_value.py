@@ -8,7 +8,7 @@ to each vehicle's post-decision states, warm-started from the last round's V; th
 and from the study's held-out ``--seed``). A round is kept only if its best θ's validation objective (the
 study's: mean p95 wait plus weighted tardiness) is below the best so far, the policy alone (θ = 0) first.
 Validation jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``; each round's
-model is kept there too. Writes ``--model`` (the kept value; none where no round beat the policy alone) and
+model is kept there too, named by the fit's training job. Writes ``--model`` (the kept value; none where no round beat the policy alone) and
 ``--out`` (JSON: each round's TD losses and validation objective by θ, the kept round and θ, and the paired
 difference of the shipped policy against the policy alone on validation and on ``--test-replications`` of the
 study's held-out streams, ``--seed``: the same streams as ``tools/compare_dispatch.py`` scores, so that the
@@ -36,7 +36,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.fleet.value import feature_names, fit, save_value
-from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, base_overrides, compare, figures_of, objective
+from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, base_overrides, compare, figures_of, job_key, objective
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.value_fit import shift_transitions, value_overrides
 
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     for round_ in range(args.rounds):
         data = shift_transitions(training + value_overrides(kept["model"], kept["weight_s"]))
         net, losses = fit(data, args.gamma_per_s, args.lmbda, args.fit_rounds, seed=args.seed + round_, net=net)
-        path = args.sweep / f"value_round{round_}.pt"
+        path = args.sweep / f"value_{job_key(training)}_round{round_}.pt"  # this fit's own: sweeps may be shared
         save_value(path, net, names, args.gamma_per_s, {"round": round_, "states": len(data.cost)})
         scored = figures_of(study_args, [validation + value_overrides(str(path), w) for w in args.weights])
         by_weight = {f"{w:g}": objective(f) for w, f in zip(args.weights, scored)}

@@ -86,7 +86,8 @@ def test_the_fit_learns_a_known_value():
 
 
 def _model(tmp_path, shift, scale: float) -> str:
-    """A value model whose V is ``scale`` times the drop-off's row share (one linear unit through the ReLUs)."""
+    """A value model whose V is ``scale`` times (the drop-off's row share + free_in / 300 s), one linear unit
+    through the ReLUs."""
     names = value.feature_names(len(shift.priority_shares))
     net = value.value_network(len(names))
     linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
@@ -95,6 +96,7 @@ def _model(tmp_path, shift, scale: float) -> str:
             m.weight.zero_()
             m.bias.zero_()
         linears[0].weight[0, names.index("row")] = 1.0
+        linears[0].weight[0, names.index("free_in")] = 1.0
         linears[1].weight[0, 0] = 1.0
         linears[2].weight[0, 0] = scale
     path = tmp_path / f"value{scale:g}.pt"
@@ -115,7 +117,7 @@ def test_the_value_term_by_hand_and_weight_zero_decides_as_before(busy, tmp_path
         free_in = reach + shift.pickup_seconds + site.distance[task.pickup, task.dropoff] + shift.dropoff_seconds
         row = (task.dropoff // site.layout.width) / site.layout.height
         assert rule.costs([vehicle], two, now)[0, j] - plain.costs([vehicle], two, now)[0, j] == \
-            pytest.approx(50.0 * 0.999 ** free_in * 2.0 * row, rel=1e-9)
+            pytest.approx(50.0 * 2.0 * (row + free_in / 300), rel=1e-9)  # V reads free_in; no discount to it
     unread = replace(shift, policy=PolicyConfig(value_weight_s=0.0, value_model=str(tmp_path / "missing.pt")))
     ours = run_shift(site, unread, tasks, make_rule(unread, site, 0))
     before = run_shift(site, shift, tasks, make_rule(shift, site, 0))

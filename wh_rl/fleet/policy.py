@@ -14,9 +14,11 @@ The cost of vehicle row ``v`` taking task ``j`` (seconds; ``linear_sum_assignmen
   the arrivals draw them (the mean over the task candidates);
 - ``+ traffic_weight_s * reserved_j``: the vehicle ticks reserved near the pickup, a tick of the next
   minute (``wh_rl.fleet.traffic.Traffic.reserved_near``; 0 without congestion);
-- ``+ value_weight_s * gamma ** free_in * V(after)``: the learned cost to go of the vehicle's post-decision
-  state (at ``j``'s drop-off, free in ``free_in`` = reach + service seconds, the other open tasks by class;
-  ``wh_rl.fleet.value``), discounted to when it is free; the model is read only where the weight is set;
+- ``+ value_weight_s * V(after)``: the learned cost to go of the vehicle's post-decision state (at ``j``'s
+  drop-off, free in ``free_in`` = reach + service seconds, the other open tasks by class; ``wh_rl.fleet.value``).
+  Not discounted by ``gamma ** free_in``: V counts only the vehicle's own tasks, and a discount to when it is
+  free would make a longer trip (a soon-free row) look cheaper, though the tasks it leaves wait for the others;
+  ``free_in`` is one of V's inputs instead. The model is read only where the weight is set;
 - with ``idle_cost_s`` set, each row may also stay free at that cost (a vehicle takes no task dearer).
 
 A task given to a soon-free vehicle stays open for now, as in ``rolling_horizon``. With every term at zero
@@ -77,14 +79,14 @@ class PolicyRule(AssignmentRule):
         return cost
 
     def after_value(self, reach: np.ndarray, loaded: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:
-        """``gamma ** free_in * V(after)`` of each row taking each task (``[rows, tasks]``)."""
+        """``V(after)`` of each row taking each task (``[rows, tasks]``)."""
         free_in = reach + (self.shift.pickup_seconds + loaded + self.shift.dropoff_seconds)[None]
         onehot = np.eye(self.features.classes)[[t.priority for t in tasks]]
         open_by_class = onehot.sum(axis=0)[None] - onehot  # the others still open, by class: [tasks, classes]
         dropoffs = np.broadcast_to(np.array([t.dropoff for t in tasks]), reach.shape)
         after = self.features.of(dropoffs, free_in, np.broadcast_to(open_by_class, (*reach.shape, onehot.shape[1])),
                                  now)
-        return self.value.gamma_per_s ** free_in * self.value(after)
+        return self.value(after)
 
     def _next_leg(self, dropoff: int) -> float:
         """The mean empty leg from ``dropoff`` to a task candidate, seconds."""

@@ -9,7 +9,8 @@ takes it), discounted by ``gamma_per_s ** Δt`` over the seconds ``Δt`` between
 semi-MDP's discount, since the time between decisions varies with the load. It is fit by TD(λ) policy
 evaluation on the executed shifts of the policy it will serve (``fit``: TorchRL's
 ``td_lambda_return_estimate`` with a per-step γ), not by Q-learning: it values where a vehicle ends up under a
-fixed policy, and the assignment adds ``value_weight_s · γ^(free_in) · V(after)`` to each pair's cost.
+fixed policy, and the assignment adds ``value_weight_s · V(after)`` to each pair's cost (not discounted to when
+the vehicle is free: ``wh_rl.fleet.policy`` says why).
 """
 
 from __future__ import annotations
