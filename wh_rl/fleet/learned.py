@@ -97,19 +97,40 @@ class PairValue(nn.Module):
         return -(pairs[..., 0] * TIME_SCALE_S - self.prior_weight_s * pairs[..., 5]) / 100.0
 
     def numpy(self):
-        """``advantage`` on numpy arrays, for deciding: a few small matrix products, with none
-        of torch's per-call and thread-pool cost (tens of ms a call on a loaded 2-core host)."""
-        layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                  for m in self.correction if isinstance(m, nn.Linear)]
+        """``advantage`` on numpy arrays, for deciding (``numpy_forward``)."""
+        correction = numpy_forward(self.correction)
+        return lambda pairs: self._prior(pairs) + correction(pairs)
 
-        def value(pairs: np.ndarray) -> np.ndarray:
-            hidden = pairs
-            for i, (weight, bias) in enumerate(layers):
-                hidden = hidden @ weight + bias
-                if i < len(layers) - 1:
-                    np.maximum(hidden, 0.0, out=hidden)
-            return self._prior(pairs) + hidden[..., 0]
-        return value
+
+def numpy_forward(net: nn.Module):
+    """``net``'s stack of ``Linear`` layers with ReLU between them, as a function of numpy arrays ``[..., in]`` to
+    ``[...]``: a few small matrix products, with none of torch's per-call and thread-pool cost (tens of ms a call
+    on a loaded 2-core host), for deciding."""
+    layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+              for m in net.modules() if isinstance(m, nn.Linear)]
+
+    def forward(inputs: np.ndarray) -> np.ndarray:
+        hidden = inputs
+        for i, (weight, bias) in enumerate(layers):
+            hidden = hidden @ weight + bias
+            if i < len(layers) - 1:
+                np.maximum(hidden, 0.0, out=hidden)
+        return hidden[..., 0]
+    return forward
+
+
+def read_model_file(path: Path, label: str, kind: str, missing_hint: str, wrong_kind: str) -> dict:
+    """A fleet model file's payload; ``ShiftError`` starting with ``label`` for a missing or unreadable file,
+    ``wrong_kind`` (the whole message) for a file of another kind."""
+    if not path.is_file():
+        raise ShiftError(f"{label}: model not found ({missing_hint})")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch raises several types for a corrupt file
+        raise ShiftError(f"{label}: not a readable model ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("kind") != kind:
+        raise ShiftError(wrong_kind)
+    return payload
 
 
 def save_model(path: str | Path, net: PairValue, trained_steps: int, config: dict) -> None:
@@ -135,15 +156,9 @@ def load_model(shift: ShiftConfig) -> PairValue:
     missing file, another kind of file, other features or a model no step has trained."""
     path = model_path(shift)
     where = f"shift.model={shift.model or path}"
-    if not path.is_file():
-        raise ShiftError(f"{where}: {path}: model not found (train one: python -m wh_rl.train_dispatch)")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # torch raises several types for a corrupt file
-        raise ShiftError(f"{where}: {path}: not a readable model ({type(err).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("kind") != MODEL_KIND:
-        raise ShiftError(f"{where}: {path} is not a dispatcher model (shift.rule=learned needs one written by "
-                         "python -m wh_rl.train_dispatch; a task selector model goes with shift.rule=dqn)")
+    payload = read_model_file(path, f"{where}: {path}", MODEL_KIND, "train one: python -m wh_rl.train_dispatch",
+                              f"{where}: {path} is not a dispatcher model (shift.rule=learned needs one written by "
+                              "python -m wh_rl.train_dispatch; a task selector model goes with shift.rule=dqn)")
     if tuple(payload["features"]) != FEATURES:
         raise ShiftError(f"{where}: {path} reads the features {payload['features']}, this version {FEATURES}")
     if payload["trained_steps"] <= 0:

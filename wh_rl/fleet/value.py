@@ -25,6 +25,7 @@ from torchrl.modules import MLP
 from torchrl.objectives.value.functional import td_lambda_return_estimate
 
 from wh_rl.config.fleet import ShiftConfig, ShiftError
+from wh_rl.fleet.learned import numpy_forward, read_model_file
 from wh_rl.fleet.rules import class_weight
 from wh_rl.fleet.shift import ShiftRecord
 from wh_rl.fleet.site import Site
@@ -180,35 +181,23 @@ def save_value(path: str | Path, net: MLP, names: Sequence[str], gamma_per_s: fl
 
 
 class Value:
-    """A value model for deciding: ``V`` on numpy arrays (``[..., F]`` to ``[...]``) through a copy of the
-    network's layers, and its ``gamma_per_s``."""
+    """A value model for deciding: ``V`` on numpy arrays (``[..., F]`` to ``[...]``, ``numpy_forward``), and the
+    ``gamma_per_s`` it was fit with."""
 
     def __init__(self, net: MLP, gamma_per_s: float):
         self.gamma_per_s = gamma_per_s
-        self.layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                       for m in net.modules() if isinstance(m, torch.nn.Linear)]
+        self.forward = numpy_forward(net)
 
     def __call__(self, features: np.ndarray) -> np.ndarray:
-        hidden = features
-        for i, (weight, bias) in enumerate(self.layers):
-            hidden = hidden @ weight + bias
-            if i < len(self.layers) - 1:
-                np.maximum(hidden, 0.0, out=hidden)
-        return hidden[..., 0]
+        return self.forward(features)
 
 
 def load_value(path: str, shift: ShiftConfig) -> Value:
     """The value model of ``shift.policy.value_model``; ``ShiftError`` naming the key for a missing or foreign
     file, or one of other features than this shift's."""
     where = f"shift.policy.value_model={path}"
-    if not Path(path).is_file():
-        raise ShiftError(f"{where}: model not found (fit one: python tools/fit_dispatch_value.py)")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # torch raises several types for a corrupt file
-        raise ShiftError(f"{where}: not a readable model ({type(err).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("kind") != MODEL_KIND:
-        raise ShiftError(f"{where}: not a dispatch value model (write one with python tools/fit_dispatch_value.py)")
+    payload = read_model_file(Path(path), where, MODEL_KIND, "fit one: python tools/fit_dispatch_value.py",
+                              f"{where}: not a dispatch value model (write one with python tools/fit_dispatch_value.py)")
     names = feature_names(len(shift.priority_shares))
     if tuple(payload["features"]) != names:
         raise ShiftError(f"{where}: reads the features {payload['features']}, this shift's are {list(names)}")
