@@ -36,7 +36,15 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.fleet.value import feature_names, fit, save_value
-from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, base_overrides, compare, figures_of, job_key, objective
+from wh_rl.study.dispatch import (
+    TRAINING_SEED_OFFSET,
+    add_point_arguments,
+    base_overrides,
+    compare,
+    figures_of,
+    job_key,
+    objective,
+)
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.value_fit import shift_transitions, value_overrides
 
@@ -55,10 +63,7 @@ def against_alone(alone: list[dict], with_value: list[dict]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fit_dispatch_value.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--map", default="paper", help="a shift option (conf/shift/)")
-    parser.add_argument("--vehicles", type=int, default=3)
-    parser.add_argument("--rate", type=float, default=281.0, help="arrivals an hour")
-    parser.add_argument("--hours", type=float, default=1.0)
+    add_point_arguments(parser)
     parser.add_argument("--rounds", type=int, default=2, help="rounds of fitting V on the policy's own shifts")
     parser.add_argument("--replications", type=int, default=10, help="training streams a round")
     parser.add_argument("--validation-replications", type=int, default=10)

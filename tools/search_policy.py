@@ -27,7 +27,15 @@ from wh_rl.common.engine import check_cluster, optuna_storage
 from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, base_overrides, compare, figures_of, job_key, objective
+from wh_rl.study.dispatch import (
+    TRAINING_SEED_OFFSET,
+    add_point_arguments,
+    base_overrides,
+    compare,
+    figures_of,
+    job_key,
+    objective,
+)
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.policy_search import POLICY_SPACE, ROLLING_HORIZON_SPACE, cma_search
 
@@ -45,10 +53,7 @@ def overrides(rule: str, params: dict) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--map", default="paper", help="a shift option (conf/shift/)")
-    parser.add_argument("--vehicles", type=int, default=3)
-    parser.add_argument("--rate", type=float, default=281.0, help="arrivals an hour")
-    parser.add_argument("--hours", type=float, default=1.0)
+    add_point_arguments(parser)
     parser.add_argument("--trials", type=int, default=40, help="trials of each search")
     parser.add_argument("--batch", type=int, default=8, help="trials asked at a time (a CMA-ES generation)")
     parser.add_argument("--replications", type=int, default=6, help="training streams a trial")

@@ -87,6 +87,15 @@ def figures_of(args, jobs: list[list[str]]) -> list[list[dict]]:
     return [fresh[path] if path in fresh else json.loads(path.read_text())["figures"] for path in paths]
 
 
+def add_point_arguments(parser) -> None:
+    """The one-point tools' shift: ``--map``, ``--vehicles``, ``--rate`` (arrivals an hour) and ``--hours``
+    (``base_overrides`` reads them), at the paper map with 3 vehicles at load 1.0 unless given."""
+    parser.add_argument("--map", default="paper", help="a shift option (conf/shift/)")
+    parser.add_argument("--vehicles", type=int, default=3)
+    parser.add_argument("--rate", type=float, default=281.0, help="arrivals an hour")
+    parser.add_argument("--hours", type=float, default=1.0)
+
+
 def base_overrides(args, shift: str, vehicles: int, rate: float, seed: int, replications: int) -> list[str]:
     return [f"shift={shift}", f"shift.vehicles={vehicles}", f"shift.arrivals_per_hour={rate:.6g}",
             f"shift.hours={args.hours}", f"shift.replications={replications}", f"shift.seed={seed}", *args.overrides]
