@@ -38,26 +38,24 @@ from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.fleet.value import feature_names, fit, save_value
 from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
+    VALIDATION_SEED_OFFSET,
     add_point_arguments,
     base_overrides,
-    compare,
     figures_of,
     job_key,
     objective,
+    paired,
 )
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.value_fit import shift_transitions, value_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
-VALIDATION_SEED_OFFSET = 2000
 
 
 def against_alone(alone: list[dict], with_value: list[dict]) -> dict:
     """The paired difference (with the value - alone) of the goal figures, per replication; relative None where 0/0."""
-    point = {"rules": {"alone": {"per_replication": kept_figures(alone)},
-                       "with_value": {"per_replication": kept_figures(with_value)}}}
-    return {key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
-        point, "with_value", "alone", key)))) for key in ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")}
+    return paired({"rules": {"alone": {"per_replication": kept_figures(alone)},
+                             "with_value": {"per_replication": kept_figures(with_value)}}}, "with_value", "alone")
 
 
 def main(argv: list[str] | None = None) -> int:

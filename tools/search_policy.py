@@ -29,18 +29,18 @@ from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
+    VALIDATION_SEED_OFFSET,
     add_point_arguments,
     base_overrides,
-    compare,
     figures_of,
     job_key,
     objective,
+    paired,
 )
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.policy_search import POLICY_SPACE, ROLLING_HORIZON_SPACE, cma_search
 
 ROOT = Path(__file__).resolve().parents[1]
-VALIDATION_SEED_OFFSET = 2000
 SEARCHES = {"policy": POLICY_SPACE, "rolling_horizon": ROLLING_HORIZON_SPACE}
 START = {"urgency_weight_s": 1000.0, "horizon_s": 80.0, "policy.loaded_weight": 0.0, "policy.slack_weight_s": 0.0,
          "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0, "policy.traffic_weight_s": 0.0}
@@ -106,9 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"search_policy: {rule}: validated objective {objective(scored[chosen]):.1f} s "
               f"({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     point = {"rules": {rule: r["shipped"] for rule, r in result["searches"].items()}}
-    result["policy_against_rolling_horizon"] = {  # paired on the validation streams; relative None where 0/0
-        key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
-            point, "policy", "rolling_horizon", key)))) for key in ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")}
+    result["policy_against_rolling_horizon"] = paired(point, "policy", "rolling_horizon")  # on the validation streams
     result["setup"]["minutes"] = (time.monotonic() - started) / 60
     write_text(args.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
     print(f"search_policy: wrote {shown(args.out)}")

@@ -35,6 +35,8 @@ COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("weighted_t
            ("blocked_s_per_task", "blocked s/task"), ("tasks_per_hour", "done/h"), ("utilisation", "utilisation"),
            ("decision_ms", "ms/decision")]
 TRAINING_SEED_OFFSET = 1000
+VALIDATION_SEED_OFFSET = 2000
+"""Streams ``seed + 1000`` train (tuning, searches, fits), ``seed + 2000`` validate (what ships), ``seed`` is held out."""
 GOAL_UTILISATION, GOAL_GAIN = 0.85, 0.10
 """The issue's goal: where utilisation is at least 0.85, 10 % lower weighted tardiness and p95 wait."""
 SUSTAINED_SHARE = 0.9
@@ -222,6 +224,13 @@ def compare(point: dict, rule: str, best: str, name: str) -> tuple[float, float,
     mu, half = interval(diffs)
     base = float(np.mean([y for y in b if y is not None]))
     return mu, half, (mu / base if base else float("nan"))
+
+
+def paired(point: dict, rule: str, against: str) -> dict:
+    """``compare`` of ``rule`` against ``against`` on the goal figures (p95 wait, weighted tardiness, mean wait), each
+    as mean, half_width and relative (None where 0/0), for a JSON report."""
+    return {key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
+        point, rule, against, key)))) for key in ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")}
 
 
 def best_baseline(point: dict) -> str:
