@@ -21,8 +21,11 @@
    it and the runs of that point's front baselines (those no other beats on both figures), each
    with its weights, the best of which warm-starts the solver, then up to ``--hindsight-evaluations``
    more executed plans a replication toward those baselines' lowest p95 wait and lowest weighted
-   tardiness at once. A reference, not an online rule: each rule's gap to it (paired, per
-   replication) is the room a dispatcher has there.
+   tardiness at once. The study's row then takes one executed plan a replication (of the job's
+   front and every online rule's run on that stream) chosen across the point's replications at
+   once, its mean p95 wait and weighted tardiness at most ``t`` times the lowest of any rule's,
+   ``t`` least (``wh_rl.study.hindsight_choice``). A reference, not an online rule: each rule's
+   gap to it (paired, per replication) is the room a dispatcher has there.
 
 Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
 ``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
@@ -59,6 +62,7 @@ from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     BASELINES,
     JOBS,
+    KEPT,
     REFERENCE,
     base_overrides,
     capacities,
@@ -67,10 +71,12 @@ from wh_rl.study.dispatch import (
     hindsight_overrides,
     per_replication,
     point_overrides,
+    rows,
     rule_overrides,
     tune,
 )
 from wh_rl.study.dispatch_report import markdown, plot
+from wh_rl.study.hindsight_choice import hindsight_row
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -181,9 +187,12 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
         for point, figures in zip(points, figures_of(args, jobs)):
             starts = {rule: point["weights"].get(rule, {}) for rule in front(point)}
+            runs = {rule: rows(point["rules"][rule]["per_replication"]) for rule in online}
+            row = hindsight_row(figures, runs, KEPT)
             point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds,
-                                                    "evaluations": args.hindsight_evaluations},
-                                         "per_replication": per_replication(figures)}
+                                                    "evaluations": args.hindsight_evaluations,
+                                                    "chosen": row["chosen"], "t": row["t"]},
+                                         "per_replication": row["per_replication"]}
     for point in points:
         del point["weights"]
     arguments = " ".join(sys.argv[1:] if argv is None else map(str, argv))

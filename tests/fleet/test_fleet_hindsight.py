@@ -81,6 +81,11 @@ def _figures(record, shift) -> tuple[float, float]:
     return figures["wait_s_p95"], figures["weighted_tardiness_s"]
 
 
+def _distance(figures, target) -> float:
+    """The search's nearness to its target (p95 past it plus 100 x weighted tardiness past it)."""
+    return max(figures[0] - target[0], 0) + hindsight.SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0)
+
+
 def test_the_search_ends_no_farther_from_the_candidates_ideal_point_within_its_budget(late_shift):
     """Rolling horizon and hungarian_urgency each best on one figure; the solver's plan stood in for by fcfs's run
     (no OR-Tools: deterministic). The search's plan is feasible, executes within its budget, and is no farther
@@ -92,16 +97,63 @@ def test_the_search_ends_no_farther_from_the_candidates_ideal_point_within_its_b
     shown = [_figures(r, shift) for r in records[:2]]
     target = (min(p for p, _ in shown), min(t for _, t in shown))
     assert shown[0] != target and shown[1] != target  # each best on one figure only
-
-    def distance(figures):
-        return max(figures[0] - target[0], 0) + hindsight.SCORE_TARDINESS_WEIGHT * max(figures[1] - target[1], 0)
-    orders, not_before, evaluations = hindsight.search(site, shift, tasks, onlines, records[:2], solved,
-                                                       lambda o: make_rule(o, site, 0))
-    assert sorted(t for order in orders for t in order) == list(range(len(tasks))) and 0 < evaluations <= 6
+    orders, not_before, tried = hindsight.search(site, shift, tasks, onlines, records[:2], solved,
+                                                 lambda o: make_rule(o, site, 0))
+    assert sorted(t for order in orders for t in order) == list(range(len(tasks))) and 0 < len(tried) <= 6
     found = _figures(run_shift(site, shift, tasks, hindsight.PlanRule(orders, not_before)), shift)
-    assert distance(found) <= min(distance(f) for f in shown + [_figures(records[2], shift)])
+    assert _distance(found, target) <= min(_distance(f, target) for f in shown + [_figures(records[2], shift)])
+    assert found in [_figures(r, shift) for r in records + tried]  # the plan is one of those it executed
     alone = hindsight.search(site, shift, tasks, onlines[:1], records[:1], solved, lambda o: make_rule(o, site, 0))
-    assert alone == (hindsight.executed_orders(records[0]), hindsight.assigned_times(records[0]), 0)  # at its target
+    assert alone == (hindsight.executed_orders(records[0]), hindsight.assigned_times(records[0]), [])  # at its target
+
+
+def test_the_search_also_repairs_the_late_tasks_of_the_plan_with_the_lowest_p95(late_shift):
+    """After the 8 reweighted runs, the first two repairs: one of the nearest plan's, one moving the worst late
+    task of the plan with the lowest p95 wait (late past the target)."""
+    site, shift, tasks = late_shift.site, replace(late_shift.cfg.shift, hindsight_evaluations=10), late_shift.tasks[0]
+    onlines = [replace(shift, rule="rolling_horizon"), replace(shift, rule="hungarian_urgency", urgency_weight_s=300.0)]
+    records = [run_shift(site, o, tasks, make_rule(o, site, 0)) for o in onlines + [replace(shift, rule="fcfs")]]
+    shown = [_figures(r, shift) for r in records[:2]]
+    target = (min(p for p, _ in shown), min(t for _, t in shown))
+    *_, tried = hindsight.search(site, shift, tasks, onlines, records[:2], (hindsight.executed_orders(records[2]),
+                                                                           records[2]), lambda o: make_rule(o, site, 0))
+    assert len(tried) == 10
+    quickest = min(records + tried[:8], key=lambda r: _figures(r, shift))
+    assert _figures(quickest, shift)[1] > target[1]
+    assert _distance(_figures(quickest, shift), target) > min(_distance(_figures(r, shift), target)
+                                                             for r in records + tried[:8])
+    _, moved = next(hindsight._repairs(quickest, hindsight.executed_orders(quickest), shift, target, set()))
+    assert moved in [hindsight.executed_orders(r) for r in tried[8:]]
+
+
+def test_the_front_keeps_the_figures_no_other_beats_on_both_lowest_p95_first():
+    def figures(p95, late):
+        return {"wait_s_p95": p95, "weighted_tardiness_s": late}
+    tried = [figures(300.0, 2.0), figures(250.0, 5.0), figures(310.0, 0.0), figures(250.0, 5.0),
+             figures(260.0, 5.0), figures(320.0, None), figures(300.0, 1.0)]
+    assert hindsight.pareto_front(tried) == [figures(250.0, 5.0), figures(300.0, 1.0), figures(310.0, 0.0)]
+    assert hindsight.pareto_front(tried)[0] is tried[1]  # of equal figures the first
+    assert hindsight.pareto_front([]) == []
+
+
+def test_a_hindsight_replication_reports_its_front_and_is_on_it(late_shift):
+    """``wh_rl.simulate`` with ``shift.rule=hindsight`` gives each replication's figures the front of the plans it
+    executed (candidates' runs, the solver's, the search's): none beats another on both, each candidate's run is on
+    it or beaten, and the replication's own figures are on it."""
+    shift = replace(late_shift.cfg.shift, hindsight_evaluations=4,
+                    hindsight_starts=[HindsightStartConfig("rolling_horizon"),
+                                      HindsightStartConfig("hungarian_urgency", urgency_weight_s=300.0)])
+    (figures,) = run(replace(late_shift, cfg=replace(late_shift.cfg, shift=shift)))[1]
+    front = figures["front"]
+    points = [(f["wait_s_p95"], f["weighted_tardiness_s"] or 0.0) for f in front]
+    assert points == sorted(points) and all(a[1] > b[1] for a, b in zip(points, points[1:]))
+    assert (figures["wait_s_p95"], figures["weighted_tardiness_s"]) in points
+    site, tasks = late_shift.site, late_shift.tasks[0]
+    for start in shift.hindsight_starts:
+        online = hindsight.start_shift(shift, start)
+        run_figures = _figures(run_shift(site, online, tasks, make_rule(online, site, 0)), shift)
+        assert any(p <= run_figures[0] and t <= run_figures[1] for p, t in points)
+    assert all(set(f) == set(figures) - {"front"} for f in front)  # every figure of a replication
 
 
 def test_a_repair_moves_the_worst_late_task_to_the_vehicle_free_soonest_after_its_arrival(late_shift):

@@ -21,7 +21,6 @@ TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
 
-from wh_rl.fleet import hindsight  # noqa: E402
 from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
 from wh_rl.study import dispatch  # noqa: E402
 
@@ -52,13 +51,18 @@ def test_toy_comparison(tmp_path, run_main):
         assert rules["hungarian_urgency"]["params"] == result["tuned"][0]["rules"]["hungarian_urgency"]
         starts = dispatch.front(point)
         assert starts[0] == dispatch.best_baseline(point)
-        assert rules["hindsight"]["params"] == {"starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5,
-                                                "evaluations": 0}
-        # the best of the solver's plan and the front baselines' runs: never worse than one of them on a replication
-        score = {rule: [p + hindsight.SCORE_TARDINESS_WEIGHT * w for p, w in zip(
-            rules[rule]["per_replication"]["wait_s_p95"], rules[rule]["per_replication"]["weighted_tardiness_s"])]
-            for rule in [*starts, "hindsight"]}
-        assert all(h <= min(b) for h, *b in zip(score["hindsight"], *(score[r] for r in starts)))
+        params = rules["hindsight"]["params"]
+        assert {k: params[k] for k in ("starts", "seconds", "evaluations")} == {
+            "starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5, "evaluations": 0}
+        assert sum(params["chosen"].values()) == 3 and set(params["chosen"]) <= {"plan", *rules}
+        # the point-level choice: both means at most t times the lowest of any online rule's (a rule's runs are
+        # options, so t <= 1 wherever one rule is lowest on both)
+        means = {rule: np.array([np.mean([v or 0.0 for v in r["per_replication"][key]])
+                                 for key in ("wait_s_p95", "weighted_tardiness_s")]) for rule, r in rules.items()}
+        lowest = np.min([m for rule, m in means.items() if rule != "hindsight"], axis=0)
+        assert (means["hindsight"] <= params["t"] * lowest + 1e-9).all()
+        if any((m <= lowest).all() for rule, m in means.items() if rule != "hindsight"):
+            assert params["t"] <= 1 + 1e-9
     # the paired difference and its 95 % t interval, by hand
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])

@@ -43,10 +43,14 @@ Search beyond the candidates (``shift.hindsight_evaluations`` executed plans a r
 a choice by one score cannot be at or below two rules that are each best on one figure, so the search
 aims at the candidates' ideal point (the lowest p95 wait and the lowest weighted tardiness of their
 runs; ``search``). It tries the candidate rules at other urgency weights first (``WEIGHT_FACTORS``),
-then repairs of the plan nearest the target: its worst late task (or, once none is late past the
-target, its longest wait past the target's p95) moved to one of the ``REPAIR_SLOTS`` vehicles free
-soonest after that task's arrival. Each try is executed in the shift and kept if it is nearer the
-target; the search stops when the target is reached or the evaluations are spent.
+then repairs, a try each in turn on two chains: from the plan nearest the target, and from the plan of
+the lowest p95 wait where it is late past the target (a few late tasks may cost less to move than a
+long tail). A repair moves the chain's worst late task (or, once none is late past the target, its
+longest wait past the target's p95) to one of the ``REPAIR_SLOTS`` vehicles free soonest after that
+task's arrival. Each try is executed in the shift, and a chain goes on from it if it is nearer the
+target; the search stops when the target is reached or the evaluations are spent. Every executed plan
+no other beats on both figures is reported (``HindsightPlan.front``): a study chooses among them across
+its replications (``wh_rl.study.hindsight_choice``).
 """
 
 from __future__ import annotations
@@ -272,6 +276,10 @@ class HindsightPlan:
     not_before: dict[int, float] = field(default_factory=dict)
     """The earliest moment a vehicle may take each of these tasks (a run's own assignment times, so that its
     orders replay the run exactly; none for the solver's plan)."""
+    front: list[dict] = field(default_factory=list)
+    """The figures (``replication_metrics``) of the executed plans (candidates' runs, the solver's, the search's)
+    that no other beats on both p95 wait and weighted tardiness, lowest p95 first: the choices a study makes
+    across its replications (``wh_rl.study.hindsight_choice``)."""
 
 
 def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence[tuple[ShiftConfig, object]] = (),
@@ -293,14 +301,29 @@ def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence
     solved = solve_in_windows(model, shift.hindsight_seconds, start, window or len(tasks))
     executed = run_shift(site, shift, list(tasks), PlanRule(solved))
     kept = _score(executed, shift) <= scores[best]
-    orders, not_before, evaluations = (solved, {}, 0) if kept else (start, assigned_times(warm), 0)
+    orders, not_before, searched = (solved, {}, []) if kept else (start, assigned_times(warm), [])
     if shift.hindsight_evaluations:
         if make_online is None:
             raise ShiftError("shift.hindsight_evaluations: this caller gave no way to build the online rules")
-        orders, not_before, evaluations = search(site, shift, tasks, [online for online, _ in starts], runs,
-                                                 (solved, executed), make_online)
-    return HindsightPlan(orders, kept, starts[best][0].rule, model.cost(start), model.cost(solved), evaluations,
-                         not_before)
+        orders, not_before, searched = search(site, shift, tasks, [online for online, _ in starts], runs,
+                                            (solved, executed), make_online)
+    front = pareto_front([replication_metrics(record, shift, site.layout.cell_ft)
+                          for record in [*runs, executed, *searched]])
+    return HindsightPlan(orders, kept, starts[best][0].rule, model.cost(start), model.cost(solved), len(searched),
+                         not_before, front)
+
+
+def pareto_front(figures: Sequence[dict]) -> list[dict]:
+    """The ``figures`` no other beats on both p95 wait and weighted tardiness (None: 0), lowest p95 first (of
+    equal ones, the first)."""
+    def key(f: dict) -> tuple[float, float]:
+        return f["wait_s_p95"], f["weighted_tardiness_s"] or 0.0
+
+    front: list[dict] = []
+    for f in sorted(figures, key=key):  # sorted is stable: of equal figures the first comes first
+        if not front or key(f)[1] < key(front[-1])[1]:
+            front.append(f)
+    return front
 
 
 def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
@@ -311,11 +334,11 @@ def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
 
 def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Sequence[ShiftConfig],
            runs: Sequence[ShiftRecord], solved: tuple[list[list[int]], ShiftRecord],
-           make_online: Callable[[ShiftConfig], object]) -> tuple[list[list[int]], dict[int, float], int]:
+           make_online: Callable[[ShiftConfig], object]) -> tuple[list[list[int]], dict[int, float], list[ShiftRecord]]:
     """The plan nearest the candidates' ideal point (see the module) found in ``shift.hindsight_evaluations``
     executed plans, from the candidates' ``runs`` (one per shift of ``onlines``) and the solver's plan (its
-    orders and executed record): its orders, its tasks' earliest moments (``PlanRule``) and how many plans it
-    executed. Nearness: the p95 wait past the target's plus ``SCORE_TARDINESS_WEIGHT`` times the weighted
+    orders and executed record): its orders, its tasks' earliest moments (``PlanRule``) and the records of the
+    plans it executed. Nearness: the p95 wait past the target's plus ``SCORE_TARDINESS_WEIGHT`` times the weighted
     tardiness past it, then the choice's score."""
     shown = [_figures(record, shift) for record in runs]
     target = (min(p95 for p95, _ in shown), min(late for _, late in shown))
@@ -329,27 +352,39 @@ def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Seque
         return distance(_figures(record, shift)), orders, assigned_times(record) if not_before is None else \
             not_before, record
 
-    best = min([entry(record) for record in runs] + [entry(solved[1], solved[0], {})], key=lambda e: e[0])
-    budget = shift.hindsight_evaluations
+    seen = [entry(record) for record in runs] + [entry(solved[1], solved[0], {})]
+    best = min(seen, key=lambda e: e[0])
+    budget, executed = shift.hindsight_evaluations, []
     for online in _reweighted(onlines):
         if budget == 0 or best[0][0] == 0:
             break
         budget -= 1
-        best = min(best, entry(run_shift(site, online, list(tasks), make_online(online))), key=lambda e: e[0])
-    tried: set[tuple[int, int, int]] = set()
-    while budget and best[0][0] > 0:
-        for task, orders in _repairs(best[3], best[1], shift, target, tried):
-            not_before = {t: when for t, when in best[2].items() if t != task}
+        executed.append(entry(run_shift(site, online, list(tasks), make_online(online))))
+        best = min(best, executed[-1], key=lambda e: e[0])
+    # two chains of repairs, a try each in turn: from the nearest plan, and from the plan of the lowest p95 where
+    # it is late past the target (a few late tasks there may cost less to move than a long tail elsewhere)
+    quickest = min(seen + executed, key=lambda e: _figures(e[3], shift))
+    chains = [best] + ([quickest] if quickest is not best and _figures(quickest[3], shift)[1] > target[1] else [])
+    tried = [set() for _ in chains]
+    pending = [_repairs(c[3], c[1], shift, target, t) for c, t in zip(chains, tried)]
+    while budget and best[0][0] > 0 and any(p is not None for p in pending):
+        for i, repairs in enumerate(pending):
+            move = None if repairs is None else next(repairs, None)
+            if move is None:
+                pending[i] = None  # no repair left to try on this chain
+                continue
+            task, orders = move
+            not_before = {t: when for t, when in chains[i][2].items() if t != task}
             budget -= 1
             repaired = entry(run_shift(site, shift, list(tasks), PlanRule(orders, not_before)), orders, not_before)
-            if repaired[0] < best[0]:
-                best = repaired
+            executed.append(repaired)
+            if repaired[0] < chains[i][0]:
+                chains[i] = repaired
+                pending[i] = _repairs(repaired[3], orders, shift, target, tried[i])
+            best = min(best, repaired, key=lambda e: e[0])
+            if budget == 0 or best[0][0] == 0:
                 break
-            if budget == 0:
-                break
-        else:
-            break  # no repair left to try
-    return best[1], best[2], shift.hindsight_evaluations - budget
+    return best[1], best[2], [record for *_, record in executed]
 
 
 def _reweighted(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
@@ -408,10 +443,13 @@ class PlanRule:
 
     batchable, joint, by_vehicle = True, True, True
 
-    def __init__(self, orders: Sequence[Sequence[int]], not_before: dict[int, float] | None = None):
+    def __init__(self, orders: Sequence[Sequence[int]], not_before: dict[int, float] | None = None,
+                 front: Sequence[dict] = ()):
         self.orders = [list(order) for order in orders]
         self.next = [0] * len(self.orders)
         self.not_before = not_before or {}
+        self.front = list(front)
+        """The hindsight plan's front (``HindsightPlan.front``), reported with the replication's figures."""
 
     def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=(), *,
                vehicles: Sequence[int]) -> list[Choice | None]:
@@ -443,4 +481,4 @@ def hindsight_rule(site: Site, shift: ShiftConfig, tasks: Sequence[Task] | None,
     if tasks is None:
         raise ShiftError("shift.rule=hindsight plans with the replication's tasks; this caller gave none")
     planned = plan(site, shift, tasks, starts, make_online=make_online)
-    return PlanRule(planned.orders, planned.not_before)
+    return PlanRule(planned.orders, planned.not_before, planned.front)

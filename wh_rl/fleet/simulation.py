@@ -12,6 +12,7 @@ from omegaconf import OmegaConf
 from wh_rl.config import compose_in_process
 from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
 from wh_rl.fleet.factory import make_rule
+from wh_rl.fleet.hindsight import PlanRule
 from wh_rl.fleet.learned import load_model
 from wh_rl.fleet.metrics import replication_metrics, summarize
 from wh_rl.fleet.rules import load_selector
@@ -57,12 +58,15 @@ def prepare(cfg: SimulateConfig) -> Plan:
 
 
 def run(plan: Plan, progress: bool = False) -> tuple[list[ShiftRecord], list[dict]]:
-    """Every replication's record and figures."""
+    """Every replication's record and figures (a hindsight replication's with its ``front``)."""
     shift = plan.cfg.shift
     records, figures = [], []
     for r, tasks in enumerate(plan.tasks):
-        records.append(run_shift(plan.site, shift, tasks, make_rule(shift, plan.site, r, plan.model, tasks)))
+        rule = make_rule(shift, plan.site, r, plan.model, tasks)
+        records.append(run_shift(plan.site, shift, tasks, rule))
         figures.append(replication_metrics(records[-1], shift, plan.site.layout.cell_ft))
+        if isinstance(rule, PlanRule) and rule.front:
+            figures[-1]["front"] = rule.front
         if progress:
             print(f"wh_rl.simulate: replication {r + 1}/{len(plan.tasks)}: {len(tasks)} tasks, "
                   f"mean wait {figures[-1]['wait_s_mean']:.1f} s", file=sys.stderr, flush=True)

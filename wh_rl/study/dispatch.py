@@ -209,6 +209,11 @@ def per_replication(figures: list[dict]) -> dict[str, list]:
     return {name: [f.get(name) for f in figures] for name in KEPT}
 
 
+def rows(columns: dict[str, list]) -> list[dict]:
+    """``per_replication``'s columns as one figures dict a replication."""
+    return [dict(zip(columns, values)) for values in zip(*columns.values())]
+
+
 def sustained(point_rules: dict, hours: float) -> dict[str, bool]:
     """Whether each rule's fleet delivered ``SUSTAINED_SHARE`` of the arrivals within the window (on average)."""
     return {rule: float(np.mean([done * hours / max(n, 1) for done, n in zip(r["per_replication"]["tasks_per_hour"],

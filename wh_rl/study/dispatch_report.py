@@ -26,6 +26,7 @@ from wh_rl.study.dispatch import (
     interval,
     sustained,
 )
+from wh_rl.study.hindsight_choice import PLAN
 
 
 def stat(point: dict, rule: str, name: str) -> str:
@@ -134,12 +135,17 @@ def room(result: dict) -> list[str]:
              f"{result['setup'].get('hindsight_seconds', 0):g} s a replication, each due time planned early by "
              "`shift.hindsight_due_margin_s`; `wh_rl.fleet.hindsight`), executed in the same congested shift, and per "
              "replication the best of it and the runs of the point's front baselines (those no other baseline beats "
-             "on both figures; the best of them warm-starts the solver)" + _search(result['setup']) + ". It is a "
-             "reference, not an "
-             "online rule: no dispatcher knows the future. A rule's gap is its mean minus hindsight's, paired by "
-             "replication (± the 95 % interval; the share is of the rule's mean).", "",
-             "| map | vehicles | load | best baseline | hindsight at or below every rule | "
-             + " | ".join(f"best's gap: {h}" for _, h in GAPS) + " |", "|---|---:|---:|---|---|" + "---:|" * len(GAPS)]
+             "on both figures; the best of them warm-starts the solver)" + _search(result['setup']) + ". The row "
+             "takes one executed plan a replication, of the job's front (its plans no other beats on both figures) "
+             "and every online rule's run on that stream, chosen across the point's replications at once: its mean "
+             "p95 wait and weighted tardiness at most t times the lowest of any rule's, t least "
+             "(`wh_rl.study.hindsight_choice`, scipy's MILP). It is a reference, not an online rule: no dispatcher "
+             "knows the future. A rule's gap is its mean minus hindsight's, paired by replication (± the 95 % "
+             "interval; the share is of the rule's mean).", "",
+             "| map | vehicles | load | best baseline | hindsight at or below every rule | t | "
+             "replications from the job's plans | "
+             + " | ".join(f"best's gap: {h}" for _, h in GAPS) + " |",
+             "|---|---:|---:|---|---|---:|---:|" + "---:|" * len(GAPS)]
     for point in points:
         best = best_baseline(point)
         means = {rule: {key: float(np.mean([v for v in r["per_replication"][key] if v is not None] or [0.0]))
@@ -147,8 +153,12 @@ def room(result: dict) -> list[str]:
         named = {"wait_s_p95": "p95 wait", "weighted_tardiness_s": "weighted tardiness"}
         above = [f"{rule} ({named[key]})" for rule in means if rule != REFERENCE
                  for key in means[rule] if means[REFERENCE][key] > means[rule][key] + 1e-9]
+        params = point["rules"][REFERENCE]["params"]
+        chosen = params.get("chosen", {})
         lines.append(f"| {point['map']} | {point['vehicles']} | {point['load']:g} | {best} | "
                      + ("yes" if not above else "no: above " + ", ".join(above)) + " | "
+                     + (f"{params['t']:.4f}" if "t" in params else "") + " | "
+                     + (f"{chosen.get(PLAN, 0)}/{sum(chosen.values())}" if chosen else "") + " | "
                      + " | ".join(gap_text(point, best, key) for key, _ in GAPS) + " |")
     for point in points:
         lines += ["", f"### {point['map']}, {point['vehicles']} vehicles, load {point['load']:g}: every rule's gap", "",
