@@ -47,6 +47,14 @@ def test_a_job_kept_without_a_front_chooses_from_its_plan_and_the_runs():
     assert row["t"] == pytest.approx(0.95)
 
 
+def test_a_run_with_the_figures_of_the_jobs_plan_counts_as_the_jobs():
+    """Where the job's plan is a rule's run (the search found nothing better), the choice is the job's."""
+    job = [figures(90.0, 0.0), figures(100.0, 0.0)]
+    online = {"A": [figures(95.0, 0.0), figures(100.0, 0.0)], "B": [figures(120.0, 0.0), figures(100.0, 0.0)]}
+    row = hindsight_row(job, online, ("wait_s_p95",))
+    assert row["chosen"] == {"plan": 2} and row["t"] == pytest.approx(95.0 / 97.5)
+
+
 def test_of_the_choices_at_the_least_t_the_lower_sum_is_taken():
     """Both choices have t = 1 (the p95 binds); the second has half the tardiness."""
     chosen, t = choose_plans([np.array([[100.0, 1.0], [100.0, 0.5]])], np.array([100.0, 1.0]))

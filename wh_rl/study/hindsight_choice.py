@@ -47,7 +47,7 @@ def choose_plans(options: list[np.ndarray], target: np.ndarray) -> tuple[list[in
 
     def solve(cost: np.ndarray, most_t: float):
         solution = milp(cost, integrality=integrality, constraints=constraints,
-                        bounds=Bounds(0.0, np.r_[np.ones(count), most_t]))
+                        bounds=Bounds(0.0, np.r_[np.ones(count), most_t]), options={"mip_rel_gap": 0.0})
         if solution.x is None:
             raise ValueError(f"choose_plans: no choice meets a zero target ({solution.message})")
         return solution.x
@@ -62,11 +62,13 @@ def hindsight_row(job_figures: list[dict], online: dict[str, list[dict]], kept: 
     """The study's hindsight entry from the job's per-replication figures (each with its ``front``, where the job
     reported one) and each online rule's per-replication figures on the same streams: ``per_replication`` of
     the chosen plans (the ``kept`` figures), where they came from (``chosen``: how many replications took the
-    job's own plans, how many each rule's run) and ``t`` (``choose_plans``)."""
+    job's own plans, how many each rule's run; a run with the figures of one of the job's plans counts as the
+    job's) and ``t`` (``choose_plans``)."""
     options, sources = [], []
     for r, figures in enumerate(job_figures):
         mine = [figures] + list(figures.get("front", ()))
-        theirs = [(rule, runs[r]) for rule, runs in online.items()]
+        shown = {_pair(f) for f in mine}  # a run with the figures of one of the job's plans is that choice
+        theirs = [(rule, runs[r]) for rule, runs in online.items() if _pair(runs[r]) not in shown]
         options.append(mine + [run for _, run in theirs])
         sources.append([PLAN] * len(mine) + [rule for rule, _ in theirs])
     target = np.array([min(np.mean([_pair(f)[k] for f in runs]) for runs in online.values()) for k in range(2)])
