@@ -316,20 +316,21 @@ def plan(site: Site, shift: ShiftConfig, tasks: Sequence[Task], starts: Sequence
 def pareto_front(figures: Sequence[dict]) -> list[dict]:
     """The ``figures`` no other beats on both p95 wait and weighted tardiness (None: 0), lowest p95 first (of
     equal ones, the first)."""
-    def key(f: dict) -> tuple[float, float]:
-        return f["wait_s_p95"], f["weighted_tardiness_s"] or 0.0
-
     front: list[dict] = []
-    for f in sorted(figures, key=key):  # sorted is stable: of equal figures the first comes first
-        if not front or key(f)[1] < key(front[-1])[1]:
+    for f in sorted(figures, key=goal_figures):  # sorted is stable: of equal figures the first comes first
+        if not front or goal_figures(f)[1] < goal_figures(front[-1])[1]:
             front.append(f)
     return front
 
 
+def goal_figures(figures: dict) -> tuple[float, float]:
+    """A replication's p95 wait and weighted tardiness (0 without due times), seconds, from its figures."""
+    return float(figures["wait_s_p95"]), float(figures["weighted_tardiness_s"] or 0.0)
+
+
 def _figures(record: ShiftRecord, shift: ShiftConfig) -> tuple[float, float]:
     """A shift's p95 wait and weighted tardiness (0 without due times), seconds."""
-    figures = replication_metrics(record, shift, 1.0)
-    return figures["wait_s_p95"], figures["weighted_tardiness_s"] or 0.0
+    return goal_figures(replication_metrics(record, shift, 1.0))
 
 
 def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Sequence[ShiftConfig],

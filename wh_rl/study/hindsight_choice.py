@@ -16,14 +16,10 @@ from collections import Counter
 
 import numpy as np
 
-FIGURES = ("wait_s_p95", "weighted_tardiness_s")
-"""The two goal figures the choice bounds (weighted tardiness None: 0)."""
+from wh_rl.fleet.hindsight import goal_figures
+
 PLAN = "plan"
 """The source named for an option of the hindsight job's own (its plan or its front)."""
-
-
-def _pair(figures: dict) -> tuple[float, float]:
-    return float(figures[FIGURES[0]]), float(figures[FIGURES[1]] or 0.0)
 
 
 def choose_plans(options: list[np.ndarray], target: np.ndarray) -> tuple[list[int], float]:
@@ -67,12 +63,12 @@ def hindsight_row(job_figures: list[dict], online: dict[str, list[dict]], kept: 
     options, sources = [], []
     for r, figures in enumerate(job_figures):
         mine = [figures] + list(figures.get("front", ()))
-        shown = {_pair(f) for f in mine}  # a run with the figures of one of the job's plans is that choice
-        theirs = [(rule, runs[r]) for rule, runs in online.items() if _pair(runs[r]) not in shown]
+        shown = {goal_figures(f) for f in mine}  # a run with the figures of one of the job's plans is that choice
+        theirs = [(rule, runs[r]) for rule, runs in online.items() if goal_figures(runs[r]) not in shown]
         options.append(mine + [run for _, run in theirs])
         sources.append([PLAN] * len(mine) + [rule for rule, _ in theirs])
-    target = np.array([min(np.mean([_pair(f)[k] for f in runs]) for runs in online.values()) for k in range(2)])
-    chosen, ratio = choose_plans([np.array([_pair(f) for f in row]) for row in options], target)
+    target = np.array([min(np.mean([goal_figures(f)[k] for f in runs]) for runs in online.values()) for k in range(2)])
+    chosen, ratio = choose_plans([np.array([goal_figures(f) for f in row]) for row in options], target)
     picked = [row[k] for row, k in zip(options, chosen)]
     return {"per_replication": {name: [f.get(name) for f in picked] for name in kept},
             "chosen": dict(Counter(row[k] for row, k in zip(sources, chosen))), "t": ratio}
