@@ -191,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
             row = hindsight_row(figures, runs, KEPT)
             point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds,
                                                     "evaluations": args.hindsight_evaluations,
-                                                    "chosen": row["chosen"], "t": row["t"]},
+                                                    "chosen": row["chosen"], "t": row["t"],
+                                                    "front_plans": row["front_plans"]},
                                          "per_replication": row["per_replication"]}
     for point in points:
         del point["weights"]

@@ -24,7 +24,7 @@ def test_the_choice_spends_one_replications_slack_on_another():
     assert np.mean([f["weighted_tardiness_s"] for f in job]) > 1.2  # one replication at a time: above B
     assert row["per_replication"] == {"wait_s_p95": [90.0, 103.0], "weighted_tardiness_s": [2.0, 0.0],
                                       "wait_s_mean": [11.0, 14.0]}
-    assert row["chosen"] == {"plan": 2} and row["t"] == pytest.approx(0.965)
+    assert row["chosen"] == {"plan": 2} and row["t"] == pytest.approx(0.965) and row["front_plans"] == 2.0
 
 
 def test_a_rules_run_is_chosen_where_it_is_the_better_plan_and_a_zero_target_is_met_exactly():
@@ -44,7 +44,7 @@ def test_a_job_kept_without_a_front_chooses_from_its_plan_and_the_runs():
     online = {"A": [figures(100.0, 0.0), figures(100.0, 0.0)]}
     row = hindsight_row(job, online, ("wait_s_p95",))
     assert row["per_replication"] == {"wait_s_p95": [90.0, 100.0]} and row["chosen"] == {"plan": 1, "A": 1}
-    assert row["t"] == pytest.approx(0.95)
+    assert row["t"] == pytest.approx(0.95) and row["front_plans"] == 0.0
 
 
 def test_a_run_with_the_figures_of_the_jobs_plan_counts_as_the_jobs():

@@ -59,7 +59,7 @@ def hindsight_row(job_figures: list[dict], online: dict[str, list[dict]], kept: 
     reported one) and each online rule's per-replication figures on the same streams: ``per_replication`` of
     the chosen plans (the ``kept`` figures), where they came from (``chosen``: how many replications took the
     job's own plans, how many each rule's run; a run with the figures of one of the job's plans counts as the
-    job's) and ``t`` (``choose_plans``)."""
+    job's), ``t`` (``choose_plans``) and ``front_plans``, the mean size of the job's fronts."""
     options, sources = [], []
     for r, figures in enumerate(job_figures):
         mine = [figures] + list(figures.get("front", ()))
@@ -71,4 +71,5 @@ def hindsight_row(job_figures: list[dict], online: dict[str, list[dict]], kept: 
     chosen, ratio = choose_plans([np.array([goal_figures(f) for f in row]) for row in options], target)
     picked = [row[k] for row, k in zip(options, chosen)]
     return {"per_replication": {name: [f.get(name) for f in picked] for name in kept},
-            "chosen": dict(Counter(row[k] for row, k in zip(sources, chosen))), "t": ratio}
+            "chosen": dict(Counter(row[k] for row, k in zip(sources, chosen))), "t": ratio,
+            "front_plans": float(np.mean([len(f.get("front", ())) for f in job_figures]))}
