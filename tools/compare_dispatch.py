@@ -94,7 +94,7 @@ def parse(argv):
                              "point's best baseline)")
     parser.add_argument("--hindsight-seconds", type=float, default=5.0,
                         help="the hindsight solver's time a replication (shift.hindsight_seconds)")
-    parser.add_argument("--hindsight-evaluations", type=int, default=16,
+    parser.add_argument("--hindsight-evaluations", type=int, default=24,
                         help="executed plans a replication the hindsight search may try beyond its candidates "
                              "(shift.hindsight_evaluations; 0: none)")
     parser.add_argument("--dispatch-model", type=lambda p: str(absolute_path(p)), default=None,

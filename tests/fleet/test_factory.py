@@ -26,11 +26,13 @@ def plan():
                                         ("hungarian", AssignmentRule), ("hungarian_urgency", AssignmentRule),
                                         ("rolling_horizon", AssignmentRule), ("policy", PolicyRule)])
 def test_each_online_rule(plan, rule, kind):
-    made = make_rule(replace(plan.cfg.shift, rule=rule), plan.site, 0)
+    made = make_rule(replace(plan.cfg.shift, rule=rule, age_weight=2.0), plan.site, 0)
     assert type(made) is kind
     if rule in ("hungarian", "hungarian_urgency", "rolling_horizon"):  # the assignments' own weights
         assert made.urgency_weight_s == (0.0 if rule == "hungarian" else plan.cfg.shift.urgency_weight_s)
         assert made.horizon_s == (plan.cfg.shift.horizon_s if rule == "rolling_horizon" else None)
+    if isinstance(made, AssignmentRule):
+        assert made.age_weight == (0.0 if rule == "hungarian" else 2.0)  # hungarian: travel alone
 
 
 def test_the_learned_and_the_hindsight_rules(plan):

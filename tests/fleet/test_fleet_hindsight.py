@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("ortools", reason="shift.rule=hindsight needs OR-Tools (a dependency of wh_rl)")
 
 from wh_rl.config import ConfigError  # noqa: E402
-from wh_rl.config.fleet import HindsightStartConfig, ShiftConfig, ShiftError  # noqa: E402
+from wh_rl.config.fleet import MAX_WEIGHT_S, HindsightStartConfig, ShiftConfig, ShiftError  # noqa: E402
 from wh_rl.fleet import hindsight  # noqa: E402
 from wh_rl.fleet.factory import make_rule  # noqa: E402
 from wh_rl.fleet.metrics import replication_metrics  # noqa: E402
@@ -107,23 +107,43 @@ def test_the_search_ends_no_farther_from_the_candidates_ideal_point_within_its_b
     assert alone == (hindsight.executed_orders(records[0]), hindsight.assigned_times(records[0]), [])  # at its target
 
 
+def test_the_search_tries_the_candidates_at_other_weights_horizons_and_with_an_age_term(late_shift):
+    shift = late_shift.cfg.shift
+    onlines = [replace(shift, rule="rolling_horizon"), replace(shift, rule="fcfs"),
+               replace(shift, rule="hungarian_urgency", urgency_weight_s=300.0)]
+    tried = [(o.rule, o.urgency_weight_s, o.horizon_s, o.age_weight) for o in hindsight._variants(onlines)]
+    assert tried == [("rolling_horizon", 500.0, 80.0, 0.0), ("hungarian_urgency", 150.0, 80.0, 0.0),
+                     ("rolling_horizon", 1500.0, 80.0, 0.0), ("hungarian_urgency", 450.0, 80.0, 0.0),
+                     ("rolling_horizon", 2000.0, 80.0, 0.0), ("hungarian_urgency", 600.0, 80.0, 0.0),
+                     ("rolling_horizon", 3000.0, 80.0, 0.0), ("hungarian_urgency", 900.0, 80.0, 0.0),
+                     ("rolling_horizon", 1000.0, 40.0, 0.0), ("rolling_horizon", 1000.0, 60.0, 0.0),
+                     ("rolling_horizon", 1000.0, 120.0, 0.0),
+                     ("hungarian_urgency", 300.0, 80.0, 1.0), ("hungarian_urgency", 300.0, 80.0, 3.0),
+                     ("hungarian_urgency", 900.0, 80.0, 6.0), ("hungarian_urgency", 1500.0, 80.0, 10.0)]
+    top = replace(shift, rule="rolling_horizon", urgency_weight_s=80_000.0, horizon_s=80_000.0)
+    assert max(max(o.urgency_weight_s, o.horizon_s) for o in hindsight._variants([top])) == MAX_WEIGHT_S  # in range
+
+
 def test_the_search_also_repairs_the_late_tasks_of_the_plan_with_the_lowest_p95(late_shift):
-    """After the 8 reweighted runs, the first two repairs: one of the nearest plan's, one moving the worst late
-    task of the plan with the lowest p95 wait (late past the target)."""
-    site, shift, tasks = late_shift.site, replace(late_shift.cfg.shift, hindsight_evaluations=10), late_shift.tasks[0]
+    """After the runs at other weights (``_variants``), the first two repairs: one of the nearest plan's, one
+    moving the worst late task of the plan with the lowest p95 wait (late past the target)."""
+    shift = late_shift.cfg.shift
     onlines = [replace(shift, rule="rolling_horizon"), replace(shift, rule="hungarian_urgency", urgency_weight_s=300.0)]
+    variants = len(list(hindsight._variants(onlines)))
+    assert variants == 15
+    site, tasks, shift = late_shift.site, late_shift.tasks[0], replace(shift, hindsight_evaluations=variants + 2)
     records = [run_shift(site, o, tasks, make_rule(o, site, 0)) for o in onlines + [replace(shift, rule="fcfs")]]
     shown = [_figures(r, shift) for r in records[:2]]
     target = (min(p for p, _ in shown), min(t for _, t in shown))
     *_, tried = hindsight.search(site, shift, tasks, onlines, records[:2], (hindsight.executed_orders(records[2]),
                                                                            records[2]), lambda o: make_rule(o, site, 0))
-    assert len(tried) == 10
-    quickest = min(records + tried[:8], key=lambda r: _figures(r, shift))
+    assert len(tried) == variants + 2
+    quickest = min(records + tried[:variants], key=lambda r: _figures(r, shift))
     assert _figures(quickest, shift)[1] > target[1]
     assert _distance(_figures(quickest, shift), target) > min(_distance(_figures(r, shift), target)
-                                                             for r in records + tried[:8])
+                                                             for r in records + tried[:variants])
     _, moved = next(hindsight._repairs(quickest, hindsight.executed_orders(quickest), shift, target, set()))
-    assert moved in [hindsight.executed_orders(r) for r in tried[8:]]
+    assert moved in [hindsight.executed_orders(r) for r in tried[variants:]]
 
 
 def test_the_front_keeps_the_figures_no_other_beats_on_both_lowest_p95_first():

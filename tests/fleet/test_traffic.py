@@ -173,6 +173,20 @@ def test_urgency_and_the_rolling_horizon():
     assert rolling.choose([vehicle], [calm], 50.0, [(near, 90.0)])[0].task is calm  # 40 s away: past the horizon
 
 
+def test_the_age_term_takes_the_older_task_at_its_weight():
+    """``age_weight``: a second of wait takes that many seconds off a task's cost. The tasks 1 and 7 cells away,
+    the far one 10 s older: a weight past 0.6 (6 s of travel over 10 s of age) takes the far one."""
+    plan = prepare(SimulateConfig(shift=ShiftConfig(stations=[[24, 7], [24, 18]], replications=1, hours=0.1)))
+    shift, site = plan.cfg.shift, plan.site
+    near, far, vehicle = 22 * 26 + 6, 22 * 26 + 14, 22 * 26 + 7
+    young, old = Task(0, 10.0, near, site.stations[0]), Task(1, 0.0, far, site.stations[0])
+    costs = {w: AssignmentRule(site, shift, 0.0, None, w).costs([vehicle], [young, old], 50.0).tolist()
+             for w in (0.0, 0.5, 1.0)}
+    assert costs == {0.0: [[1.0, 7.0]], 0.5: [[-19.0, -18.0]], 1.0: [[-39.0, -43.0]]}
+    assert [AssignmentRule(site, shift, 0.0, None, w).choose([vehicle], [young, old], 50.0)[0].task
+            for w in (0.0, 0.5, 1.0)] == [young, young, old]  # 10 s of age outweighs 6 s of travel only past 0.6
+
+
 CONGESTION_ERRORS = {  # overrides on the paper shift, and the one line each must print
     "more vehicles than homes": (["shift.vehicles=500"], "shift.vehicles=500: with shift.congestion=true each vehicle "
                                                         "parks on a cell of its own"),
@@ -186,6 +200,8 @@ CONGESTION_ERRORS = {  # overrides on the paper shift, and the one line each mus
     "a weight out of range": (["shift.urgency_weight_s=-5"], "shift.urgency_weight_s=-5.0: must be a number of "
                                                             "seconds in [0, 86400]"),
     "a horizon out of range": (["shift.horizon_s=1e9"], "shift.horizon_s=1000000000.0: must be a number of seconds"),
+    "an age weight out of range": (["shift.age_weight=-1"], "shift.age_weight=-1.0: must be seconds of cost a second "
+                                                             "of wait, in [0, 100]"),
 }
 
 

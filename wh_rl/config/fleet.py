@@ -120,7 +120,8 @@ class ShiftConfig:
     puts vehicle ``i`` at station ``i mod S``. ``priority_weights`` weigh class ``i``
     in ``weighted_tardiness_s`` and in the urgency rules (null: ``i + 1``).
     ``hungarian_urgency`` and ``rolling_horizon`` subtract ``urgency_weight_s`` times a
-    task's urgency from its travel seconds; ``rolling_horizon`` also counts the vehicles
+    task's urgency from its travel seconds, and ``age_weight`` times the seconds it has waited (0: not
+    at all; large: the oldest tasks first); ``rolling_horizon`` also counts the vehicles
     that become free within ``horizon_s`` (``wh_rl.fleet.rules``); ``policy`` adds the cost terms of
     ``policy`` (``PolicyConfig``) to ``rolling_horizon``'s.
     ``rule=dqn`` needs ``model`` (a model file or run directory); ``rule=learned`` reads
@@ -153,6 +154,7 @@ class ShiftConfig:
     priority_weights: Optional[list[float]] = None
     urgency_weight_s: float = 0.0
     horizon_s: float = 60.0
+    age_weight: float = 0.0
     replications: int = 5
     seed: int = 0
     model: Optional[str] = None
@@ -189,6 +191,8 @@ class ShiftConfig:
             value = getattr(self, key)
             require(math.isfinite(value) and 0 <= value <= MAX_WEIGHT_S, f"shift.{key}", value,
                      f"must be a number of seconds in [0, {MAX_WEIGHT_S:g}]")
+        require(math.isfinite(self.age_weight) and 0 <= self.age_weight <= MAX_POLICY_WEIGHT, "shift.age_weight",
+                self.age_weight, f"must be seconds of cost a second of wait, in [0, {MAX_POLICY_WEIGHT:g}]")
         require(self.replications >= 1, "shift.replications", self.replications, "must be at least 1")
         require_device("shift.device", self.device)
         require(math.isfinite(self.hindsight_seconds) and 0 < self.hindsight_seconds <= MAX_HINDSIGHT_SECONDS,

@@ -31,8 +31,9 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, task
     if shift.rule == "priority_nearest":
         return KeyRule(lambda cell, task: (-task.priority, distance[cell, task.pickup], task.arrival_s, task.id))
     if shift.rule in ("hungarian", "hungarian_urgency", "rolling_horizon"):
-        weight = 0.0 if shift.rule == "hungarian" else shift.urgency_weight_s
-        return AssignmentRule(site, shift, weight, shift.horizon_s if shift.rule == "rolling_horizon" else None)
+        plain = shift.rule == "hungarian"  # travel alone
+        return AssignmentRule(site, shift, 0.0 if plain else shift.urgency_weight_s,
+                              shift.horizon_s if shift.rule == "rolling_horizon" else None, 0.0 if plain else shift.age_weight)
     if shift.rule == "policy":
         return PolicyRule(site, shift)
     if shift.rule == "random":

@@ -42,8 +42,9 @@ reference at or below every rule it is given, on that score, on every replicatio
 Search beyond the candidates (``shift.hindsight_evaluations`` executed plans a replication, 0: none):
 a choice by one score cannot be at or below two rules that are each best on one figure, so the search
 aims at the candidates' ideal point (the lowest p95 wait and the lowest weighted tardiness of their
-runs; ``search``). It tries the candidate rules at other urgency weights first (``WEIGHT_FACTORS``),
-then repairs, a try each in turn on two chains: from the plan nearest the target, and from the plan of
+runs; ``search``). It tries the candidate rules at other weights first: other urgency weights
+(``WEIGHT_FACTORS``), other horizons (``HORIZON_FACTORS``), and an age term (``AGE_VARIANTS``: with it
+``hungarian_urgency`` comes near ``fcfs``'s tail and keeps its own tardiness), then repairs, a try each in turn on two chains: from the plan nearest the target, and from the plan of
 the lowest p95 wait where it is late past the target (a few late tasks may cost less to move than a
 long tail). A repair moves the chain's worst late task (or, once none is late past the target, its
 longest wait past the target's p95) to one of the ``REPAIR_SLOTS`` vehicles free soonest after that
@@ -61,7 +62,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from wh_rl.config.fleet import ShiftConfig, ShiftError
+from wh_rl.config.fleet import MAX_WEIGHT_S, ShiftConfig, ShiftError
 from wh_rl.fleet.metrics import replication_metrics
 from wh_rl.fleet.rules import Choice, class_weight
 from wh_rl.fleet.shift import ShiftRecord, run_shift
@@ -83,6 +84,12 @@ WINDOW_TASKS = 120
 """Tasks a routing problem holds at once (``solve_in_windows``); a shift with no more is solved whole."""
 WEIGHT_FACTORS = (0.5, 1.5, 2.0, 3.0)
 """The other urgency weights, as factors of a candidate's own, whose runs ``search`` tries first."""
+HORIZON_FACTORS = (0.5, 0.75, 1.5)
+"""The other horizons of a ``rolling_horizon`` candidate, as factors of its own, tried next."""
+AGE_VARIANTS = ((1.0, 1.0), (3.0, 1.0), (6.0, 3.0), (10.0, 5.0))
+"""(``age_weight``, a factor of the urgency weight) of a ``hungarian_urgency`` candidate, tried after the horizons:
+an age term takes the oldest tasks first (``fcfs``'s short tail) while the urgency keeps the due ones on time (probed
+on the study's paper map, 20 vehicles, load 1.0; on ``rolling_horizon`` it made tasks late there)."""
 REPAIR_SLOTS = 3
 """The vehicles (free soonest after the task's arrival) a repair may move a task to."""
 
@@ -356,7 +363,7 @@ def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Seque
     seen = [entry(record) for record in runs] + [entry(solved[1], solved[0], {})]
     best = min(seen, key=lambda e: e[0])
     budget, executed = shift.hindsight_evaluations, []
-    for online in _reweighted(onlines):
+    for online in _variants(onlines):
         if budget == 0 or best[0][0] == 0:
             break
         budget -= 1
@@ -388,12 +395,24 @@ def search(site: Site, shift: ShiftConfig, tasks: Sequence[Task], onlines: Seque
     return best[1], best[2], [record for *_, record in executed]
 
 
-def _reweighted(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
-    """The candidate rules that weigh urgency, at each of ``WEIGHT_FACTORS`` times their own weight."""
+def _variants(onlines: Sequence[ShiftConfig]) -> Iterator[ShiftConfig]:
+    """The candidate rules at other weights, in turn: those that weigh urgency at each of ``WEIGHT_FACTORS``
+    times their weight, ``rolling_horizon`` at each of ``HORIZON_FACTORS`` times its horizon,
+    ``hungarian_urgency`` with each of ``AGE_VARIANTS``."""
+    urgent = [o for o in onlines if o.rule in ("hungarian_urgency", "rolling_horizon") and o.urgency_weight_s > 0]
     for factor in WEIGHT_FACTORS:
-        for online in onlines:
-            if online.rule in ("hungarian_urgency", "rolling_horizon") and online.urgency_weight_s > 0:
-                yield replace(online, urgency_weight_s=online.urgency_weight_s * factor)
+        yield from (replace(online, urgency_weight_s=_scaled(online.urgency_weight_s, factor)) for online in urgent)
+    for factor in HORIZON_FACTORS:
+        yield from (replace(online, horizon_s=_scaled(online.horizon_s, factor)) for online in onlines
+                    if online.rule == "rolling_horizon" and online.horizon_s > 0)
+    for age, factor in AGE_VARIANTS:
+        yield from (replace(online, urgency_weight_s=_scaled(online.urgency_weight_s, factor), age_weight=age)
+                    for online in urgent if online.rule == "hungarian_urgency")
+
+
+def _scaled(seconds: float, factor: float) -> float:
+    """``seconds`` times ``factor``, within the keys' range."""
+    return min(seconds * factor, MAX_WEIGHT_S)
 
 
 def _repairs(record: ShiftRecord, orders: list[list[int]], shift: ShiftConfig, target: tuple[float, float],

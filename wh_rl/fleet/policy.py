@@ -5,7 +5,7 @@ soon-free vehicles to the open tasks, with a richer cost whose parameters (``shi
 The cost of vehicle row ``v`` taking task ``j`` (seconds; ``linear_sum_assignment`` minimises the sum):
 
 - ``reach[v, j]``: the travel to the pickup, plus the wait until a soon-free vehicle is free;
-- ``- urgency_weight_s * urgency_j`` (``hungarian_urgency``'s term);
+- ``- urgency_weight_s * urgency_j - age_weight * (now - arrival_j)`` (``hungarian_urgency``'s terms);
 - ``+ loaded_weight * loaded_j``: the loaded leg's seconds;
 - ``- slack_weight_s * w_j * exp(-max(slack, 0) / slack_scale_s)``: the pressure of the slack left after the
   trip (``slack = due_j - now - reach - service_j``; ATCS, Lee, Bhaskaran and Pinedo 1997), ``w_j`` the
@@ -44,7 +44,7 @@ class PolicyRule(AssignmentRule):
     """``shift.rule=policy`` (see the module)."""
 
     def __init__(self, site: Site, shift: ShiftConfig):
-        super().__init__(site, shift, shift.urgency_weight_s, shift.horizon_s)
+        super().__init__(site, shift, shift.urgency_weight_s, shift.horizon_s, shift.age_weight)
         self.policy = shift.policy
         self.traffic = None  # the shift's reservations, set by wh_rl.fleet.shift.start_shift
         self._candidates = site.layout.task_candidate.flatten().nonzero().flatten().numpy()

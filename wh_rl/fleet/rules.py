@@ -23,7 +23,8 @@ Rules (ties go to the oldest task, then the lowest id):
   the cost a vehicle's exact path length to the pickup in seconds
   (``scipy.optimize.linear_sum_assignment``);
 - ``hungarian_urgency``: the same, the cost less ``urgency_weight_s`` times the task's
-  urgency (``urgency``);
+  urgency (``urgency``) and less ``age_weight`` times the seconds it has waited (0 by
+  default; a large weight takes the oldest tasks first, each by the vehicle nearest it);
 - ``rolling_horizon``: ``hungarian_urgency`` that also counts the vehicles that become
   free within ``horizon_s`` (at their drop-off, the cost plus the wait until then); a
   task it gives to one of those stays open for now;
@@ -172,9 +173,10 @@ class AssignmentRule:
 
     batchable, joint = True, True
 
-    def __init__(self, site: Site, shift: ShiftConfig, urgency_weight_s: float, horizon_s: float | None):
+    def __init__(self, site: Site, shift: ShiftConfig, urgency_weight_s: float, horizon_s: float | None,
+                 age_weight: float = 0.0):
         self.site, self.shift = site, shift
-        self.urgency_weight_s, self.horizon_s = urgency_weight_s, horizon_s
+        self.urgency_weight_s, self.horizon_s, self.age_weight = urgency_weight_s, horizon_s, age_weight
 
     def reach(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
         """Seconds until each row's vehicle could reach each task's pickup: rows the free vehicles, then
@@ -191,10 +193,13 @@ class AssignmentRule:
         return self.less_urgency(self.reach(cells, tasks, now, busy), tasks, now)
 
     def less_urgency(self, reach: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:
-        """``reach`` less ``urgency_weight_s`` times each task's urgency."""
-        if not self.urgency_weight_s:
-            return reach
-        return reach - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
+        """``reach`` less ``urgency_weight_s`` times each task's urgency and ``age_weight`` times its wait so far."""
+        cost = reach
+        if self.urgency_weight_s:
+            cost = cost - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
+        if self.age_weight:
+            cost = cost - self.age_weight * np.array([now - task.arrival_s for task in tasks])
+        return cost
 
     def assignment(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
         """The matrix ``choose`` assigns on: ``costs``; a column past the tasks means "stay free"."""
