@@ -1,8 +1,15 @@
 """wh_rl.common.engine: the study's shifts give the same figures in one process, on two local
 processes and on a Dask cluster (a local instance); the Optuna storages; clear errors for a
-cluster that does not answer and a storage that cannot be used."""
+cluster that does not answer and a storage that cannot be used; a terminated driver stops its workers."""
 
 from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +19,8 @@ optuna = pytest.importorskip("optuna", reason="the study extra (pip install -e .
 
 from wh_rl.common import engine  # noqa: E402
 from wh_rl.study.dispatch import simulate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
 
 JOBS = [["shift=paper", "shift.vehicles=2", f"shift.arrivals_per_hour={rate}", "shift.hours=0.1",
          "shift.replications=2", f"shift.rule={rule}", "shift.seed=3"]
@@ -56,3 +65,47 @@ def test_storages(tmp_path):
         engine.optuna_storage("nosuchdb://x", tmp_path / "unused")
     with pytest.raises(ValueError, match=r"a folder; give a journal file's path or an RDB URL$"):
         engine.optuna_storage(str(tmp_path), tmp_path / "unused")
+
+
+SLEEPER = '''
+import os, sys, time
+from pathlib import Path
+from wh_rl.common.engine import run_jobs
+
+def job(i):
+    (Path(sys.argv[1]) / f"worker{i}").write_text(str(os.getpid()))
+    time.sleep(120)
+
+if __name__ == "__main__":
+    for _ in run_jobs(job, [0, 1], 2):
+        pass
+'''
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_a_terminated_driver_stops_its_local_workers(tmp_path):
+    """SIGTERM to a driver whose two loky workers are mid-job: it exits with 143 and the workers are gone (they
+    used to run their jobs to the end)."""
+    script = tmp_path / "driver.py"
+    script.write_text(SLEEPER)
+    driver = subprocess.Popen([sys.executable, str(script), str(tmp_path)], cwd=ROOT,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.glob("worker*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = [int(path.read_text()) for path in tmp_path.glob("worker*")]
+    assert len(workers) == 2 and all(_alive(pid) for pid in workers)
+    driver.send_signal(signal.SIGTERM)
+    assert driver.wait(timeout=30) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 20
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers)
+    assert "Traceback" not in driver.stderr.read()

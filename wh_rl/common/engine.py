@@ -10,7 +10,10 @@ command each on every machine (``docs/study.md``).
 
 from __future__ import annotations
 
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -37,12 +40,32 @@ def run_jobs(function: Callable[[Any], Any], arguments: Sequence[Any], workers: 
 
     jobs = (delayed(_indexed)(function, i, argument) for i, argument in enumerate(arguments))
     if cluster is None:
-        yield from Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")(jobs)
+        with _terminate_as_exit():
+            yield from Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")(jobs)
         return
     from distributed import Client
 
     with Client(cluster), parallel_config(backend="dask"):
         yield from Parallel(n_jobs=-1, return_as="generator_unordered")(jobs)
+
+
+@contextmanager
+def _terminate_as_exit() -> Iterator[None]:
+    """SIGTERM as ``SystemExit`` while a local batch runs (in the main thread), so that joblib aborts the batch
+    and stops its worker processes: ended by SIGTERM's default action, the driver left its loky workers running
+    their jobs to the end."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def check_cluster(address: str) -> int:
