@@ -42,8 +42,9 @@ from wh_rl.study.policy_search import POLICY_SPACE, ROLLING_HORIZON_SPACE, cma_s
 
 ROOT = Path(__file__).resolve().parents[1]
 SEARCHES = {"policy": POLICY_SPACE, "rolling_horizon": ROLLING_HORIZON_SPACE}
-START = {"urgency_weight_s": 1000.0, "horizon_s": 80.0, "policy.loaded_weight": 0.0, "policy.slack_weight_s": 0.0,
-         "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0, "policy.traffic_weight_s": 0.0}
+START = {"urgency_weight_s": 1000.0, "horizon_s": 80.0, "age_weight": 0.0, "policy.loaded_weight": 0.0,
+         "policy.slack_weight_s": 0.0, "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0,
+         "policy.traffic_weight_s": 0.0}
 """Where both searches start: rolling horizon at the study's usual weights, the policy's own terms off."""
 
 

@@ -55,4 +55,4 @@ def test_the_policy_space_is_every_key_of_the_rule():
     policy_keys = {key.split(".", 1)[1] for key in POLICY_SPACE if key.startswith("policy.")}
     # the learned value's weight is chosen on validation by tools/fit_dispatch_value.py, not by CMA-ES
     assert policy_keys == {f.name for f in fields(PolicyConfig)} - {"idle_cost_s", "value_weight_s", "value_model"}
-    assert {"urgency_weight_s", "horizon_s"} <= set(POLICY_SPACE)
+    assert {"urgency_weight_s", "horizon_s", "age_weight"} <= set(POLICY_SPACE)  # the assignment's own weights

@@ -14,6 +14,7 @@ from collections.abc import Callable
 POLICY_SPACE = {
     "urgency_weight_s": (0.0, 2000.0),
     "horizon_s": (0.0, 120.0),
+    "age_weight": (0.0, 10.0),
     "policy.loaded_weight": (-1.0, 1.0),
     "policy.slack_weight_s": (0.0, 2000.0),
     "policy.slack_scale_s": (30.0, 1800.0),
