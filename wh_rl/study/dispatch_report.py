@@ -118,8 +118,8 @@ def markdown(result: dict) -> str:
 def _search(setup: dict) -> str:
     """The room text's words on the hindsight search, where the study ran one."""
     evaluations = setup.get("hindsight_evaluations", 0)
-    return (f", then up to {evaluations} more executed plans a replication (the candidates at other weights, "
-            "repairs of late and long-waiting tasks) toward the candidates' lowest p95 wait and lowest weighted "
+    return (f", then up to {evaluations} more executed plans a replication (the candidates at other weights and "
+            "horizons and with an age term, repairs of late and long-waiting tasks) toward the candidates' lowest p95 wait and lowest weighted "
             "tardiness at once (`shift.hindsight_evaluations`)") if evaluations else ""
 
 
