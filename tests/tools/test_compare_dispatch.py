@@ -87,6 +87,8 @@ def test_toy_comparison(tmp_path, run_main):
     again = json.loads((tmp_path / "out" / "shift.json").read_text())
     # the tuning studies go on from their storage (every trial told), so only scoring looks jobs up again
     assert again["points"] == points and again["setup"]["reused"] == again["setup"]["job_count"] < len(jobs)
+    assert "this report was written from jobs earlier runs computed" in (tmp_path / "out" / "shift.md").read_text()
+    assert "this run took" in markdown and "written from jobs earlier runs" not in markdown
     assert (tmp_path / "sweep" / "optuna.journal").is_file()
     assert result["setup"]["reused"] == 0
 

@@ -65,9 +65,8 @@ def portable(arguments: str) -> str:
 def markdown(result: dict) -> str:
     setup = result["setup"]
     lines = ["# Dispatching rules over congested shifts", "",
-             f"Regenerate with `tools/run python tools/compare_dispatch.py {portable(setup['arguments'])}`; this run took "
-             f"{setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} of its "
-             f"{setup['job_count']} jobs already kept under the sweep folder. {setup['provenance']}.", "",
+             f"Regenerate with `tools/run python tools/compare_dispatch.py {portable(setup['arguments'])}`; "
+             f"{_run_time(setup)} {setup['provenance']}.", "",
              f"Setup: congestion on (`wh_rl.fleet.traffic`: one vehicle a cell, trips planned around each other, "
              f"idle vehicles parked at homes off the aisles), the `shift` options {', '.join(setup['maps'])} "
              f"(`conf/shift/`), Poisson arrivals for {setup['hours']:g} h then every task delivered, priority classes, "
@@ -113,6 +112,15 @@ def markdown(result: dict) -> str:
                   for rule in point["rules"]]
         lines.append("")
     return "\n".join(lines)
+
+
+def _run_time(setup: dict) -> str:
+    """What the run that wrote the report computed, and how long it took."""
+    if setup["reused"] == setup["job_count"]:
+        return (f"this report was written from jobs earlier runs computed (all {setup['job_count']} read back from "
+                "the sweep folder; their time: docs/study.md, \"The study's time\").")
+    return (f"this run took {setup['minutes']:.1f} min with {setup['jobs']} process(es), reusing the {setup['reused']} "
+            f"of its {setup['job_count']} jobs already kept under the sweep folder.")
 
 
 def _search(setup: dict) -> str:
