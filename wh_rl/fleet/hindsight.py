@@ -44,13 +44,14 @@ a choice by one score cannot be at or below two rules that are each best on one 
 aims at the candidates' ideal point (the lowest p95 wait and the lowest weighted tardiness of their
 runs; ``search``). It tries the candidate rules at other weights first: other urgency weights
 (``WEIGHT_FACTORS``), other horizons (``HORIZON_FACTORS``), and an age term (``AGE_VARIANTS``: with it
-``hungarian_urgency`` comes near ``fcfs``'s tail and keeps its own tardiness), then repairs, a try each in turn on two chains: from the plan nearest the target, and from the plan of
-the lowest p95 wait where it is late past the target (a few late tasks may cost less to move than a
-long tail). A repair moves the chain's worst late task (or, once none is late past the target, its
-longest wait past the target's p95) to one of the ``REPAIR_SLOTS`` vehicles free soonest after that
-task's arrival. Each try is executed in the shift, and a chain goes on from it if it is nearer the
-target; the search stops when the target is reached or the evaluations are spent. Every executed plan
-no other beats on both figures is reported (``HindsightPlan.front``): a study chooses among them across
+``hungarian_urgency`` comes near ``fcfs``'s tail and keeps its own tardiness), then repairs, a try each
+in turn on two chains: from the plan nearest the target, and from the plan of the lowest p95 wait
+where it is late past the target (a few late tasks may cost less to move than a long tail). A repair
+moves the chain's worst late task (or, once none is late past the target, its longest wait past the
+target's p95) to one of the ``REPAIR_SLOTS`` vehicles free soonest after that task's arrival. Each try
+is executed in the shift, and a chain goes on from it if it is nearer the target; the search stops when
+the target is reached or the evaluations are spent. Every executed plan no other beats on both figures
+is reported (``HindsightPlan.front``): a study chooses among them across
 its replications (``wh_rl.study.hindsight_choice``).
 """
 
