@@ -1,13 +1,17 @@
-"""Policy search for one shift: ``shift.rule=policy``'s parameters fitted by CMA-ES on training streams,
-``rolling_horizon``'s own two searched with the same budget (trials x replications) on the same streams,
-and the best few of each scored on validation streams, apart from both, which pick what ships.
+"""Policy search for one shift: ``shift.rule=policy``'s parameters fitted by CMA-ES on training streams, each
+tuned baseline's own (``rolling_horizon``: λ and horizon; ``hungarian_urgency``: λ) searched with the same
+budget (trials x replications) on the same streams, the best few of each scored on validation streams, apart
+from all, which pick what ships; then what ships, with the untuned baselines, on the study's held-out streams.
 
-Streams: training ``--seed + 1000`` (as the study tunes), validation ``--seed + 2000``, never the study's
-held-out ``--seed``. The objective is the study's (``wh_rl.study.dispatch.objective``: mean p95 wait plus
-weighted tardiness). Jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``;
+Streams: training ``--seed + 1000`` (as the study tunes), validation ``--seed + 2000``, held out ``--seed``
+(the study's, ``--held-out-replications`` of them: with the study's ``--sweep`` its untuned baselines' jobs are
+reused). The objective is the study's (``wh_rl.study.dispatch.objective``: mean p95 wait plus weighted
+tardiness). The policy searches ``--terms`` (by default the assignment's own weights: λ, horizon, age); its
+other terms stay off. Jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``;
 the CMA-ES studies live in ``--storage`` (default a journal file in the sweep folder), so a stopped search
 goes on. Writes ``--out`` (JSON: the budgets, each search's best and validated parameters, the validation
-figures and the paired difference against the tuned baseline).
+figures, the held-out figures and the policy's paired difference against every baseline) and prints the
+held-out table.
 
     tools/run python tools/search_policy.py --jobs 2 --map paper --vehicles 3 --rate 281
 """
@@ -28,24 +32,34 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
+    BASELINES,
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
     add_point_arguments,
     base_overrides,
+    best_baseline,
     figures_of,
     job_key,
+    mean_of,
     objective,
     paired,
+    rows,
 )
 from wh_rl.study.dispatch import per_replication as kept_figures
-from wh_rl.study.policy_search import POLICY_SPACE, ROLLING_HORIZON_SPACE, cma_search
+from wh_rl.study.policy_search import (
+    HUNGARIAN_URGENCY_SPACE,
+    POLICY_SPACE,
+    ROLLING_HORIZON_SPACE,
+    clipped,
+    cma_search,
+    middle,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
-SEARCHES = {"policy": POLICY_SPACE, "rolling_horizon": ROLLING_HORIZON_SPACE}
-START = {"urgency_weight_s": 1000.0, "horizon_s": 80.0, "age_weight": 0.0, "policy.loaded_weight": 0.0,
-         "policy.slack_weight_s": 0.0, "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0,
-         "policy.traffic_weight_s": 0.0}
-"""Where both searches start: rolling horizon at the study's usual weights, the policy's own terms off."""
+BASELINE_SEARCHES = {"rolling_horizon": ROLLING_HORIZON_SPACE, "hungarian_urgency": HUNGARIAN_URGENCY_SPACE}
+UNTUNED = [rule for rule in BASELINES if rule not in BASELINE_SEARCHES]
+TERMS = ["urgency_weight_s", "horizon_s", "age_weight"]
+"""The policy's terms searched unless ``--terms`` says otherwise."""
 
 
 def overrides(rule: str, params: dict) -> list[str]:
@@ -55,10 +69,13 @@ def overrides(rule: str, params: dict) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_point_arguments(parser)
+    parser.add_argument("--terms", nargs="+", default=TERMS, choices=list(POLICY_SPACE),
+                        help="the policy's parameters searched (the others stay off)")
     parser.add_argument("--trials", type=int, default=40, help="trials of each search")
     parser.add_argument("--batch", type=int, default=8, help="trials asked at a time (a CMA-ES generation)")
     parser.add_argument("--replications", type=int, default=6, help="training streams a trial")
     parser.add_argument("--validation-replications", type=int, default=10)
+    parser.add_argument("--held-out-replications", type=int, default=30, help="the study's streams (0: none)")
     parser.add_argument("--top", type=int, default=3, help="best trials of each search scored on validation")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=1, help="local processes")
@@ -70,14 +87,20 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("vehicles", "trials", "batch", "replications", "validation_replications", "top", "jobs"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')} {getattr(args, flag)}: must be at least 1")
+    if args.held_out_replications < 0:
+        parser.error(f"--held-out-replications {args.held_out_replications}: must be at least 0")
     study_args = SimpleNamespace(tool="search_policy", hours=args.hours, overrides=[], sweep=args.sweep,
                                  jobs=args.jobs, cluster=args.cluster)
-    training = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + TRAINING_SEED_OFFSET,
-                              args.replications)
-    validation = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + VALIDATION_SEED_OFFSET,
-                                args.validation_replications)
+
+    def streams(offset: int, replications: int) -> list[str]:
+        return base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + offset, replications)
+
+    training, validation = streams(TRAINING_SEED_OFFSET, args.replications), \
+        streams(VALIDATION_SEED_OFFSET, args.validation_replications)
+    searches = {"policy": {key: POLICY_SPACE[key] for key in args.terms}, **BASELINE_SEARCHES}
+    fixed = {"policy": clipped(middle({k: v for k, v in POLICY_SPACE.items() if k not in args.terms}))}
     try:
-        for rule in SEARCHES:
+        for rule in searches:
             prepare(compose(training + overrides(rule, {})))
         if args.cluster is not None:
             check_cluster(args.cluster)
@@ -87,31 +110,67 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     started = time.monotonic()
     result = {"setup": {"map": args.map, "vehicles": args.vehicles, "rate": args.rate, "hours": args.hours,
-                        "budget": {"trials": args.trials, "replications": args.replications},
-                        "validation_replications": args.validation_replications, "provenance": provenance()},
+                        "terms": args.terms, "budget": {"trials": args.trials, "replications": args.replications},
+                        "validation_replications": args.validation_replications,
+                        "held_out_replications": args.held_out_replications, "provenance": provenance()},
               "searches": {}}
-    for rule, space in SEARCHES.items():
-        def evaluate(params: list[dict], rule=rule) -> list[float]:
-            return [objective(f) for f in figures_of(study_args, [training + overrides(rule, p) for p in params])]
+    for rule, space in searches.items():
+        def params_of(trial_params: dict, rule=rule) -> dict:
+            return {**clipped(trial_params), **fixed.get(rule, {})}
 
-        name = f"search_policy:{rule}:" + job_key(training)
+        def evaluate(params: list[dict], rule=rule) -> list[float]:
+            return [objective(f) for f in figures_of(study_args, [training + overrides(rule, params_of(p))
+                                                                  for p in params])]
+
+        name = f"search_policy:{rule}:" + job_key(training + [f"{k}:{lo:g}:{hi:g}" for k, (lo, hi) in space.items()])
         study = cma_search(evaluate, space, args.trials, args.batch, storage=storage, name=name, seed=args.seed,
-                           start={key: START[key] for key in space})
+                           start=middle(space))
         best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:args.top]
-        scored = figures_of(study_args, [validation + overrides(rule, t.params) for t in best])
+        scored = figures_of(study_args, [validation + overrides(rule, params_of(t.params)) for t in best])
         chosen = min(range(len(best)), key=lambda i: objective(scored[i]))
-        result["searches"][rule] = {"training_best": {"params": study.best_params, "objective": study.best_value},
-                                    "shipped": {"params": best[chosen].params, "validation_objective":
+        result["searches"][rule] = {"training_best": {"params": params_of(study.best_params),
+                                                      "objective": study.best_value},
+                                    "shipped": {"params": params_of(best[chosen].params), "validation_objective":
                                                 objective(scored[chosen]),
                                                 "per_replication": kept_figures(scored[chosen])}}
         print(f"search_policy: {rule}: validated objective {objective(scored[chosen]):.1f} s "
               f"({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     point = {"rules": {rule: r["shipped"] for rule, r in result["searches"].items()}}
-    result["policy_against_rolling_horizon"] = paired(point, "policy", "rolling_horizon")  # on the validation streams
+    result["validation_against"] = {rule: paired(point, "policy", rule) for rule in BASELINE_SEARCHES}
+    if args.held_out_replications:
+        result["held_out"] = held_out(study_args, streams(0, args.held_out_replications), result["searches"])
+        print(held_out_table(result["held_out"]))
     result["setup"]["minutes"] = (time.monotonic() - started) / 60
     write_text(args.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
     print(f"search_policy: wrote {shown(args.out)}")
     return 0
+
+
+def held_out(study_args, streams: list[str], searches: dict) -> dict:
+    """What each search ships and every untuned baseline on the held-out streams, the best baseline (the
+    study's choice: lowest weighted tardiness, then p95 wait) and the policy's paired difference against each."""
+    rules = {rule: overrides(rule, search["shipped"]["params"]) for rule, search in searches.items()}
+    rules.update({rule: overrides(rule, {}) for rule in UNTUNED})
+    figures = figures_of(study_args, [streams + job for job in rules.values()])
+    point = {"rules": {rule: {"per_replication": kept_figures(f)} for rule, f in zip(rules, figures)}}
+    return {"per_replication": {rule: r["per_replication"] for rule, r in point["rules"].items()},
+            "best_baseline": best_baseline(point),
+            "policy_against": {rule: paired(point, "policy", rule) for rule in rules if rule != "policy"}}
+
+
+def held_out_table(result: dict) -> str:
+    """The held-out figures as a Markdown table: each rule's means and the policy's paired difference."""
+    lines = ["| rule | p95 wait s | weighted tardiness s | policy − rule: p95 | weighted tardiness |",
+             "|---|---:|---:|---:|---:|"]
+    for rule, columns in result["per_replication"].items():
+        figures = rows(columns)
+        against = result["policy_against"].get(rule)
+        diff = " | ".join(f"{against[key]['mean']:+.2f} ± {against[key]['half_width']:.2f}"
+                          for key in ("wait_s_p95", "weighted_tardiness_s")) if against else "— | —"
+        best = " (best baseline)" if rule == result["best_baseline"] else ""
+        lines.append(f"| {rule}{best} | {mean_of(figures, 'wait_s_p95'):.1f} | "
+                     f"{mean_of(figures, 'weighted_tardiness_s'):.3f} | {diff} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

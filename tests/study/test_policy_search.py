@@ -56,3 +56,22 @@ def test_the_policy_space_is_every_key_of_the_rule():
     # the learned value's weight is chosen on validation by tools/fit_dispatch_value.py, not by CMA-ES
     assert policy_keys == {f.name for f in fields(PolicyConfig)} - {"idle_cost_s", "value_weight_s", "value_model"}
     assert {"urgency_weight_s", "horizon_s", "age_weight"} <= set(POLICY_SPACE)  # the assignment's own weights
+
+
+def test_every_search_starts_at_rolling_horizon_with_the_other_terms_off():
+    from wh_rl.study.policy_search import HUNGARIAN_URGENCY_SPACE, ROLLING_HORIZON_SPACE, clipped, middle
+
+    assert clipped(middle(POLICY_SPACE)) == {"urgency_weight_s": 1000.0, "horizon_s": 80.0, "age_weight": 0.0,
+                                             "policy.loaded_weight": 0.0, "policy.slack_weight_s": 0.0,
+                                             "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0,
+                                             "policy.traffic_weight_s": 0.0}
+    assert middle(ROLLING_HORIZON_SPACE) == {"urgency_weight_s": 1000.0, "horizon_s": 80.0}
+    assert middle(HUNGARIAN_URGENCY_SPACE) == {"urgency_weight_s": 1000.0}
+
+
+def test_a_floored_term_below_zero_is_off():
+    from wh_rl.study.policy_search import clipped
+
+    assert clipped({"age_weight": -3.5, "policy.slack_weight_s": -1.0, "policy.traffic_weight_s": 2.0,
+                    "policy.loaded_weight": -0.5}) == {"age_weight": 0.0, "policy.slack_weight_s": 0.0,
+                                                       "policy.traffic_weight_s": 2.0, "policy.loaded_weight": -0.5}

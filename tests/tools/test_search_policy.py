@@ -1,5 +1,5 @@
-"""tools/search_policy.py at toy scale: both searches with the same budget, the validated choice, the
-paired comparison, a resumed search that runs nothing again, and bad values refused with one line."""
+"""tools/search_policy.py at toy scale: the three searches with the same budget, the validated choice, the
+held-out table against every baseline, a resumed search that runs nothing again, and bad values refused with one line."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 import search_policy  # noqa: E402
 
 TOY = ["--map", "paper", "--vehicles", "2", "--rate", "150", "--hours", "0.1", "--trials", "4", "--batch", "2",
-       "--replications", "2", "--validation-replications", "2", "--top", "2"]
+       "--replications", "2", "--validation-replications", "2", "--held-out-replications", "2", "--top", "2"]
 
 
 def test_toy_search(tmp_path, capsys):
@@ -22,12 +22,26 @@ def test_toy_search(tmp_path, capsys):
     assert search_policy.main(args) == 0
     result = json.loads((tmp_path / "search.json").read_text())
     assert result["setup"]["budget"] == {"trials": 4, "replications": 2}
-    assert set(result["searches"]) == {"policy", "rolling_horizon"}
+    assert set(result["searches"]) == {"policy", "rolling_horizon", "hungarian_urgency"}
     assert set(result["searches"]["rolling_horizon"]["shipped"]["params"]) == {"urgency_weight_s", "horizon_s"}
-    assert len(result["searches"]["policy"]["shipped"]["params"]) == len(search_policy.POLICY_SPACE)
+    assert set(result["searches"]["hungarian_urgency"]["shipped"]["params"]) == {"urgency_weight_s"}
+    policy = result["searches"]["policy"]["shipped"]["params"]
+    assert set(policy) == set(search_policy.POLICY_SPACE)  # every term: the unsearched ones off
+    assert {key: policy[key] for key in ("policy.loaded_weight", "policy.slack_weight_s", "policy.next_weight",
+                                         "policy.traffic_weight_s")} == dict.fromkeys(
+        ("policy.loaded_weight", "policy.slack_weight_s", "policy.next_weight", "policy.traffic_weight_s"), 0.0)
+    assert policy["age_weight"] >= 0  # searched around 0, clipped
     for search in result["searches"].values():
         assert len(search["shipped"]["per_replication"]["tasks"]) == 2  # the validation streams
-    assert set(result["policy_against_rolling_horizon"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}
+    assert set(result["validation_against"]) == {"rolling_horizon", "hungarian_urgency"}
+    held = result["held_out"]
+    assert set(held["per_replication"]) == {"policy", "rolling_horizon", "hungarian_urgency", "nearest", "fcfs",
+                                            "priority_nearest", "hungarian"}
+    assert all(len(f["tasks"]) == 2 for f in held["per_replication"].values())  # --held-out-replications
+    assert held["best_baseline"] in held["policy_against"] and "policy" not in held["policy_against"]
+    assert set(held["policy_against"]["fcfs"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].startswith("| rule | p95 wait s") and len([r for r in table if r.startswith("| ")]) == 1 + 7
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())
     stamps = [p.stat().st_mtime_ns for p in jobs]
     assert search_policy.main(args) == 0  # the studies go on from the storage: nothing runs again
@@ -38,6 +52,8 @@ def test_bad_values_are_one_line(tmp_path, run_main):
     zero = run_main(search_policy.main, "search_policy.py", *TOY, "--trials", "0", "--sweep", tmp_path / "sweep")
     assert zero.returncode == 2 and zero.stderr.splitlines()[-1] == \
         "search_policy.py: error: --trials 0: must be at least 1"
+    term = run_main(search_policy.main, "search_policy.py", *TOY, "--terms", "policy.nosuch", "--sweep", tmp_path / "s")
+    assert term.returncode == 2 and "--terms: invalid choice: 'policy.nosuch'" in term.stderr.splitlines()[-1]
     unknown = run_main(search_policy.main, "search_policy.py", "--map", "nosuchmap", "--sweep", tmp_path / "sweep")
     assert unknown.returncode == 1 and unknown.stderr.startswith("search_policy: ")
     assert len(unknown.stderr.splitlines()) == 1 and not (tmp_path / "sweep").exists()

@@ -13,17 +13,33 @@ from collections.abc import Callable
 
 POLICY_SPACE = {
     "urgency_weight_s": (0.0, 2000.0),
-    "horizon_s": (0.0, 120.0),
-    "age_weight": (0.0, 10.0),
+    "horizon_s": (0.0, 160.0),
+    "age_weight": (-10.0, 10.0),
     "policy.loaded_weight": (-1.0, 1.0),
-    "policy.slack_weight_s": (0.0, 2000.0),
-    "policy.slack_scale_s": (30.0, 1800.0),
+    "policy.slack_weight_s": (-2000.0, 2000.0),
+    "policy.slack_scale_s": (60.0, 540.0),
     "policy.next_weight": (-1.0, 1.0),
-    "policy.traffic_weight_s": (0.0, 300.0),
+    "policy.traffic_weight_s": (-300.0, 300.0),
 }
-"""``shift.rule=policy``'s parameters (``shift.<key>``) and the ranges searched."""
+"""``shift.rule=policy``'s parameters (``shift.<key>``) and the ranges searched. Each range's middle is where a
+search starts (Optuna's CMA-ES puts its first mean there): rolling horizon at λ 1000 s, horizon 80 s, and
+every other term off. A weight that must not be negative is searched over a range centred on 0 and
+``clipped`` to it, so that "off" is the middle, not an end a search cannot start from."""
+FLOORED = ("age_weight", "policy.slack_weight_s", "policy.traffic_weight_s")
+"""The keys whose negative values mean 0 (the term off)."""
 ROLLING_HORIZON_SPACE = {key: POLICY_SPACE[key] for key in ("urgency_weight_s", "horizon_s")}
-"""The baseline's own parameters, searched with the same budget."""
+HUNGARIAN_URGENCY_SPACE = {"urgency_weight_s": POLICY_SPACE["urgency_weight_s"]}
+"""The baselines' own parameters, searched with the same budget."""
+
+
+def clipped(params: dict[str, float]) -> dict[str, float]:
+    """A trial's parameters as the rule reads them: ``FLOORED`` keys' negative values as 0."""
+    return {key: max(value, 0.0) if key in FLOORED else value for key, value in params.items()}
+
+
+def middle(space: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """Each range's middle: a search's first trial and the value of a parameter left out of it."""
+    return {key: (low + high) / 2 for key, (low, high) in space.items()}
 
 
 def cma_search(evaluate: Callable[[list[dict]], list[float]], space: dict[str, tuple[float, float]], trials: int,
