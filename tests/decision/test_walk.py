@@ -61,22 +61,22 @@ def test_the_walks_paths_and_distances_are_the_env_paths():
 
 
 def test_the_walks_inference_tensors_leave_training_and_later_decisions_alone():
-    """The walk works under inference_mode and the planner keeps its last value maps: a training step after it
-    still gets gradients, and a no_grad call after it (reusing those maps) gives the values of a fresh network."""
+    """The walk works under inference_mode and propagates its frames itself: the planner's cache of its last value
+    maps (what training's and the env path's calls reuse) is left as it was, and a training step after a walk
+    still gets gradients."""
     layout = load_layout("paper")
     walking = TaskSelector.from_checkpoint(MODEL, layout=layout)
     env = walking.env(8, 4)
     scenarios = env.reset()
     network = walking.walking_network(env)
-    walking(scenarios["vehicle_position"], scenarios["task_positions"], distances=False)
     observation = scenarios["observation"]
     with torch.no_grad():
-        reused = network(observation)
-    network._cache = None
-    with torch.no_grad():
-        fresh = network(observation)
-    assert torch.equal(reused, fresh)
+        before = network(observation)
+    cached = network._cache
     walking(scenarios["vehicle_position"], scenarios["task_positions"], distances=False)
+    assert network._cache is cached
+    with torch.no_grad():
+        assert torch.equal(network(observation), before)
     network(observation).sum().backward()
     grads = [p.grad for p in network.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads) and any(g.abs().sum() > 0 for g in grads)

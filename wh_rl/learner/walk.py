@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from wh_rl.learner.planner import NEIGHBOURS, UNREACHED, ValuePropagationQ, value_features
+from wh_rl.learner.planner import NEIGHBOURS, UNREACHED, ValuePropagationQ, propagate, value_features
 from wh_rl.warehouse.env import NO_TASK
 from wh_rl.warehouse.layout import Layout
 from wh_rl.warehouse.rollouts import step_limit
@@ -49,7 +49,10 @@ class MoveValues:
         self.net = net
         frame = torch.nn.functional.pad(frames, (1, 1, 1, 1), value=net.codes.obstacle)
         batch, height, width = frame.shape
-        self.values = net.value_map(frame).flatten(1).clamp_min(UNREACHED)
+        # straight from the static map: a search's frames are new, so value_map's cache of the last maps would
+        # only cost the hashing
+        values = propagate(*net.goal_and_gate(net.static_planes(frame)), net.iterations)
+        self.values = values.flatten(1).clamp_min(UNREACHED)
         self.codes = frame.flatten(1)
         self.offsets = torch.tensor([dr * width + dc for dr, dc in NEIGHBOURS])
         near = np.arange(-AHEAD, AHEAD + 1)
