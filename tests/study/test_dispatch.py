@@ -1,6 +1,6 @@
 """wh_rl.study.dispatch: a job's key (its overrides and the content of the model file it names), the 95 %
 t interval, the paired difference, the best baseline, the hindsight job's candidates and the sustained rate, each
-worked out by hand."""
+and the learned dispatcher's goal check, worked out by hand."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from wh_rl.study.dispatch import (
     best_baseline,
     compare,
     front,
+    goal_check,
     hindsight_overrides,
     interval,
     job_key,
@@ -83,3 +84,38 @@ def test_the_reports_command_leaves_out_the_machines_folders():
     assert portable("--jobs 2 --sweep /root/s/sweep --out=/root/s/out --hindsight-evaluations 12") == \
         "--jobs 2 --hindsight-evaluations 12"
     assert portable("--maps paper 'shift.hours=0.5'") == "--maps paper shift.hours=0.5"
+
+
+def _goal_point(learned_p95, learned_late, hindsight_p95=(80.0, 88.0, 96.0, 104.0)):
+    """hungarian_urgency the best baseline (no tardiness; fcfs has less p95 but is late), hindsight 20 % below it."""
+    figures = {"hungarian_urgency": ([100.0, 110.0, 120.0, 130.0], [0.0] * 4),
+               "fcfs": ([90.0, 95.0, 100.0, 105.0], [2.0] * 4), "learned": (learned_p95, learned_late),
+               "hindsight": (list(hindsight_p95), [0.0] * 4)}
+    return {"rules": {rule: {"per_replication": {"wait_s_p95": list(p95), "weighted_tardiness_s": list(late)}}
+                      for rule, (p95, late) in figures.items()}}
+
+
+def test_the_goal_at_high_load_is_the_smaller_of_ten_percent_and_half_the_hindsight_gap():
+    hu = [100.0, 110.0, 120.0, 130.0]
+    check = goal_check(_goal_point([0.85 * v for v in hu], [0.5] * 4), "learned", 1.0)
+    assert check["best_baseline"] == "hungarian_urgency" and check["level"] == pytest.approx(0.975)  # 2 baselines
+    assert check["hindsight_gap"] == pytest.approx(0.2) and check["needed"] == pytest.approx(0.1)
+    assert check["wait_s_p95"]["mean"] == pytest.approx(-17.25) and check["wait_s_p95"]["relative"] == \
+        pytest.approx(-0.15)
+    assert check["weighted_tardiness_s"]["met"] and check["met"]  # 0.5 s against 0: both under a second
+    short = goal_check(_goal_point([0.95 * v for v in hu], [0.0] * 4), "learned", 1.0)
+    assert not short["wait_s_p95"]["met"] and not short["met"]  # 5 % lower, the interval below 0, but 10 % needed
+    near = goal_check(_goal_point([0.95 * v for v in hu], [0.0] * 4, [94.0, 103.4, 112.8, 122.2]), "learned", 0.95)
+    assert near["hindsight_gap"] == pytest.approx(0.06) and near["needed"] == pytest.approx(0.03) and near["met"]
+    late = goal_check(_goal_point([0.85 * v for v in hu], [3.0, 3.5, 2.5, 3.0]), "learned", 1.0)
+    assert late["wait_s_p95"]["met"] and not late["weighted_tardiness_s"]["met"] and not late["met"]
+    assert late["weighted_tardiness_s"]["relative"] is None  # against no tardiness at all
+
+
+def test_the_goal_at_lower_load_is_no_worse_on_either_figure():
+    hu = [100.0, 110.0, 120.0, 130.0]
+    assert goal_check(_goal_point(hu, [0.0] * 4), "learned", 0.5)["met"]  # equal: no worse
+    worse = goal_check(_goal_point([v + 5.0 for v in hu], [0.0] * 4), "learned", 0.85)
+    assert worse["needed"] == 0.0 and not worse["wait_s_p95"]["met"] and worse["weighted_tardiness_s"]["met"]
+    noisy = goal_check(_goal_point([v + d for v, d in zip(hu, (9.0, -7.0, 8.0, -6.0))], [0.0] * 4), "learned", 0.85)
+    assert noisy["wait_s_p95"]["mean"] == pytest.approx(1.0) and noisy["met"]  # higher, but not beyond the interval

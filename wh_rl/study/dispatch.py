@@ -37,8 +37,11 @@ COLUMNS = [("wait_s_mean", "wait s"), ("wait_s_p95", "wait p95 s"), ("weighted_t
 TRAINING_SEED_OFFSET = 1000
 VALIDATION_SEED_OFFSET = 2000
 """Streams ``seed + 1000`` train (tuning, searches, fits), ``seed + 2000`` validate (what ships), ``seed`` is held out."""
-GOAL_UTILISATION, GOAL_GAIN = 0.85, 0.10
-"""The issue's goal: where utilisation is at least 0.85, 10 % lower weighted tardiness and p95 wait."""
+GOAL_LOAD, GOAL_GAIN, TARDINESS_FLOOR_S, CONFIDENCE = 0.95, 0.10, 1.0, 0.95
+"""The learned dispatcher's goal (issue 49): at loads of 0.95 and more its p95 wait below the best baseline's, the
+interval excluding zero, by ``GOAL_GAIN`` or half the best baseline's gap to hindsight, whichever is smaller, and
+its weighted tardiness not higher (the interval's upper end at most 0, or both means under ``TARDINESS_FLOOR_S``);
+at lower loads no worse on either figure. Paired ``CONFIDENCE`` intervals, Bonferroni over the baselines."""
 SUSTAINED_SHARE = 0.9
 """A rule sustains a rate when its fleet delivers at least this share of the window's arrivals within the window."""
 
@@ -195,14 +198,15 @@ def tune(args, targets: list[tuple[str, int, float, float]]) -> dict[tuple[str, 
     return best
 
 
-def interval(values: list[float]) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % t interval."""
+def interval(values: list[float], level: float = CONFIDENCE) -> tuple[float, float]:
+    """Mean and the half-width of its ``level`` t interval."""
     from scipy import stats
 
     values = np.asarray(values, dtype=float)
     if values.size < 2:
         return float(values.mean()), 0.0
-    return float(values.mean()), float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
+    quantile = stats.t.ppf(1 - (1 - level) / 2, values.size - 1)
+    return float(values.mean()), float(quantile * values.std(ddof=1) / math.sqrt(values.size))
 
 
 def per_replication(figures: list[dict]) -> dict[str, list]:
@@ -221,12 +225,12 @@ def sustained(point_rules: dict, hours: float) -> dict[str, bool]:
             >= SUSTAINED_SHARE for rule, r in point_rules.items()}
 
 
-def compare(point: dict, rule: str, best: str, name: str) -> tuple[float, float, float]:
-    """(mean of rule - best, its 95 % half-width, relative to best's mean), paired by replication."""
+def compare(point: dict, rule: str, best: str, name: str, level: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(mean of rule - best, its ``level`` half-width, relative to best's mean), paired by replication."""
     a = point["rules"][rule]["per_replication"][name]
     b = point["rules"][best]["per_replication"][name]
     diffs = [x - y for x, y in zip(a, b) if x is not None and y is not None]
-    mu, half = interval(diffs)
+    mu, half = interval(diffs, level)
     base = float(np.mean([y for y in b if y is not None]))
     return mu, half, (mu / base if base else float("nan"))
 
@@ -236,6 +240,41 @@ def paired(point: dict, rule: str, against: str) -> dict:
     as mean, half_width and relative (None where 0/0), for a JSON report."""
     return {key: dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in compare(
         point, rule, against, key)))) for key in ("wait_s_p95", "weighted_tardiness_s", "wait_s_mean")}
+
+
+def goal_check(point: dict, rule: str, load: float) -> dict:
+    """``GOAL_LOAD``'s goal for ``rule`` at one point (``point["rules"]``: the baselines' and ``rule``'s
+    per-replication figures on the same streams, and hindsight's where it was run) against the best baseline:
+    the share of p95 wait it must gain (``needed``), each figure's paired difference (mean, half-width at the
+    Bonferroni level over the point's baselines, relative) and whether it is met."""
+    baselines = [r for r in point["rules"] if r in BASELINES]
+    level = 1 - (1 - CONFIDENCE) / len(baselines)
+    best = best_baseline(point)
+    means = {key: (mean_of(rows(point["rules"][rule]["per_replication"]), key),
+                   mean_of(rows(point["rules"][best]["per_replication"]), key))
+             for key in ("wait_s_p95", "weighted_tardiness_s")}
+    p95 = compare(point, rule, best, "wait_s_p95", level)
+    late = compare(point, rule, best, "weighted_tardiness_s", level)
+    both_small = max(means["weighted_tardiness_s"]) < TARDINESS_FLOOR_S
+    if load >= GOAL_LOAD:
+        gap = None
+        if REFERENCE in point["rules"]:
+            hindsight = mean_of(rows(point["rules"][REFERENCE]["per_replication"]), "wait_s_p95")
+            gap = (means["wait_s_p95"][1] - hindsight) / means["wait_s_p95"][1]
+        needed = GOAL_GAIN if gap is None else max(min(GOAL_GAIN, gap / 2), 0.0)
+        p95_met = p95[0] + p95[1] < 0 and -p95[2] >= needed
+        late_met = late[0] + late[1] <= 0 or both_small
+    else:
+        needed, gap = 0.0, None
+        p95_met = p95[0] - p95[1] <= 0
+        late_met = late[0] - late[1] <= 0 or both_small
+    return {"best_baseline": best, "level": level, "hindsight_gap": gap, "needed": needed,
+            "wait_s_p95": _checked(p95, p95_met), "weighted_tardiness_s": _checked(late, late_met),
+            "met": p95_met and late_met}
+
+
+def _checked(difference: tuple[float, float, float], met: bool) -> dict:
+    return {**dict(zip(("mean", "half_width", "relative"), (None if v != v else v for v in difference))), "met": met}
 
 
 def best_baseline(point: dict) -> str:

@@ -16,12 +16,14 @@ from wh_rl.study.dispatch import (
     COLUMNS,
     GAPS,
     GOAL_GAIN,
-    GOAL_UTILISATION,
+    GOAL_LOAD,
     REFERENCE,
     SUSTAINED_SHARE,
+    TARDINESS_FLOOR_S,
     TRAINING_SEED_OFFSET,
     best_baseline,
     compare,
+    goal_check,
     group,
     interval,
     sustained,
@@ -185,28 +187,27 @@ def gap_text(point: dict, rule: str, key: str) -> str:
 
 
 def goals(result: dict, rule: str = "learned") -> list[str]:
-    """The issue's goals for ``rule``: at every point where the best baseline's utilisation is
-    at least ``GOAL_UTILISATION``, weighted tardiness and p95 wait ``GOAL_GAIN`` lower with the
-    paired interval excluding zero; and a sustained rate at least the best baseline's."""
+    """The goals of ``rule`` at every point (``wh_rl.study.dispatch.goal_check``: at loads of 0.95 and more a
+    lower p95 wait than the best baseline's by the share it needs, weighted tardiness not higher; below, no
+    worse), and its sustained rate against the best baseline's (the moonshot)."""
     points = [p for p in result["points"] if rule in p["rules"]]
     if not points:
         return []
-    lines = ["", f"## Goals ({rule})", ""]
+    lines = ["", f"## Goals ({rule})", "",
+             f"At loads of {GOAL_LOAD:g} and more: p95 wait below the best baseline's with the paired interval "
+             f"excluding zero, by {100 * GOAL_GAIN:g} % or half the best baseline's gap to hindsight, whichever is "
+             f"smaller, and weighted tardiness not higher (the interval's upper end at most 0, or both under "
+             f"{TARDINESS_FLOOR_S:g} s); below, no worse on either figure. Paired intervals at the Bonferroni level "
+             "over the point's baselines.", ""]
     for point in points:
-        best = best_baseline(point)
-        busy = interval(point["rules"][best]["per_replication"]["utilisation"])[0]
-        if busy < GOAL_UTILISATION:
-            continue
-        verdicts = []
-        for key, name in (("weighted_tardiness_s", "weighted tardiness"), ("wait_s_p95", "p95 wait")):
-            mu, half, relative = compare(point, rule, best, key)
-            if math.isnan(relative) and mu == 0:
-                verdicts.append(f"{name}: no task late under either rule (nothing to reduce)")
-                continue
-            met = mu + half < 0 and relative <= -GOAL_GAIN
-            verdicts.append(f"{name} {'met' if met else 'missed'} ({difference_text(mu, half, relative)})")
-        lines.append(f"- {point['map']}, {point['vehicles']} vehicles, {format_value(point['rate'])}/h, utilisation "
-                     f"{busy:.2f}, against {best}: " + "; ".join(verdicts) + ".")
+        check = goal_check(point, rule, point["load"])
+        verdicts = [f"{name} {'met' if check[key]['met'] else 'missed'}: "
+                    + difference_text(check[key]["mean"], check[key]["half_width"],
+                                      float("nan") if check[key]["relative"] is None else check[key]["relative"])
+                    for key, name in (("wait_s_p95", "p95 wait"), ("weighted_tardiness_s", "weighted tardiness"))]
+        needed = f", needs {100 * check['needed']:.1f} % lower p95" if point["load"] >= GOAL_LOAD else ""
+        lines.append(f"- {point['map']}, {point['vehicles']} vehicles, load {point['load']:g}, against "
+                     f"{check['best_baseline']}{needed}: " + "; ".join(verdicts) + ".")
     for (shift, vehicles), group_points in group(points).items():
         rates = {r: max([p["rate"] for p in group_points if sustained(p["rules"], result["setup"]["hours"])[r]],
                         default=0.0) for r in group_points[0]["rules"]}
