@@ -33,12 +33,14 @@ from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     BASELINES,
+    REFERENCE,
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
     add_point_arguments,
     base_overrides,
     best_baseline,
     figures_of,
+    goal_check,
     job_key,
     mean_of,
     objective,
@@ -81,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="local processes")
     parser.add_argument("--cluster", default=None, help="a Dask scheduler's address (tcp://HOST:8786)")
     parser.add_argument("--storage", default=None, help="Optuna storage (default: <sweep>/optuna.journal)")
+    parser.add_argument("--study", type=absolute_path, default=ROOT / "docs" / "results" / "shift.json",
+                        help="the study's report: at its point on the same held-out streams, hindsight's figures "
+                             "give the goal check (no such point: none)")
     parser.add_argument("--sweep", type=absolute_path, default=ROOT / "runs" / "search_policy")
     parser.add_argument("--out", type=absolute_path, default=ROOT / "runs" / "search_policy" / "search.json")
     args = parser.parse_args(argv)
@@ -140,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.held_out_replications:
         result["held_out"] = held_out(study_args, streams(0, args.held_out_replications), result["searches"])
         print(held_out_table(result["held_out"]))
+        reference = study_point(args)
+        if reference is not None:
+            rules = {**result["held_out"]["per_replication"], REFERENCE: reference["rules"][REFERENCE]["per_replication"]}
+            result["held_out"]["goal"] = goal_check({"rules": {r: {"per_replication": f} for r, f in rules.items()}},
+                                                    "policy", reference["load"])
+            print(goal_line(result["held_out"]["goal"], reference["load"]))
     result["setup"]["minutes"] = (time.monotonic() - started) / 60
     write_text(args.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
     print(f"search_policy: wrote {shown(args.out)}")
@@ -156,6 +167,28 @@ def held_out(study_args, streams: list[str], searches: dict) -> dict:
     return {"per_replication": {rule: r["per_replication"] for rule, r in point["rules"].items()},
             "best_baseline": best_baseline(point),
             "policy_against": {rule: paired(point, "policy", rule) for rule in rules if rule != "policy"}}
+
+
+def study_point(args) -> dict | None:
+    """The point of the study's report (``--study``) at this map, fleet and rate, on the same held-out streams
+    (seed, replications, hours), with a hindsight row; None where there is none."""
+    if not args.study.is_file():
+        return None
+    study = json.loads(args.study.read_text())
+    setup = study.get("setup", {})
+    if (setup.get("seed"), setup.get("replications"), setup.get("hours")) != \
+            (args.seed, args.held_out_replications, args.hours):
+        return None
+    return next((p for p in study.get("points", []) if (p["map"], p["vehicles"]) == (args.map, args.vehicles)
+                 and abs(p["rate"] - args.rate) < 1e-6 and REFERENCE in p["rules"]), None)
+
+
+def goal_line(goal: dict, load: float) -> str:
+    figures = "; ".join(f"{name} {goal[key]['mean']:+.2f} ± {goal[key]['half_width']:.2f} "
+                        f"({'met' if goal[key]['met'] else 'missed'})"
+                        for key, name in (("wait_s_p95", "p95 wait"), ("weighted_tardiness_s", "weighted tardiness")))
+    return (f"search_policy: goal at load {load:g} against {goal['best_baseline']} (needs "
+            f"{100 * goal['needed']:.1f} % lower p95): {'met' if goal['met'] else 'missed'}; {figures}")
 
 
 def held_out_table(result: dict) -> str:

@@ -18,7 +18,11 @@ TOY = ["--map", "paper", "--vehicles", "2", "--rate", "150", "--hours", "0.1", "
 
 
 def test_toy_search(tmp_path, capsys):
-    args = [*TOY, "--sweep", str(tmp_path / "sweep"), "--out", str(tmp_path / "search.json")]
+    study = tmp_path / "shift.json"  # the study's report at this point on the same held-out streams: hindsight's row
+    hindsight = {"wait_s_p95": [1.0, 1.0], "weighted_tardiness_s": [0.0, 0.0]}
+    study.write_text(json.dumps({"setup": {"seed": 0, "replications": 2, "hours": 0.1}, "points": [
+        {"map": "paper", "vehicles": 2, "rate": 150.0, "load": 1.0, "rules": {"hindsight": {"per_replication": hindsight}}}]}))
+    args = [*TOY, "--sweep", str(tmp_path / "sweep"), "--out", str(tmp_path / "search.json"), "--study", str(study)]
     assert search_policy.main(args) == 0
     result = json.loads((tmp_path / "search.json").read_text())
     assert result["setup"]["budget"] == {"trials": 4, "replications": 2}
@@ -42,10 +46,16 @@ def test_toy_search(tmp_path, capsys):
     assert set(held["policy_against"]["fcfs"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}
     table = capsys.readouterr().out.splitlines()
     assert table[0].startswith("| rule | p95 wait s") and len([r for r in table if r.startswith("| ")]) == 1 + 7
+    goal = held["goal"]  # hindsight 1 s: the gap is nearly all of the best baseline's p95, so 10 % is needed
+    assert goal["best_baseline"] == held["best_baseline"] and goal["needed"] == 0.1
+    assert set(goal) >= {"wait_s_p95", "weighted_tardiness_s", "met", "level"}
+    assert f"search_policy: goal at load 1 against {goal['best_baseline']} (needs 10.0 % lower p95): " in "\n".join(table)
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())
     stamps = [p.stat().st_mtime_ns for p in jobs]
-    assert search_policy.main(args) == 0  # the studies go on from the storage: nothing runs again
+    elsewhere = [*args[:-1], str(tmp_path / "none.json")]  # no study report: no goal check
+    assert search_policy.main(elsewhere) == 0  # the studies go on from the storage: nothing runs again
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
+    assert "goal" not in json.loads((tmp_path / "search.json").read_text())["held_out"]
 
 
 def test_bad_values_are_one_line(tmp_path, run_main):
