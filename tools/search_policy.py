@@ -41,31 +41,25 @@ from wh_rl.study.dispatch import (
     best_baseline,
     figures_of,
     goal_check,
-    job_key,
     mean_of,
-    objective,
     paired,
     rows,
+    rule_overrides,
 )
 from wh_rl.study.dispatch import per_replication as kept_figures
 from wh_rl.study.policy_search import (
     HUNGARIAN_URGENCY_SPACE,
     POLICY_SPACE,
     ROLLING_HORIZON_SPACE,
+    TERMS,
     clipped,
-    cma_search,
     middle,
+    search_rule,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINE_SEARCHES = {"rolling_horizon": ROLLING_HORIZON_SPACE, "hungarian_urgency": HUNGARIAN_URGENCY_SPACE}
 UNTUNED = [rule for rule in BASELINES if rule not in BASELINE_SEARCHES]
-TERMS = ["urgency_weight_s", "horizon_s", "age_weight"]
-"""The policy's terms searched unless ``--terms`` says otherwise."""
-
-
-def overrides(rule: str, params: dict) -> list[str]:
-    return [f"shift.rule={rule}", *(f"shift.{key}={value:.6g}" for key, value in params.items())]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     fixed = {"policy": clipped(middle({k: v for k, v in POLICY_SPACE.items() if k not in args.terms}))}
     try:
         for rule in searches:
-            prepare(compose(training + overrides(rule, {})))
+            prepare(compose(training + rule_overrides(rule, {})))
         if args.cluster is not None:
             check_cluster(args.cluster)
         storage = optuna_storage(args.storage, args.sweep / "optuna.journal")
@@ -120,26 +114,11 @@ def main(argv: list[str] | None = None) -> int:
                         "held_out_replications": args.held_out_replications, "provenance": provenance()},
               "searches": {}}
     for rule, space in searches.items():
-        def params_of(trial_params: dict, rule=rule) -> dict:
-            return {**clipped(trial_params), **fixed.get(rule, {})}
-
-        def evaluate(params: list[dict], rule=rule) -> list[float]:
-            return [objective(f) for f in figures_of(study_args, [training + overrides(rule, params_of(p))
-                                                                  for p in params])]
-
-        name = f"search_policy:{rule}:" + job_key(training + [f"{k}:{lo:g}:{hi:g}" for k, (lo, hi) in space.items()])
-        study = cma_search(evaluate, space, args.trials, args.batch, storage=storage, name=name, seed=args.seed,
-                           start=middle(space))
-        best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:args.top]
-        scored = figures_of(study_args, [validation + overrides(rule, params_of(t.params)) for t in best])
-        chosen = min(range(len(best)), key=lambda i: objective(scored[i]))
-        result["searches"][rule] = {"training_best": {"params": params_of(study.best_params),
-                                                      "objective": study.best_value},
-                                    "shipped": {"params": params_of(best[chosen].params), "validation_objective":
-                                                objective(scored[chosen]),
-                                                "per_replication": kept_figures(scored[chosen])}}
-        print(f"search_policy: {rule}: validated objective {objective(scored[chosen]):.1f} s "
-              f"({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
+        result["searches"][rule] = search_rule(study_args, rule, space, fixed.get(rule, {}), training, validation,
+                                               trials=args.trials, batch=args.batch, top=args.top, storage=storage,
+                                               seed=args.seed)
+        print(f"search_policy: {rule}: validated objective {result['searches'][rule]['shipped']['validation_objective']:.1f}"
+              f" s ({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     point = {"rules": {rule: r["shipped"] for rule, r in result["searches"].items()}}
     result["validation_against"] = {rule: paired(point, "policy", rule) for rule in BASELINE_SEARCHES}
     if args.held_out_replications:
@@ -160,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
 def held_out(study_args, streams: list[str], searches: dict) -> dict:
     """What each search ships and every untuned baseline on the held-out streams, the best baseline (the
     study's choice: lowest weighted tardiness, then p95 wait) and the policy's paired difference against each."""
-    rules = {rule: overrides(rule, search["shipped"]["params"]) for rule, search in searches.items()}
-    rules.update({rule: overrides(rule, {}) for rule in UNTUNED})
+    rules = {rule: rule_overrides(rule, search["shipped"]["params"]) for rule, search in searches.items()}
+    rules.update({rule: rule_overrides(rule, {}) for rule in UNTUNED})
     figures = figures_of(study_args, [streams + job for job in rules.values()])
     point = {"rules": {rule: {"per_replication": kept_figures(f)} for rule, f in zip(rules, figures)}}
     return {"per_replication": {rule: r["per_replication"] for rule, r in point["rules"].items()},

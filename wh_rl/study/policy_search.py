@@ -4,7 +4,9 @@ figures, trials asked a batch at a time so that a batch's shifts run side by sid
 The objective is ``wh_rl.study.dispatch.objective``: the mean over the training streams of p95 wait plus
 weighted tardiness (both seconds, the two goal figures), the same streams for every trial (common random
 numbers). The study lives in an Optuna storage, so a search that is stopped goes on where it was, and
-drivers on several machines that share an RDB storage share the search.
+drivers on several machines that share an RDB storage share the search. ``search_rule`` is one rule's search
+and its validated choice, shared by ``tools/search_policy.py`` and ``python -m wh_rl.train_dispatch`` (the same
+study names and jobs, so either goes on with the other's work).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ POLICY_SPACE = {
 search starts (Optuna's CMA-ES puts its first mean there): rolling horizon at λ 1000 s, horizon 80 s, and
 every other term off. A weight that must not be negative is searched over a range centred on 0 and
 ``clipped`` to it, so that "off" is the middle, not an end a search cannot start from."""
+TERMS = ["urgency_weight_s", "horizon_s", "age_weight"]
+"""The policy's terms searched by default (the assignment's own weights); the others stay off."""
 FLOORED = ("age_weight", "policy.slack_weight_s", "policy.traffic_weight_s")
 """The keys whose negative values mean 0 (the term off)."""
 ROLLING_HORIZON_SPACE = {key: POLICY_SPACE[key] for key in ("urgency_weight_s", "horizon_s")}
@@ -67,3 +71,30 @@ def cma_search(evaluate: Callable[[list[dict]], list[float]], space: dict[str, t
         for trial, value in zip(asked, evaluate(params)):
             study.tell(trial, value)
     return study
+
+
+def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
+                training: list[str], validation: list[str], *, trials: int, batch: int, top: int, storage,
+                seed: int) -> dict:
+    """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
+    (overrides; every trial the same streams), then its best ``top`` trials on the ``validation`` shift, the
+    lowest of which ships. ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster).
+    Returns ``training_best`` (params, objective) and ``shipped`` (params as the rule reads them, the validation
+    objective and per-replication figures)."""
+    from wh_rl.study.dispatch import figures_of, job_key, objective, per_replication, rule_overrides
+
+    def params_of(trial_params: dict) -> dict:
+        return {**clipped(trial_params), **fixed}
+
+    def evaluate(params: list[dict]) -> list[float]:
+        return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, params_of(p))
+                                                               for p in params])]
+
+    name = f"search_policy:{rule}:" + job_key(training + [f"{k}:{lo:g}:{hi:g}" for k, (lo, hi) in space.items()])
+    study = cma_search(evaluate, space, trials, batch, storage=storage, name=name, seed=seed, start=middle(space))
+    best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:top]
+    scored = figures_of(engine_args, [validation + rule_overrides(rule, params_of(t.params)) for t in best])
+    chosen = min(range(len(best)), key=lambda i: objective(scored[i]))
+    return {"training_best": {"params": params_of(study.best_params), "objective": study.best_value},
+            "shipped": {"params": params_of(best[chosen].params), "validation_objective": objective(scored[chosen]),
+                        "per_replication": per_replication(scored[chosen])}}
