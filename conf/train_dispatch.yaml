@@ -1,44 +1,40 @@
-# python -m wh_rl.train_dispatch [key=value ...]: the learned dispatcher (shift.rule=learned), trained by a
-# double DQN in the SimPy shift (wh_rl.fleet.dispatch_env). Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig.
-# Each scenario is a line of wh_rl.simulate overrides; the arrival rates are 0.7, 0.85 and 1.0 times each fleet's
-# capacity as tools/compare_dispatch.py measured it (docs/results/shift.md, "Capacity"), congestion on.
+# python -m wh_rl.train_dispatch [key=value ...]: the learned dispatcher (shift.rule=learned), shift.rule=policy's
+# parameters fit by policy search (CMA-ES) on each scenario's training shifts, chosen on validation shifts
+# (wh_rl.train_dispatch). Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig. Each scenario is a line of
+# wh_rl.simulate overrides (map, fleet, arrival rate; congestion on): the study's points (docs/results/shift.md:
+# 0.5, 0.85, 0.95 and 1.0 times each fleet's capacity), so that every point has its own parameter set.
 defaults:
   - wh_rl_train_dispatch_schema
   - _self_
 
 scenarios:
-  - shift=paper shift.vehicles=3 shift.arrivals_per_hour=197
-  - shift=paper shift.vehicles=3 shift.arrivals_per_hour=239
+  - shift=paper shift.vehicles=3 shift.arrivals_per_hour=140.5
+  - shift=paper shift.vehicles=3 shift.arrivals_per_hour=238.8
+  - shift=paper shift.vehicles=3 shift.arrivals_per_hour=266.9
   - shift=paper shift.vehicles=3 shift.arrivals_per_hour=281
-  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=359
-  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=436
-  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=513
-  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=377
-  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=458
-  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=539
-hours: 1.0              # each training shift's arrival window (the shift then runs until every task is delivered)
-steps: 40000            # agent decisions (choices among two or more open tasks)
-frames_per_batch: 64
-updates_per_batch: 8
-batch_size: 128
-buffer_size: 100000
-learning_starts: 1000
-lr: 0.0005
-gamma: 0.98             # per decision
-tau: 0.005              # SoftUpdate of the target network
-eps_start: 0.3
-eps_end: 0.02
-eps_steps: 20000
-hidden: 64
-prior_weight_s: 1000.0  # the prior's urgency weight (hungarian_urgency's cost, before training)
-max_tasks: 8            # tasks offered a step: half the nearest, half the most urgent
-cost_scale_s: 1000.0    # reward = -(wait^2 / wait_scale_s + lateness_weight x class weight x lateness) / this,
-wait_scale_s: 300.0     #   per delivered task (wh_rl.fleet.dispatch_env)
-lateness_weight: 10.0
+  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=256.3
+  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=435.8
+  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=487
+  - shift=paper shift.vehicles=10 shift.arrivals_per_hour=512.7
+  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=269.7
+  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=458.4
+  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=512.4
+  - shift=paper shift.vehicles=20 shift.arrivals_per_hour=539.3
+  - shift=warehouse shift.vehicles=10 shift.arrivals_per_hour=304.3
+  - shift=warehouse shift.vehicles=10 shift.arrivals_per_hour=340.1
+  - shift=warehouse shift.vehicles=10 shift.arrivals_per_hour=358
+hours: 1.0              # each shift's arrival window (a shift then runs until every task is delivered)
+terms: [urgency_weight_s, horizon_s, age_weight]  # the policy's parameters searched; its other terms stay off
+trials: 40              # CMA-ES trials a scenario
+batch: 8                # trials asked at a time (a generation), run side by side on `jobs` processes
+replications: 6         # training streams a trial (seed + 1000; the same for every trial)
+validation_replications: 10  # streams scoring the best `top` trials (seed + 2000): the lowest ships
+top: 3
 seed: 0
-save_every_steps: 5000
+jobs: 1                 # local processes (at most two on this project's 2-core machines)
+sweep: runs/train_dispatch   # every shift run, kept: a rerun goes on where it stopped
+storage: null           # the CMA-ES studies (null: a journal file in `sweep`; an RDB URL to share them)
 out: models/dispatch.pt
-progress: true
 
 hydra:
   run:

@@ -1,4 +1,4 @@
-"""wh_rl.fleet.factory: the rule each shift.rule names, built for a replication (the learned network and the
+"""wh_rl.fleet.factory: the rule each shift.rule names, built for a replication (the learned dispatcher and the
 hindsight plan included), and the hindsight reference warm-started from the rules shift.hindsight_starts names."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 
 from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.hindsight import PlanRule
-from wh_rl.fleet.learned import LearnedRule, PairValue
+from wh_rl.fleet.learned import site_key
 from wh_rl.fleet.policy import PolicyRule
 from wh_rl.fleet.rules import AssignmentRule, KeyRule, RandomRule
 from wh_rl.fleet.simulation import compose, prepare
@@ -37,7 +37,10 @@ def test_each_online_rule(plan, rule, kind):
 
 def test_the_learned_and_the_hindsight_rules(plan):
     shift = plan.cfg.shift
-    assert type(make_rule(replace(shift, rule="learned"), plan.site, 0, PairValue())) is LearnedRule
+    model = {"path": "d.pt", "scenarios": [{"site": site_key(plan.site.layout), "map": "paper", "vehicles": 2,
+                                            "rate": 100.0, "params": {"urgency_weight_s": 700.0, "horizon_s": 30.0}}]}
+    learned = make_rule(replace(shift, rule="learned"), plan.site, 0, model)
+    assert type(learned) is PolicyRule and (learned.urgency_weight_s, learned.horizon_s) == (700.0, 30.0)
     hindsight = make_rule(replace(shift, rule="hindsight"), plan.site, 0, tasks=plan.tasks[0])
     assert type(hindsight) is PlanRule
     assert sorted(t for order in hindsight.orders for t in order) == list(range(len(plan.tasks[0])))

@@ -1,6 +1,7 @@
-"""The learned dispatcher (wh_rl.fleet.learned, wh_rl.fleet.dispatch_env, wh_rl.train_dispatch): its prior is
-hungarian_urgency exactly, its TorchRL env is the SimPy shift (the return is minus the shift's cost), training writes a model the rule loads, and the
-bad inputs of shift.rule=learned."""
+"""The learned dispatcher (wh_rl.fleet.learned, wh_rl.train_dispatch): it decides exactly as shift.rule=policy with
+the parameters its model holds for the site and fleet (the scenario nearest the shift's rate), training by
+policy search writes a model it loads and a rerun goes on from the kept shifts, and bad models and bad keys are
+one line."""
 
 from __future__ import annotations
 
@@ -9,75 +10,116 @@ from pathlib import Path
 
 import pytest
 import torch
-from torchrl.envs.utils import check_env_specs
 
-from wh_rl.fleet.dispatch_env import DispatchEnv
-from wh_rl.fleet.factory import make_rule
-from wh_rl.fleet.learned import PairValue, load_model, save_model
-from wh_rl.fleet.rules import class_weight
-from wh_rl.fleet.shift import run_shift
+from wh_rl.fleet.learned import learned_shift, load_model, save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare, run
 from wh_rl.simulate import main as simulate_main
-from wh_rl.train_dispatch import TrainDispatchConfig, make_plans, train
+from wh_rl.train_dispatch import TrainDispatchConfig, check_scenarios, train
+from wh_rl.train_dispatch import main as train_main
+
+pytest.importorskip("cmaes", reason="the study extra (pip install -e .[study]) is not installed")
 
 ROOT = Path(__file__).resolve().parents[2]
 BUSY = ["shift=paper", "shift.vehicles=6", "shift.arrivals_per_hour=330", "shift.hours=0.3", "shift.replications=1"]
+SLOW = {"urgency_weight_s": 300.0, "horizon_s": 20.0, "age_weight": 0.0, "policy.next_weight": 0.0}
+FAST = {"urgency_weight_s": 1500.0, "horizon_s": 90.0, "age_weight": 2.0, "policy.next_weight": 0.5}
 
 
-def test_an_untrained_network_decides_as_hungarian_urgency():
-    plan = prepare(compose([*BUSY, "shift.rule=hungarian_urgency", "shift.urgency_weight_s=300"]))
-    (expected,), _ = run(plan)
-    learned = make_rule(replace(plan.cfg.shift, rule="learned"), plan.site, 0, PairValue(prior_weight_s=300.0))
-    got = run_shift(plan.site, plan.cfg.shift, plan.tasks[0], learned)
+def model_file(path: Path, site: str, vehicles: int = 6) -> Path:
+    """A model with two scenarios of the paper map's fleet of ``vehicles``: 200/h (SLOW) and 330/h (FAST)."""
+    save_model(path, [{"site": site, "map": "paper", "vehicles": vehicles, "rate": 200.0, "params": SLOW},
+                      {"site": site, "map": "paper", "vehicles": vehicles, "rate": 330.0, "params": FAST}], {})
+    return path
+
+
+def test_learned_decides_exactly_as_policy_with_the_models_parameters(tmp_path):
+    plan = prepare(compose(BUSY))
+    path = model_file(tmp_path / "d.pt", site_key(plan.site.layout))
+    learned = prepare(compose([*BUSY, "shift.rule=learned", f"shift.model={path}"]))
+    policy = prepare(compose([*BUSY, "shift.rule=policy", *(f"shift.{k}={v}" for k, v in FAST.items())]))
+    (got,), _ = run(learned)
+    (expected,), _ = run(policy)
     assert [(d.vehicle, d.assigned_s, d.done_s) for d in got.deliveries] == \
         [(d.vehicle, d.assigned_s, d.done_s) for d in expected.deliveries]
     assert len(expected.deliveries) > 80 and max(d.open_tasks for d in expected.decisions) >= 4
 
 
-def test_the_env_is_the_shift_and_its_return_is_minus_the_cost():
+def test_a_shift_takes_its_fleets_scenario_nearest_its_rate(tmp_path):
     plan = prepare(compose(BUSY))
-    env = DispatchEnv([plan], max_tasks=4, cost_scale_s=100.0, seed=3, wait_scale_s=300.0, lateness_weight=10.0)
-    check_env_specs(env)
-    rollout = env.rollout(10_000, break_when_any_done=True)
-    assert bool(rollout["next", "done"][-1]) and rollout.shape[0] > 50
-    assert bool((rollout["action_mask"].sum(-1) >= 2).all())  # the agent is asked only with a choice
-    assert rollout["action_mask"].sum(-1).max() == 4
-    deliveries = env.running.deliveries
-    assert all(d is not None for d in deliveries)
-    cost = sum((d.pickup_s - d.task.arrival_s) ** 2 / 300.0 + 10.0 * class_weight(plan.cfg.shift, d.task.priority) *
-               max(0.0, d.done_s - d.task.due_s) for d in deliveries)
-    assert float(rollout["next", "reward"].sum()) == pytest.approx(-cost / 100.0, rel=1e-5)
+    model = load_model(replace(plan.cfg.shift, rule="learned",
+                               model=str(model_file(tmp_path / "d.pt", site_key(plan.site.layout)))))
+    near_slow = learned_shift(replace(plan.cfg.shift, arrivals_per_hour=260.0), plan.site, model)
+    assert (near_slow.rule, near_slow.urgency_weight_s, near_slow.horizon_s, near_slow.policy.next_weight) == \
+        ("policy", 300.0, 20.0, 0.0)
+    near_fast = learned_shift(replace(plan.cfg.shift, arrivals_per_hour=270.0), plan.site, model)
+    assert (near_fast.urgency_weight_s, near_fast.horizon_s, near_fast.age_weight, near_fast.policy.next_weight) == \
+        (1500.0, 90.0, 2.0, 0.5)
+    with pytest.raises(Exception, match=r"no dispatcher trained for map 'paper' with 7 vehicles \(it holds paper with "
+                                        r"6 vehicles\); train one: python -m wh_rl.train_dispatch"):
+        learned_shift(replace(plan.cfg.shift, vehicles=7), plan.site, model)
 
 
-def test_training_writes_a_model_the_rule_loads(tmp_path):
-    cfg = TrainDispatchConfig(scenarios=[" ".join(BUSY[:3])], hours=0.2, steps=256, frames_per_batch=32,
-                              learning_starts=64, batch_size=32, save_every_steps=128, out=str(tmp_path / "d.pt"),
-                              progress=False)
-    net = train(cfg, make_plans(cfg))
-    shift = replace(prepare(compose(BUSY)).cfg.shift, rule="learned", model=str(tmp_path / "d.pt"))
-    loaded = load_model(shift)
-    pairs = torch.rand(5, 3, 10)
-    assert torch.equal(loaded(pairs), net(pairs))
-    assert loaded.numpy()(pairs.numpy()) == pytest.approx(net.advantage(pairs).detach().numpy(), abs=1e-5)
-    assert torch.allclose(net(pairs) - net.advantage(pairs), net.state(pairs.mean(-2)), atol=1e-5)  # Q = V + A
-    assert torch.load(tmp_path / "d.pt", weights_only=False)["trained_steps"] == 256
-    assert any(p.abs().sum() > 0 for p in net.correction[-1].parameters())  # the DQN moved the correction
+TOY = TrainDispatchConfig(scenarios=["shift=paper shift.vehicles=2 shift.arrivals_per_hour=150"], hours=0.1, trials=4,
+                          batch=2, replications=2, validation_replications=2, top=2)
 
 
-BAD = {
+def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(tmp_path, capsys):
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"))
+    plans = check_scenarios(cfg)
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    (entry,) = train(cfg, plans, storage)
+    saved = torch.load(tmp_path / "d.pt", weights_only=False)
+    assert saved["kind"] == "wh_rl.dispatch_policy" and saved["scenarios"] == [entry]
+    assert (entry["map"], entry["vehicles"], entry["rate"], entry["site"]) == \
+        ("paper", 2, 150.0, site_key(plans[0].site.layout))
+    assert set(entry["params"]) == {"urgency_weight_s", "horizon_s", "age_weight", "policy.loaded_weight",
+                                    "policy.slack_weight_s", "policy.slack_scale_s", "policy.next_weight",
+                                    "policy.traffic_weight_s"}  # the searched three, and the others off
+    assert entry["params"]["policy.slack_weight_s"] == 0.0 and entry["params"]["age_weight"] >= 0.0
+    assert "scenario 1/1 (shift=paper shift.vehicles=2 shift.arrivals_per_hour=150)" in capsys.readouterr().err
+    shift = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.arrivals_per_hour=150", "shift.hours=0.1",
+                             "shift.replications=1", "shift.rule=learned", f"shift.model={tmp_path / 'd.pt'}"]))
+    assert learned_shift(shift.cfg.shift, shift.site, shift.model).urgency_weight_s == entry["params"]["urgency_weight_s"]
+    jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())
+    stamps = [p.stat().st_mtime_ns for p in jobs]
+    assert train(cfg, plans, storage) == [entry]  # the same studies and shifts: nothing runs again
+    assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
+
+
+BAD_MODELS = {
     "missing": (lambda d: str(d / "none.pt"), "{d}/none.pt: model not found (train one: python -m wh_rl.train_dispatch)"),
     "a task selector": (lambda d: str(ROOT / "models" / "paper-2tasks.pt"), "is not a dispatcher model"),
-    "untrained": (lambda d: str(d / "zero.pt"), "is untrained (0 steps)"),
+    "empty": (lambda d: str(d / "empty.pt"), "holds no trained scenario; train it: python -m wh_rl.train_dispatch"),
+    "another fleet": (lambda d: str(d / "other.pt"), "no dispatcher trained for map 'paper' with 10 vehicles"),
 }
 
 
-@pytest.mark.parametrize("case", BAD)
+@pytest.mark.parametrize("case", BAD_MODELS)
 def test_bad_models_are_one_line_and_leave_no_output(case, tmp_path, run_main):
-    save_model(tmp_path / "zero.pt", PairValue(), 0, {})
-    path, message = BAD[case]
+    save_model(tmp_path / "empty.pt", [], {})
+    model_file(tmp_path / "other.pt", site_key(prepare(compose(BUSY)).site.layout))
+    path, message = BAD_MODELS[case]
     out = run_main(simulate_main, "wh_rl.simulate", "shift.rule=learned", f"shift.model={path(tmp_path)}",
                    f"hydra.run.dir={tmp_path / 'run'}", cwd=ROOT)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 1 and len(lines) == 1, out.stderr
     assert lines[0].startswith(f"wh_rl.simulate: error: shift.model={path(tmp_path)}: ")
     assert message.format(d=tmp_path) in lines[0] and not (tmp_path / "run").exists()
+
+
+BAD_KEYS = {
+    "trials=0": "trials=0: must be at least 1",
+    "terms=[policy.nosuch]": "terms=['policy.nosuch']: must be distinct keys of urgency_weight_s, horizon_s",
+    'scenarios=["shift=nosuchmap"]': "scenarios: 'shift=nosuchmap': ",
+    "storage=nosuchdb://x": "storage=nosuchdb://x: NoSuchModuleError: ",
+}
+
+
+@pytest.mark.parametrize("override", BAD_KEYS)
+def test_bad_keys_are_one_line_and_train_nothing(override, tmp_path, run_main):
+    out = run_main(train_main, "wh_rl.train_dispatch", override, f"out={tmp_path / 'd.pt'}",
+                   f"sweep={tmp_path / 'sweep'}", f"hydra.run.dir={tmp_path / 'run'}", cwd=ROOT)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 1 and len(lines) == 1, out.stderr
+    assert lines[0].startswith("wh_rl.train_dispatch: error: ") and BAD_KEYS[override] in lines[0], lines[0]
+    assert not (tmp_path / "d.pt").exists() and not (tmp_path / "sweep" / "jobs").exists()

@@ -21,7 +21,8 @@ TOOL = ROOT / "tools" / "compare_dispatch.py"
 sys.path.insert(0, str(ROOT / "tools"))
 import compare_dispatch  # noqa: E402
 
-from wh_rl.fleet.learned import PairValue, save_model  # noqa: E402
+from wh_rl.fleet.learned import save_model, site_key  # noqa: E402
+from wh_rl.fleet.simulation import compose, prepare  # noqa: E402
 from wh_rl.study import dispatch  # noqa: E402
 
 TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "nearest", "hungarian",
@@ -29,9 +30,14 @@ TOY = ["--maps", "paper", "--fleets", "2", "--loads", "0.5", "0.9", "--rules", "
        "--replications", "3", "--tune-trials", "2", "--tune-replications", "2", "--hours", "0.1",
        "--capacity-replications", "1", "--overload", "600"]
 
+BASELINES_ONLY = ["--rules", "nearest", "hungarian"]
+"""For the checks that need no learned model (the checkout's is trained for other fleets than the toy's)."""
+
 
 def test_toy_comparison(tmp_path, run_main):
-    save_model(tmp_path / "d.pt", PairValue(prior_weight_s=300.0), 1, {})  # decides as hungarian_urgency at 300 s
+    site = site_key(prepare(compose(["shift=paper", "shift.vehicles=2", "shift.replications=1"])).site.layout)
+    save_model(tmp_path / "d.pt", [{"site": site, "map": "paper", "vehicles": 2, "rate": 100.0,
+                                    "params": {"urgency_weight_s": 300.0, "horizon_s": 0.0}}], {})
     args = [*TOY, "--dispatch-model", str(tmp_path / "d.pt"), "--sweep", str(tmp_path / "sweep"),
             "--out", str(tmp_path / "out")]
     run_main(compare_dispatch.main, TOOL, *args, cwd=ROOT, check=True)
@@ -128,12 +134,12 @@ def test_bad_engine_values_are_one_line(tmp_path, run_main, flag, value, message
 def test_a_bad_storage_or_cluster_is_refused_before_any_work(tmp_path, run_main, monkeypatch):
     from wh_rl.common import engine
 
-    storage = run_main(compare_dispatch.main, TOOL, *TOY, "--storage", "nosuchdb://x", "--sweep", tmp_path / "sweep",
-                       cwd=ROOT)
+    storage = run_main(compare_dispatch.main, TOOL, *TOY, *BASELINES_ONLY, "--storage", "nosuchdb://x", "--sweep",
+                       tmp_path / "sweep", cwd=ROOT)
     assert storage.returncode == 1 and storage.stderr.startswith("compare_dispatch: --storage nosuchdb://x: ")
     assert len(storage.stderr.splitlines()) == 1
     monkeypatch.setattr(engine, "CONNECT_SECONDS", 1)
-    cluster = run_main(compare_dispatch.main, TOOL, *TOY, "--cluster", "tcp://127.0.0.1:9", "--sweep",
+    cluster = run_main(compare_dispatch.main, TOOL, *TOY, *BASELINES_ONLY, "--cluster", "tcp://127.0.0.1:9", "--sweep",
                        tmp_path / "sweep2", cwd=ROOT)
     assert cluster.returncode == 1 and len(cluster.stderr.splitlines()) == 1
     assert cluster.stderr.startswith("compare_dispatch: --cluster tcp://127.0.0.1:9: no Dask scheduler answered")

@@ -84,10 +84,11 @@ def check_cluster(address: str) -> int:
     return workers
 
 
-def optuna_storage(spec: str | None, default_journal: Path):
+def optuna_storage(spec: str | None, default_journal: Path, key: str = "--storage "):
     """An Optuna storage: an RDB URL as it is (``sqlite:///study.db``, ``postgresql://...``:
     drivers on several machines share its studies), else a journal file at the path
-    ``spec`` (default ``default_journal``; its folder is made). ``ValueError`` names a bad one."""
+    ``spec`` (default ``default_journal``; its folder is made). ``ValueError`` names a bad one
+    after ``key`` (the flag or the Hydra key that gave it)."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
@@ -96,9 +97,9 @@ def optuna_storage(spec: str | None, default_journal: Path):
         try:
             return optuna.storages.RDBStorage(spec)
         except Exception as err:  # SQLAlchemy's own errors: a bad URL, a missing driver, a refused connection
-            raise ValueError(f"--storage {spec}: {type(err).__name__}: {str(err).splitlines()[0]}") from None
+            raise ValueError(f"{key}{spec}: {type(err).__name__}: {str(err).splitlines()[0]}") from None
     path = Path(spec) if spec is not None else default_journal
     if path.is_dir():
-        raise ValueError(f"--storage {path}: a folder; give a journal file's path or an RDB URL")
+        raise ValueError(f"{key}{path}: a folder; give a journal file's path or an RDB URL")
     path.parent.mkdir(parents=True, exist_ok=True)
     return JournalStorage(JournalFileBackend(str(path)))

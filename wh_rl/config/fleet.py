@@ -125,7 +125,9 @@ class ShiftConfig:
     that become free within ``horizon_s`` (``wh_rl.fleet.rules``); ``policy`` adds the cost terms of
     ``policy`` (``PolicyConfig``) to ``rolling_horizon``'s.
     ``rule=dqn`` needs ``model`` (a model file or run directory); ``rule=learned`` reads
-    ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.fleet.learned``); ``batch_decisions``
+    ``model`` too, null meaning ``models/dispatch.pt`` (``wh_rl.fleet.learned``: ``policy`` with the
+    parameters trained for the map and fleet, in place of ``urgency_weight_s``, ``horizon_s``, ``age_weight``
+    and ``policy``'s own); ``batch_decisions``
     false runs its searches one vehicle at a time (same choices, slower).
     ``rule=hindsight`` plans each replication knowing all its arrivals (OR-Tools, for
     ``hindsight_seconds``, planning each due time ``hindsight_due_margin_s`` early), warm-started from

@@ -1,105 +1,42 @@
-"""The learned dispatcher (``shift.rule=learned``): a learned value of each (free vehicle,
-open task) pair, fed into the assignment.
+"""The learned dispatcher (``shift.rule=learned``): ``shift.rule=policy``'s assignment with the parameters that
+policy search fit on the shift's own figures for the site and fleet (``python -m wh_rl.train_dispatch``).
 
-The pattern of learned dispatch at scale (Xu et al., KDD 2018: learned values, then a
-matching each decision): a small network scores every pair from what the rules cannot
-all see at once (the travel there and on to the drop-off, how long the task has waited,
-the slack to its due time and its class, how many other free vehicles are closer, the
-queue per vehicle, the share of the fleet busy, and the congestion ahead: how much of the
-path to the pickup other vehicles have reserved in the next minute), and
-``scipy.optimize.linear_sum_assignment`` gives each free vehicle the task that maximises
-the summed value (the advantage of a dueling Q-network, ``PairValue``). The score is a prior (the ``hungarian_urgency`` cost, travel less
-``prior_weight_s`` times urgency, negated) plus the network's correction, whose last
-layer starts at zero, so an untrained network decides as that rule does and the DQN
-(``wh_rl.train_dispatch``, in the SimPy shift itself: ``wh_rl.fleet.dispatch_env``) learns
-what to change.
+A model file (``models/dispatch.pt``) holds one parameter set per trained scenario: the site (its map, by
+content), the fleet size and the arrival rate it was searched at, with the parameters (``shift.<key>`` of
+``policy``: the assignment's weights and the policy's terms) and their validation figures. A shift takes the
+scenario of its map and fleet whose rate is nearest its own; the rule is then ``PolicyRule`` with those
+parameters in place of the shift's own (so ``learned`` decides exactly as ``policy`` does with them, tested).
+This replaces the double DQN over pair features this project shipped before (docs/dispatch.md says why: it
+was worse than the tuned rules at every load of 0.85 and more).
+
+``numpy_forward`` and ``read_model_file`` are shared with the learned value (``wh_rl.fleet.value``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import hashlib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 from torch import nn
 
 from wh_rl.common.paths import config_dir
 from wh_rl.config.fleet import ShiftConfig, ShiftError
-from wh_rl.fleet.rules import Choice, class_weight, urgency
 from wh_rl.fleet.site import Site
-from wh_rl.fleet.tasks import Task
+from wh_rl.warehouse.layout import Layout
 
-FEATURES = ("travel", "loaded", "waited", "slack", "class_weight", "urgency", "closer_free", "open_per_vehicle",
-            "busy_share", "reserved_ahead")
-"""One pair's inputs, in order (seconds over ``TIME_SCALE_S``; shares and counts per vehicle)."""
-TIME_SCALE_S = 300.0
-MODEL_KIND = "wh_rl.dispatch"
+MODEL_KIND = "wh_rl.dispatch_policy"
 DEFAULT_MODEL = Path("models") / "dispatch.pt"
 """``shift.model`` when ``shift.rule=learned`` leaves it null (from the working directory, else the checkout's)."""
+TRAIN = "python -m wh_rl.train_dispatch"
 
 
-def pair_features(site: Site, shift: ShiftConfig, cells: Sequence[int], tasks: Sequence[Task], now: float,
-                  busy: Sequence, vehicles: int, traffic=None) -> np.ndarray:
-    """``[len(cells), len(tasks), len(FEATURES)]`` float32 (see the module); ``traffic``: the
-    shift's ``wh_rl.fleet.traffic.Traffic`` (None without congestion: nothing reserved)."""
-    seconds = shift.cell_seconds
-    pickups = np.fromiter((t.pickup for t in tasks), dtype=np.int64, count=len(tasks))
-    travel = np.stack([site.distance[cell][pickups] for cell in cells]).astype(np.float64) * seconds
-    loaded = np.array([site.distance[t.pickup, t.dropoff] for t in tasks], dtype=np.float64) * seconds
-    arrival = np.array([t.arrival_s for t in tasks])
-    due = np.array([t.due_s if t.due_s is not None else t.arrival_s + 3600.0 for t in tasks])
-    service = shift.pickup_seconds + shift.dropoff_seconds
-    weight = np.array([1.0 if t.due_s is None else class_weight(shift, t.priority) for t in tasks])
-    urgent = np.array([urgency(shift, t, now) for t in tasks])
-    closer = (travel[None, :, :] < travel[:, None, :]).sum(axis=0) / vehicles  # other free vehicles nearer the task
-    rows, count = len(cells), len(tasks)
-    ahead = np.zeros(count) if traffic is None else traffic.reserved_near(pickups, int(now / seconds))
-    out = np.empty((rows, count, len(FEATURES)), dtype=np.float32)
-    out[..., 0] = travel / TIME_SCALE_S
-    out[..., 1] = loaded[None] / TIME_SCALE_S
-    out[..., 2] = (now - arrival)[None] / TIME_SCALE_S
-    out[..., 3] = (due[None] - now - travel - loaded[None] - service) / TIME_SCALE_S
-    out[..., 4] = weight[None]
-    out[..., 5] = urgent[None]
-    out[..., 6] = closer
-    out[..., 7] = count / vehicles
-    out[..., 8] = len(busy) / vehicles
-    out[..., 9] = ahead[None]
-    return out
-
-
-class PairValue(nn.Module):
-    """Q of each offered pair as a dueling sum: ``V(state) + A(pair)``. The advantage ``A`` is
-    the prior ``-(travel - prior_weight_s * urgency) / 100`` (in seconds) plus an MLP over the
-    pair's features, its last layer zero at the start; ``V`` reads the mean of the offered
-    pairs' features. Only ``A`` ranks the choices, so the values' scale (a shift's cost to
-    go) is ``V``'s to learn and the ranking starts as the prior's. Input ``[..., K, F]``,
-    output ``[..., K]``; the assignment uses ``advantage``."""
-
-    def __init__(self, hidden: int = 64, prior_weight_s: float = 1000.0):
-        super().__init__()
-        self.hidden, self.prior_weight_s = hidden, prior_weight_s
-        self.correction = nn.Sequential(nn.Linear(len(FEATURES), hidden), nn.ReLU(), nn.Linear(hidden, hidden),
-                                        nn.ReLU(), nn.Linear(hidden, 1))
-        nn.init.zeros_(self.correction[-1].weight)
-        nn.init.zeros_(self.correction[-1].bias)
-        self.state = nn.Sequential(nn.Linear(len(FEATURES), hidden), nn.ReLU(), nn.Linear(hidden, 1))
-
-    def forward(self, pairs: torch.Tensor) -> torch.Tensor:
-        return self.state(pairs.mean(dim=-2)) + self.advantage(pairs)
-
-    def advantage(self, pairs: torch.Tensor) -> torch.Tensor:
-        return self._prior(pairs) + self.correction(pairs).squeeze(-1)
-
-    def _prior(self, pairs):
-        return -(pairs[..., 0] * TIME_SCALE_S - self.prior_weight_s * pairs[..., 5]) / 100.0
-
-    def numpy(self):
-        """``advantage`` on numpy arrays, for deciding (``numpy_forward``)."""
-        correction = numpy_forward(self.correction)
-        return lambda pairs: self._prior(pairs) + correction(pairs)
+def site_key(layout: Layout) -> str:
+    """A map's identity in a model file: the hash of its cells (the same map under another name or path is the
+    same site)."""
+    return hashlib.sha256(layout.ascii_map.encode()).hexdigest()[:16]
 
 
 def numpy_forward(net: nn.Module):
@@ -133,14 +70,13 @@ def read_model_file(path: Path, label: str, kind: str, missing_hint: str, wrong_
     return payload
 
 
-def save_model(path: str | Path, net: PairValue, trained_steps: int, config: dict) -> None:
-    """A dispatcher model file (written whole or not at all)."""
+def save_model(path: str | Path, scenarios: list[dict], config: dict) -> None:
+    """A dispatcher model file (written whole or not at all): ``scenarios`` each with ``site`` (``site_key``),
+    ``map`` (its name, for messages), ``vehicles``, ``rate``, ``params`` and what else its search reports."""
     from wh_rl.common.atomic import atomic_output
 
-    payload = {"kind": MODEL_KIND, "features": FEATURES, "hidden": net.hidden, "prior_weight_s": net.prior_weight_s,
-               "state_dict": net.state_dict(), "trained_steps": trained_steps, "config": config}
     with atomic_output(Path(path), "wb") as stream:
-        torch.save(payload, stream)
+        torch.save({"kind": MODEL_KIND, "scenarios": scenarios, "config": config}, stream)
 
 
 def model_path(shift: ShiftConfig) -> Path:
@@ -151,41 +87,32 @@ def model_path(shift: ShiftConfig) -> Path:
     return here if here.is_file() else config_dir().parent / DEFAULT_MODEL
 
 
-def load_model(shift: ShiftConfig) -> PairValue:
-    """The network of a dispatcher model file; ``ShiftError`` (naming ``shift.model``) for a
-    missing file, another kind of file, other features or a model no step has trained."""
+def load_model(shift: ShiftConfig) -> dict:
+    """The payload of a dispatcher model file; ``ShiftError`` (naming ``shift.model``) for a missing file,
+    another kind of file or one with no trained scenario."""
     path = model_path(shift)
     where = f"shift.model={shift.model or path}"
-    payload = read_model_file(path, f"{where}: {path}", MODEL_KIND, "train one: python -m wh_rl.train_dispatch",
+    payload = read_model_file(path, f"{where}: {path}", MODEL_KIND, f"train one: {TRAIN}",
                               f"{where}: {path} is not a dispatcher model (shift.rule=learned needs one written by "
-                              "python -m wh_rl.train_dispatch; a task selector model goes with shift.rule=dqn)")
-    if tuple(payload["features"]) != FEATURES:
-        raise ShiftError(f"{where}: {path} reads the features {payload['features']}, this version {FEATURES}")
-    if payload["trained_steps"] <= 0:
-        raise ShiftError(f"{where}: {path} is untrained (0 steps); train it: python -m wh_rl.train_dispatch")
-    net = PairValue(payload["hidden"], payload["prior_weight_s"])
-    net.load_state_dict(payload["state_dict"])
-    return net.eval()
+                              f"{TRAIN}; a task selector model goes with shift.rule=dqn)")
+    if not payload["scenarios"]:
+        raise ShiftError(f"{where}: {path} holds no trained scenario; train it: {TRAIN}")
+    payload["path"] = str(path)
+    return payload
 
 
-class LearnedRule:
-    """``shift.rule=learned``: the assignment of free vehicles to open tasks that maximises the
-    summed pair values (every pair scored, one task a vehicle)."""
-
-    batchable, joint = True, True
-
-    def __init__(self, site: Site, shift: ShiftConfig, net: PairValue):
-        self.site, self.shift = site, shift
-        self.value = net.numpy()
-        self.vehicles = len(site.start_cells)
-        self.traffic = None  # the shift's reservations, bound by wh_rl.fleet.shift.start_shift
-
-    def values(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
-        return self.value(pair_features(self.site, self.shift, cells, tasks, now, busy, self.vehicles, self.traffic))
-
-    def choose(self, cells: Sequence[int], tasks: Sequence[Task], now: float = 0.0, busy=()) -> list[Choice | None]:
-        rows, columns = linear_sum_assignment(-self.values(cells, tasks, now, busy))
-        choices: list[Choice | None] = [None] * len(cells)
-        for row, column in zip(rows, columns):
-            choices[row] = Choice(tasks[column], frozenset())
-        return choices
+def learned_shift(shift: ShiftConfig, site: Site, model: dict) -> ShiftConfig:
+    """``shift`` as ``shift.rule=policy`` with the parameters ``model`` holds for its site and fleet (of the
+    scenario whose rate is nearest ``shift.arrivals_per_hour``); ``ShiftError`` where it holds none."""
+    key, vehicles = site_key(site.layout), shift.vehicles
+    here = [s for s in model["scenarios"] if s["site"] == key and s["vehicles"] == vehicles]
+    if not here:
+        held = ", ".join(sorted({f"{s['map']} with {s['vehicles']} vehicles" for s in model["scenarios"]}))
+        raise ShiftError(f"shift.model={shift.model or model['path']}: no dispatcher trained for map "
+                         f"'{site.layout.name}' with {vehicles} vehicles (it holds {held}); train one: "
+                         f"{TRAIN} 'scenarios=[\"shift=... shift.vehicles={vehicles} shift.arrivals_per_hour=...\"]'")
+    chosen = min(here, key=lambda s: (abs(s["rate"] - shift.arrivals_per_hour), s["rate"]))
+    params = chosen["params"]
+    policy = {key.split(".", 1)[1]: value for key, value in params.items() if key.startswith("policy.")}
+    own = {key: value for key, value in params.items() if not key.startswith("policy.")}
+    return replace(shift, rule="policy", **own, policy=replace(shift.policy, **policy))

@@ -30,8 +30,8 @@ Rules (ties go to the oldest task, then the lowest id):
   task it gives to one of those stays open for now;
 - ``policy``: ``rolling_horizon`` with the richer cost of ``shift.policy``
   (``wh_rl.fleet.policy``), whose parameters are what policy search fits;
-- ``learned``: the learned dispatcher (``wh_rl.fleet.learned``): learned pair
-  values fed into the assignment;
+- ``learned``: the learned dispatcher (``wh_rl.fleet.learned``): ``policy`` with the
+  parameters that policy search fit for the site and fleet (``python -m wh_rl.train_dispatch``);
 - ``hindsight``: not an online rule but the reference for them: a plan made knowing
   every arrival of the replication (``wh_rl.fleet.hindsight``), then executed;
 - ``dqn``: a trained ``wh_rl.decision.selector.TaskSelector`` searches toward the ``K``

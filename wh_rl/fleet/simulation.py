@@ -13,7 +13,7 @@ from wh_rl.config import compose_in_process
 from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
 from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.hindsight import PlanRule
-from wh_rl.fleet.learned import load_model
+from wh_rl.fleet.learned import learned_shift, load_model
 from wh_rl.fleet.metrics import replication_metrics, summarize
 from wh_rl.fleet.rules import load_selector
 from wh_rl.fleet.shift import ShiftRecord, run_shift
@@ -25,7 +25,7 @@ from wh_rl.warehouse.maps import layout_from_config
 @dataclass
 class Plan:
     """A checked shift, ready to run: the site, each replication's tasks, the rule's model
-    (``dqn``: a ``TaskSelector``; ``learned``: a ``PairValue``; else None)."""
+    (``dqn``: a ``TaskSelector``; ``learned``: its model file's payload; else None)."""
 
     cfg: SimulateConfig
     site: Site
@@ -54,6 +54,8 @@ def prepare(cfg: SimulateConfig) -> Plan:
             raise ShiftError(f"shift.arrivals_per_hour={shift.arrivals_per_hour:g}: replication {empty} drew no task "
                              f"in shift.hours={shift.hours:g}; raise either")
     model = load_selector(shift, site) if shift.rule == "dqn" else load_model(shift) if shift.rule == "learned" else None
+    if shift.rule == "learned":
+        learned_shift(shift, site, model)  # a scenario for this site and fleet, with parameters the shift accepts
     return Plan(cfg, site, tasks, model)
 
 

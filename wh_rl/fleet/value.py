@@ -33,8 +33,8 @@ from wh_rl.fleet.site import Site
 TIME_SCALE_S = 300.0
 """Seconds a unit of the time features."""
 WAIT_SCALE_S, LATENESS_WEIGHT, COST_SCALE = 300.0, 10.0, 1000.0
-"""A task's cost: ``(wait² / WAIT_SCALE_S + LATENESS_WEIGHT × class weight × lateness) / COST_SCALE``, the
-learned dispatcher's (``wh_rl.fleet.dispatch_env``): squared waits weigh the tail the study scores."""
+"""A task's cost: ``(wait² / WAIT_SCALE_S + LATENESS_WEIGHT × class weight × lateness) / COST_SCALE``: squared
+waits weigh the tail the study scores."""
 MODEL_KIND = "wh_rl.dispatch_value"
 HIDDEN = (64, 64)
 
