@@ -22,10 +22,11 @@
    with its weights, the best of which warm-starts the solver, then up to ``--hindsight-evaluations``
    more executed plans a replication toward those baselines' lowest p95 wait and lowest weighted
    tardiness at once. The study's row then takes one executed plan a replication (of the job's
-   front and every online rule's run on that stream) chosen across the point's replications at
-   once, its mean p95 wait and weighted tardiness at most ``t`` times the lowest of any rule's,
-   ``t`` least (``wh_rl.study.hindsight_choice``). A reference, not an online rule: each rule's
-   gap to it (paired, per replication) is the room a dispatcher has there.
+   front and every baseline's run on that stream) chosen across the point's replications at
+   once, its mean p95 wait and weighted tardiness at most ``t`` times the lowest of any baseline's,
+   ``t`` least (``wh_rl.study.hindsight_choice``). A reference, not an online rule, and made of the
+   baselines' runs, not the learned dispatcher's: each rule's gap to it (paired, per replication) is
+   the room a dispatcher has there (a learned dispatcher may go below it: it is not a bound).
 
 Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
 ``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
@@ -187,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
         for point, figures in zip(points, figures_of(args, jobs)):
             starts = {rule: point["weights"].get(rule, {}) for rule in front(point)}
-            runs = {rule: rows(point["rules"][rule]["per_replication"]) for rule in online}
+            # the baselines' runs only: the reference the learned dispatcher is judged against is not made of its runs
+            runs = {rule: rows(point["rules"][rule]["per_replication"]) for rule in online if rule in BASELINES}
             row = hindsight_row(figures, runs, KEPT)
             point["rules"][REFERENCE] = {"params": {"starts": starts, "seconds": args.hindsight_seconds,
                                                     "evaluations": args.hindsight_evaluations,

@@ -60,7 +60,7 @@ def test_toy_comparison(tmp_path, run_main):
         params = rules["hindsight"]["params"]
         assert {k: params[k] for k in ("starts", "seconds", "evaluations")} == {
             "starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5, "evaluations": 0}
-        assert sum(params["chosen"].values()) == 3 and set(params["chosen"]) <= {"plan", *rules}
+        assert sum(params["chosen"].values()) == 3 and set(params["chosen"]) <= {"plan", *rules} - {"learned"}  # baselines only
         # the point-level choice: both means at most t times the lowest of any online rule's (a rule's runs are
         # options, so t <= 1 wherever one rule is lowest on both)
         means = {rule: np.array([np.mean([v or 0.0 for v in r["per_replication"][key]])

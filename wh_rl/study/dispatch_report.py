@@ -134,7 +134,7 @@ def _search(setup: dict) -> str:
 
 
 def room(result: dict) -> list[str]:
-    """Each point's hindsight check (at or below every online rule's mean p95 wait and weighted
+    """Each point's hindsight check (at or below every baseline's mean p95 wait and weighted
     tardiness) and every rule's gap to hindsight: the paired difference rule - hindsight, its
     95 % interval and its share of the rule's mean."""
     points = [p for p in result["points"] if REFERENCE in p["rules"]]
@@ -147,12 +147,13 @@ def room(result: dict) -> list[str]:
              "replication the best of it and the runs of the point's front baselines (those no other baseline beats "
              "on both figures; the best of them warm-starts the solver)" + _search(result['setup']) + ". The row "
              "takes one executed plan a replication, of the job's front (its plans no other beats on both figures) "
-             "and every online rule's run on that stream, chosen across the point's replications at once: its mean "
-             "p95 wait and weighted tardiness at most t times the lowest of any rule's, t least "
+             "and every baseline's run on that stream, chosen across the point's replications at once: its mean "
+             "p95 wait and weighted tardiness at most t times the lowest of any baseline's, t least "
              "(`wh_rl.study.hindsight_choice`, scipy's MILP). It is a reference, not an online rule: no dispatcher "
-             "knows the future. A rule's gap is its mean minus hindsight's, paired by replication (± the 95 % "
+             "knows the future; made of the baselines' runs and its own plans, it is not a bound, and a learned "
+             "dispatcher may go below it (a negative gap). A rule's gap is its mean minus hindsight's, paired by replication (± the 95 % "
              "interval; the share is of the rule's mean).", "",
-             "| map | vehicles | load | best baseline | hindsight at or below every rule | t | "
+             "| map | vehicles | load | best baseline | hindsight at or below every baseline | t | "
              "replications from the job's plans | "
              + " | ".join(f"best's gap: {h}" for _, h in GAPS) + " |",
              "|---|---:|---:|---|---|---:|---:|" + "---:|" * len(GAPS)]
@@ -161,7 +162,7 @@ def room(result: dict) -> list[str]:
         means = {rule: {key: float(np.mean([v for v in r["per_replication"][key] if v is not None] or [0.0]))
                         for key in ("wait_s_p95", "weighted_tardiness_s")} for rule, r in point["rules"].items()}
         named = {"wait_s_p95": "p95 wait", "weighted_tardiness_s": "weighted tardiness"}
-        above = [f"{rule} ({named[key]})" for rule in means if rule != REFERENCE
+        above = [f"{rule} ({named[key]})" for rule in means if rule in BASELINES
                  for key in means[rule] if means[REFERENCE][key] > means[rule][key] + 1e-9]
         params = point["rules"][REFERENCE]["params"]
         chosen = params.get("chosen", {})
