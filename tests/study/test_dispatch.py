@@ -33,6 +33,16 @@ def test_a_jobs_key_is_its_overrides_in_any_order_and_its_models_content(tmp_pat
     assert job_key([f"shift.policy.value_model={model}"]) != value
 
 
+def test_a_learned_job_without_a_model_is_keyed_by_the_default_models_content(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # models/dispatch.pt from the working directory first
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "dispatch.pt").write_bytes(b"one")
+    first = job_key(["shift.rule=learned"])
+    (tmp_path / "models" / "dispatch.pt").write_bytes(b"two")  # retrained: the old runs are not reused
+    assert job_key(["shift.rule=learned"]) != first
+    assert job_key(["shift.rule=nearest"]) == job_key(["shift.rule=nearest"])  # other rules read no model
+
+
 def test_interval_and_the_paired_difference_by_hand():
     mean, half = interval([1.0, 2.0, 3.0])
     assert mean == 2.0 and half == pytest.approx(4.302652729911275 * 1.0 / math.sqrt(3))  # t(0.975, 2) * s / sqrt(n)

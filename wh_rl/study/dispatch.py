@@ -55,12 +55,17 @@ MODEL_KEYS = ("shift.model=", "shift.policy.value_model=")
 
 
 def job_key(overrides: list[str]) -> str:
-    """A job's name in the sweep: its overrides and the content of the model file it names
-    (a retrained model is a new job)."""
+    """A job's name in the sweep: its overrides and the content of the model file it names, or of the default
+    one ``shift.rule=learned`` reads without ``shift.model`` (a retrained model is a new job)."""
+    from types import SimpleNamespace
+
+    from wh_rl.fleet.learned import model_path
+
     parts = sorted(overrides)
-    for override in overrides:
-        if override.startswith(MODEL_KEYS) and Path(override.split("=", 1)[1]).is_file():
-            parts.append(hashlib.sha256(Path(override.split("=", 1)[1]).read_bytes()).hexdigest())
+    files = [Path(o.split("=", 1)[1]) for o in overrides if o.startswith(MODEL_KEYS)]
+    if "shift.rule=learned" in overrides and not any(o.startswith(MODEL_KEYS[0]) for o in overrides):
+        files.append(model_path(SimpleNamespace(model=None)))
+    parts += [hashlib.sha256(path.read_bytes()).hexdigest() for path in files if path.is_file()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
