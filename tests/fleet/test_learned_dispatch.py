@@ -76,6 +76,7 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
                                     "policy.slack_weight_s", "policy.slack_scale_s", "policy.next_weight",
                                     "policy.traffic_weight_s"}  # the searched three, and the others off
     assert entry["params"]["policy.slack_weight_s"] == 0.0 and entry["params"]["age_weight"] >= 0.0
+    assert all(float(f"{v:.6g}") == v for v in entry["params"].values())  # as its validation jobs ran them
     assert "scenario 1/1 (shift=paper shift.vehicles=2 shift.arrivals_per_hour=150)" in capsys.readouterr().err
     shift = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.arrivals_per_hour=150", "shift.hours=0.1",
                              "shift.replications=1", "shift.rule=learned", f"shift.model={tmp_path / 'd.pt'}"]))

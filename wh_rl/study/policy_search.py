@@ -84,7 +84,9 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     from wh_rl.study.dispatch import figures_of, job_key, objective, per_replication, rule_overrides
 
     def params_of(trial_params: dict) -> dict:
-        return {**clipped(trial_params), **fixed}
+        """The parameters as the rule reads them and as the jobs ran them (``rule_overrides``' 6 significant
+        digits), so that what ships decides exactly as the trials that chose it."""
+        return {key: float(f"{value:.6g}") for key, value in {**clipped(trial_params), **fixed}.items()}
 
     def evaluate(params: list[dict]) -> list[float]:
         return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, params_of(p))
