@@ -52,8 +52,7 @@ from wh_rl.study.policy_search import (
     POLICY_SPACE,
     ROLLING_HORIZON_SPACE,
     TERMS,
-    clipped,
-    middle,
+    policy_space,
     search_rule,
 )
 
@@ -96,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
 
     training, validation = streams(TRAINING_SEED_OFFSET, args.replications), \
         streams(VALIDATION_SEED_OFFSET, args.validation_replications)
-    searches = {"policy": {key: POLICY_SPACE[key] for key in args.terms}, **BASELINE_SEARCHES}
-    fixed = {"policy": clipped(middle({k: v for k, v in POLICY_SPACE.items() if k not in args.terms}))}
+    space, off = policy_space(args.terms)
+    searches, fixed = {"policy": space, **BASELINE_SEARCHES}, {"policy": off}
     try:
         for rule in searches:
             prepare(compose(training + rule_overrides(rule, {})))

@@ -36,7 +36,7 @@ from wh_rl.config.checks import require
 from wh_rl.fleet.learned import save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, rule_overrides
-from wh_rl.study.policy_search import POLICY_SPACE, TERMS, clipped, middle, search_rule
+from wh_rl.study.policy_search import POLICY_SPACE, TERMS, policy_space, search_rule
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
 
@@ -93,8 +93,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage) -> list[dict]:
     """Every scenario's search (its CMA-ES studies in the Optuna ``storage``), the model file rewritten after
     each; returns the scenarios' entries."""
     engine = SimpleNamespace(tool="wh_rl.train_dispatch", sweep=Path(cfg.sweep).resolve(), jobs=cfg.jobs, cluster=None)
-    space = {key: POLICY_SPACE[key] for key in cfg.terms}
-    fixed = clipped(middle({k: v for k, v in POLICY_SPACE.items() if k not in cfg.terms}))
+    space, fixed = policy_space(cfg.terms)
     started, entries = time.monotonic(), []
     for n, (line, plan) in enumerate(zip(cfg.scenarios, plans), 1):
         shift = plan.cfg.shift

@@ -41,6 +41,12 @@ def clipped(params: dict[str, float]) -> dict[str, float]:
     return {key: max(value, 0.0) if key in FLOORED else value for key, value in params.items()}
 
 
+def policy_space(terms: list[str]) -> tuple[dict[str, tuple[float, float]], dict[str, float]]:
+    """The policy's search over ``terms``: their ranges, and the other parameters at their middle (off)."""
+    return ({key: POLICY_SPACE[key] for key in terms},
+            clipped(middle({key: bounds for key, bounds in POLICY_SPACE.items() if key not in terms})))
+
+
 def middle(space: dict[str, tuple[float, float]]) -> dict[str, float]:
     """Each range's middle: a search's first trial and the value of a parameter left out of it."""
     return {key: (low + high) / 2 for key, (low, high) in space.items()}
