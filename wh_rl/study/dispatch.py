@@ -261,8 +261,8 @@ def goal_check(point: dict, rule: str, load: float) -> dict:
     p95 = compare(point, rule, best, "wait_s_p95", level)
     late = compare(point, rule, best, "weighted_tardiness_s", level)
     both_small = max(means["weighted_tardiness_s"]) < TARDINESS_FLOOR_S
+    gap = None
     if load >= GOAL_LOAD:
-        gap = None
         if REFERENCE in point["rules"]:
             hindsight = mean_of(rows(point["rules"][REFERENCE]["per_replication"]), "wait_s_p95")
             gap = (means["wait_s_p95"][1] - hindsight) / means["wait_s_p95"][1]
@@ -270,7 +270,7 @@ def goal_check(point: dict, rule: str, load: float) -> dict:
         p95_met = p95[0] + p95[1] < 0 and -p95[2] >= needed
         late_met = late[0] + late[1] <= 0 or both_small
     else:
-        needed, gap = 0.0, None
+        needed = 0.0
         p95_met = p95[0] - p95[1] <= 0
         late_met = late[0] - late[1] <= 0 or both_small
     return {"best_baseline": best, "level": level, "hindsight_gap": gap, "needed": needed,
