@@ -24,7 +24,8 @@ scenarios:
   - shift=warehouse shift.vehicles=10 shift.arrivals_per_hour=340.1
   - shift=warehouse shift.vehicles=10 shift.arrivals_per_hour=358
 hours: 1.0              # each shift's arrival window (a shift then runs until every task is delivered)
-terms: [urgency_weight_s, horizon_s, age_weight]  # the policy's parameters searched; its other terms stay off
+terms: [urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s]  # the policy's parameters searched; its other terms stay off
+tardiness_weight: 10.0  # the objective: mean p95 wait + this x mean weighted tardiness (seconds)
 trials: 40              # CMA-ES trials a scenario
 batch: 8                # trials asked at a time (a generation), run side by side on `jobs` processes
 replications: 6         # training streams a trial (seed + 1000; the same for every trial)

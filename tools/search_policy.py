@@ -5,9 +5,9 @@ from all, which pick what ships; then what ships, with the untuned baselines, on
 
 Streams: training ``--seed + 1000`` (as the study tunes), validation ``--seed + 2000``, held out ``--seed``
 (the study's, ``--held-out-replications`` of them: with the study's ``--sweep`` its untuned baselines' jobs are
-reused). The objective is the study's (``wh_rl.study.dispatch.objective``: mean p95 wait plus weighted
-tardiness). The policy searches ``--terms`` (by default the assignment's own weights: λ, horizon, age); its
-other terms stay off. Jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``;
+reused). The objective is ``wh_rl.study.dispatch.objective``: mean p95 wait plus ``--tardiness-weight``
+times mean weighted tardiness, the same for every search. The policy searches ``--terms`` (by default the
+assignment's own weights, λ, horizon and age, and the ATCS slack pressure); its other terms stay off. Jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``;
 the CMA-ES studies live in ``--storage`` (default a journal file in the sweep folder), so a stopped search
 goes on. Writes ``--out`` (JSON: the budgets, each search's best and validated parameters, the validation
 figures, the held-out figures and the policy's paired difference against every baseline) and prints the
@@ -51,6 +51,7 @@ from wh_rl.study.policy_search import (
     HUNGARIAN_URGENCY_SPACE,
     POLICY_SPACE,
     ROLLING_HORIZON_SPACE,
+    TARDINESS_WEIGHT,
     TERMS,
     policy_space,
     search_rule,
@@ -66,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     add_point_arguments(parser)
     parser.add_argument("--terms", nargs="+", default=TERMS, choices=list(POLICY_SPACE),
                         help="the policy's parameters searched (the others stay off)")
+    parser.add_argument("--tardiness-weight", type=float, default=TARDINESS_WEIGHT,
+                        help="seconds of the objective a second of mean weighted tardiness costs (p95's is 1)")
     parser.add_argument("--trials", type=int, default=40, help="trials of each search")
     parser.add_argument("--batch", type=int, default=8, help="trials asked at a time (a CMA-ES generation)")
     parser.add_argument("--replications", type=int, default=6, help="training streams a trial")
@@ -85,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("vehicles", "trials", "batch", "replications", "validation_replications", "top", "jobs"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')} {getattr(args, flag)}: must be at least 1")
+    if args.tardiness_weight < 0:
+        parser.error(f"--tardiness-weight {args.tardiness_weight}: must be at least 0")
     if args.held_out_replications < 0:
         parser.error(f"--held-out-replications {args.held_out_replications}: must be at least 0")
     study_args = SimpleNamespace(tool="search_policy", hours=args.hours, overrides=[], sweep=args.sweep,
@@ -108,14 +113,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     started = time.monotonic()
     result = {"setup": {"map": args.map, "vehicles": args.vehicles, "rate": args.rate, "hours": args.hours,
-                        "terms": args.terms, "budget": {"trials": args.trials, "replications": args.replications},
+                        "terms": args.terms, "tardiness_weight": args.tardiness_weight,
+                        "budget": {"trials": args.trials, "replications": args.replications},
                         "validation_replications": args.validation_replications,
                         "held_out_replications": args.held_out_replications, "provenance": provenance()},
               "searches": {}}
     for rule, space in searches.items():
         result["searches"][rule] = search_rule(study_args, rule, space, fixed.get(rule, {}), training, validation,
                                                trials=args.trials, batch=args.batch, top=args.top, storage=storage,
-                                               seed=args.seed)
+                                               seed=args.seed, tardiness_weight=args.tardiness_weight)
         print(f"search_policy: {rule}: validated objective {result['searches'][rule]['shipped']['validation_objective']:.1f}"
               f" s ({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     point = {"rules": {rule: r["shipped"] for rule, r in result["searches"].items()}}

@@ -36,7 +36,7 @@ from wh_rl.config.checks import require
 from wh_rl.fleet.learned import save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, rule_overrides
-from wh_rl.study.policy_search import POLICY_SPACE, TERMS, policy_space, search_rule
+from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
 
@@ -48,6 +48,7 @@ class TrainDispatchConfig:
     scenarios: list[str] = field(default_factory=lambda: ["shift=paper shift.vehicles=10 shift.arrivals_per_hour=512.7"])
     hours: float = 1.0
     terms: list[str] = field(default_factory=lambda: list(TERMS))
+    tardiness_weight: float = TARDINESS_WEIGHT
     trials: int = 40
     batch: int = 8
     replications: int = 6
@@ -62,6 +63,7 @@ class TrainDispatchConfig:
     def __post_init__(self) -> None:
         require(bool(self.scenarios), "scenarios", self.scenarios, "must list at least one line of overrides")
         require(self.hours > 0, "hours", self.hours, "must be positive")
+        require(self.tardiness_weight >= 0, "tardiness_weight", self.tardiness_weight, "must be at least 0")
         require(bool(self.terms) and set(self.terms) <= set(POLICY_SPACE) and len(set(self.terms)) == len(self.terms),
                 "terms", self.terms, f"must be distinct keys of {', '.join(POLICY_SPACE)}")
         for key in ("trials", "batch", "replications", "validation_replications", "top", "jobs"):
@@ -99,7 +101,8 @@ def train(cfg: TrainDispatchConfig, plans: list, storage) -> list[dict]:
         shift = plan.cfg.shift
         found = search_rule(engine, "policy", space, fixed, streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications),
                             streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications),
-                            trials=cfg.trials, batch=cfg.batch, top=cfg.top, storage=storage, seed=cfg.seed)
+                            trials=cfg.trials, batch=cfg.batch, top=cfg.top, storage=storage, seed=cfg.seed,
+                            tardiness_weight=cfg.tardiness_weight)
         entries.append({"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
                         "rate": shift.arrivals_per_hour, "scenario": line, "params": found["shipped"]["params"],
                         "validation_objective": found["shipped"]["validation_objective"],

@@ -110,6 +110,7 @@ def test_bad_models_are_one_line_and_leave_no_output(case, tmp_path, run_main):
 
 BAD_KEYS = {
     "trials=0": "trials=0: must be at least 1",
+    "tardiness_weight=-1": "tardiness_weight=-1.0: must be at least 0",
     "terms=[policy.nosuch]": "terms=['policy.nosuch']: must be distinct keys of urgency_weight_s, horizon_s",
     'scenarios=["shift=nosuchmap"]': "scenarios: 'shift=nosuchmap': ",
     "storage=nosuchdb://x": "storage=nosuchdb://x: NoSuchModuleError: ",

@@ -75,3 +75,11 @@ def test_a_floored_term_below_zero_is_off():
     assert clipped({"age_weight": -3.5, "policy.slack_weight_s": -1.0, "policy.traffic_weight_s": 2.0,
                     "policy.loaded_weight": -0.5}) == {"age_weight": 0.0, "policy.slack_weight_s": 0.0,
                                                        "policy.traffic_weight_s": 2.0, "policy.loaded_weight": -0.5}
+
+
+def test_the_objective_weighs_tardiness_as_declared():
+    from wh_rl.study.dispatch import objective
+
+    figures = [{"wait_s_p95": 100.0, "weighted_tardiness_s": 2.0}, {"wait_s_p95": 200.0, "weighted_tardiness_s": 0.0}]
+    assert objective(figures) == 151.0  # the study's: p95 plus tardiness, each a mean
+    assert objective(figures, tardiness_weight=10.0) == 160.0 and objective(figures, tardiness_weight=0.0) == 150.0

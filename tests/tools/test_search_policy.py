@@ -62,6 +62,9 @@ def test_bad_values_are_one_line(tmp_path, run_main):
     zero = run_main(search_policy.main, "search_policy.py", *TOY, "--trials", "0", "--sweep", tmp_path / "sweep")
     assert zero.returncode == 2 and zero.stderr.splitlines()[-1] == \
         "search_policy.py: error: --trials 0: must be at least 1"
+    weight = run_main(search_policy.main, "search_policy.py", *TOY, "--tardiness-weight", "-2", "--sweep", tmp_path / "w")
+    assert weight.returncode == 2 and weight.stderr.splitlines()[-1] == \
+        "search_policy.py: error: --tardiness-weight -2.0: must be at least 0"
     term = run_main(search_policy.main, "search_policy.py", *TOY, "--terms", "policy.nosuch", "--sweep", tmp_path / "s")
     assert term.returncode == 2 and "--terms: invalid choice: 'policy.nosuch'" in term.stderr.splitlines()[-1]
     unknown = run_main(search_policy.main, "search_policy.py", "--map", "nosuchmap", "--sweep", tmp_path / "sweep")

@@ -150,9 +150,10 @@ def mean_of(figures: list[dict], name: str) -> float:
     return float(np.mean(values)) if values else 0.0
 
 
-def objective(figures: list[dict]) -> float:
-    """What tuning minimises: mean weighted tardiness plus mean p95 wait, seconds."""
-    return mean_of(figures, "weighted_tardiness_s") + mean_of(figures, "wait_s_p95")
+def objective(figures: list[dict], tardiness_weight: float = 1.0) -> float:
+    """What tuning minimises: mean p95 wait plus ``tardiness_weight`` times mean weighted tardiness, seconds
+    (the study tunes its baselines at 1; policy search declares its own weight)."""
+    return tardiness_weight * mean_of(figures, "weighted_tardiness_s") + mean_of(figures, "wait_s_p95")
 
 
 def capacities(args) -> dict[tuple[str, int], float]:

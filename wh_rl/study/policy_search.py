@@ -1,9 +1,9 @@
 """Policy search: a rule's parameters fitted by CMA-ES (Optuna's ``CmaEsSampler``) on the shift's own
 figures, trials asked a batch at a time so that a batch's shifts run side by side on the engine.
 
-The objective is ``wh_rl.study.dispatch.objective``: the mean over the training streams of p95 wait plus
-weighted tardiness (both seconds, the two goal figures), the same streams for every trial (common random
-numbers). The study lives in an Optuna storage, so a search that is stopped goes on where it was, and
+The objective is ``wh_rl.study.dispatch.objective``: the mean over the training streams of p95 wait plus a
+declared ``tardiness_weight`` times the mean weighted tardiness (both seconds, the two goal figures), the same
+streams for every trial (common random numbers). The study lives in an Optuna storage, so a search that is stopped goes on where it was, and
 drivers on several machines that share an RDB storage share the search. ``search_rule`` is one rule's search
 and its validated choice, shared by ``tools/search_policy.py`` and ``python -m wh_rl.train_dispatch`` (the same
 study names and jobs, so either goes on with the other's work).
@@ -27,8 +27,12 @@ POLICY_SPACE = {
 search starts (Optuna's CMA-ES puts its first mean there): rolling horizon at λ 1000 s, horizon 80 s, and
 every other term off. A weight that must not be negative is searched over a range centred on 0 and
 ``clipped`` to it, so that "off" is the middle, not an end a search cannot start from."""
-TERMS = ["urgency_weight_s", "horizon_s", "age_weight"]
-"""The policy's terms searched by default (the assignment's own weights); the others stay off."""
+TERMS = ["urgency_weight_s", "horizon_s", "age_weight", "policy.slack_weight_s"]
+"""The policy's terms searched by default (the assignment's own weights and the ATCS slack pressure, at its
+middle scale); the others stay off."""
+TARDINESS_WEIGHT = 10.0
+"""The objective's default weight of a second of weighted tardiness against a second of p95 wait: the goal
+asks for no more tardiness than the best baseline, so the search prices it well above a second of p95."""
 FLOORED = ("age_weight", "policy.slack_weight_s", "policy.traffic_weight_s")
 """The keys whose negative values mean 0 (the term off)."""
 ROLLING_HORIZON_SPACE = {key: POLICY_SPACE[key] for key in ("urgency_weight_s", "horizon_s")}
@@ -81,13 +85,19 @@ def cma_search(evaluate: Callable[[list[dict]], list[float]], space: dict[str, t
 
 def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
                 training: list[str], validation: list[str], *, trials: int, batch: int, top: int, storage,
-                seed: int) -> dict:
+                seed: int, tardiness_weight: float = 1.0) -> dict:
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
     (overrides; every trial the same streams), then its best ``top`` trials on the ``validation`` shift, the
-    lowest of which ships. ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster).
+    lowest of which ships; the objective weighs weighted tardiness by ``tardiness_weight`` (a search at
+    another weight is another Optuna study). ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster).
     Returns ``training_best`` (params, objective) and ``shipped`` (params as the rule reads them, the validation
     objective and per-replication figures)."""
-    from wh_rl.study.dispatch import figures_of, job_key, objective, per_replication, rule_overrides
+    from functools import partial
+
+    from wh_rl.study.dispatch import figures_of, job_key, per_replication, rule_overrides
+    from wh_rl.study.dispatch import objective as weighed
+
+    objective = partial(weighed, tardiness_weight=tardiness_weight)
 
     def params_of(trial_params: dict) -> dict:
         """The parameters as the rule reads them and as the jobs ran them (``rule_overrides``' 6 significant
@@ -98,7 +108,9 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
         return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, params_of(p))
                                                                for p in params])]
 
-    name = f"search_policy:{rule}:" + job_key(training + [f"{k}:{lo:g}:{hi:g}" for k, (lo, hi) in space.items()])
+    weight = [] if tardiness_weight == 1.0 else [f"tardiness_weight:{tardiness_weight:g}"]
+    name = f"search_policy:{rule}:" + job_key(training + [f"{k}:{lo:g}:{hi:g}" for k, (lo, hi) in space.items()]
+                                              + weight)
     study = cma_search(evaluate, space, trials, batch, storage=storage, name=name, seed=seed, start=middle(space))
     best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:top]
     scored = figures_of(engine_args, [validation + rule_overrides(rule, params_of(t.params)) for t in best])
