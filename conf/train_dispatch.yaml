@@ -1,8 +1,9 @@
 # python -m wh_rl.train_dispatch [key=value ...]: the learned dispatcher (shift.rule=learned), shift.rule=policy's
-# parameters fit by policy search (CMA-ES) on each scenario's training shifts, chosen on validation shifts
-# (wh_rl.train_dispatch). Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig. Each scenario is a line of
-# wh_rl.simulate overrides (map, fleet, arrival rate; congestion on): the study's points (docs/results/shift.md:
-# 0.5, 0.85, 0.95 and 1.0 times each fleet's capacity), so that every point has its own parameter set.
+# parameters fit by policy search (CMA-ES) on each scenario's training shifts, chosen on validation shifts, then
+# a learned value of where each vehicle ends up, kept where it helps on validation (wh_rl.train_dispatch).
+# Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig. Each scenario is a line of wh_rl.simulate
+# overrides (map, fleet, arrival rate; congestion on): the study's points (docs/results/shift.md: 0.5, 0.85,
+# 0.95 and 1.0 times each fleet's capacity), so that every point has its own parameter set.
 defaults:
   - wh_rl_train_dispatch_schema
   - _self_
@@ -31,6 +32,11 @@ batch: 8                # trials asked at a time (a generation), run side by sid
 replications: 6         # training streams a trial (seed + 1000; the same for every trial)
 validation_replications: 10  # streams scoring the best `top` trials (seed + 2000): the lowest ships
 top: 3
+value_rounds: 2         # rounds of the learned value of each vehicle's post-decision state (0: policy search alone)
+value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one helps)
+gamma_per_s: 0.999      # the value's discount a second between a vehicle's decisions (gamma ** dt)
+lmbda: 0.9              # TD(lambda)'s lambda
+fit_rounds: 30          # TD(lambda) target refreshes a round
 seed: 0
 jobs: 1                 # local processes (at most two on this project's 2-core machines)
 sweep: runs/train_dispatch   # every shift run, kept: a rerun goes on where it stopped

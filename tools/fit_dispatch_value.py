@@ -35,19 +35,17 @@ from wh_rl.common.engine import check_cluster
 from wh_rl.common.errors import UserError
 from wh_rl.common.provenance import provenance, shown
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.fleet.value import feature_names, fit, save_value
 from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
     add_point_arguments,
     base_overrides,
     figures_of,
-    job_key,
     objective,
     paired,
 )
 from wh_rl.study.dispatch import per_replication as kept_figures
-from wh_rl.study.value_fit import shift_transitions, value_overrides
+from wh_rl.study.value_fit import fit_value, value_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,37 +95,16 @@ def main(argv: list[str] | None = None) -> int:
     validation = base_overrides(study_args, args.map, args.vehicles, args.rate, args.seed + VALIDATION_SEED_OFFSET,
                                 args.validation_replications) + policy
     try:
-        shift = prepare(compose(training)).cfg.shift
+        prepare(compose(training))
         if args.cluster is not None:
             check_cluster(args.cluster)
     except (UserError, OSError, ValueError) as err:  # OSError: also Hydra's missing config option
         print(f"fit_dispatch_value: {str(err).splitlines()[0]}", file=sys.stderr)
         return 1
     started = time.monotonic()
-    names = feature_names(len(shift.priority_shares))
-    (alone,) = figures_of(study_args, [validation])
-    kept = {"round": None, "model": None, "weight_s": 0.0, "objective": objective(alone), "figures": alone}
-    rounds, net = [], None
-    for round_ in range(args.rounds):
-        data = shift_transitions(training + value_overrides(kept["model"], kept["weight_s"]))
-        net, losses = fit(data, args.gamma_per_s, args.lmbda, args.fit_rounds, seed=args.seed + round_, net=net)
-        path = args.sweep / f"value_{job_key(training)}_round{round_}.pt"  # this fit's own: sweeps may be shared
-        save_value(path, net, names, args.gamma_per_s, {"round": round_, "states": len(data.cost)})
-        scored = figures_of(study_args, [validation + value_overrides(str(path), w) for w in args.weights])
-        by_weight = {f"{w:g}": objective(f) for w, f in zip(args.weights, scored)}
-        best = min(range(len(args.weights)), key=lambda i: objective(scored[i]))
-        previous = kept["objective"]
-        better = objective(scored[best]) < previous
-        if better:
-            kept = {"round": round_, "model": str(path), "weight_s": args.weights[best],
-                    "objective": objective(scored[best]), "figures": scored[best]}
-        rounds.append({"states": len(data.cost), "td_loss": losses, "validation_objective_by_weight": by_weight,
-                       "kept": better})
-        print(f"fit_dispatch_value: round {round_ + 1}/{args.rounds}: {len(data.cost)} states, TD loss "
-              f"{losses[0]:.4g} -> {losses[-1]:.4g}; validation objective {min(by_weight.values()):.1f} s at θ "
-              f"{args.weights[best]:g} against {previous:.1f} s so far "
-              f"({'kept' if better else 'not kept'}; {(time.monotonic() - started) / 60:.1f} min)",
-              file=sys.stderr, flush=True)
+    fitted = fit_value(study_args, training, validation, objective, rounds=args.rounds, weights=args.weights,
+                       gamma_per_s=args.gamma_per_s, lmbda=args.lmbda, fit_rounds=args.fit_rounds, seed=args.seed)
+    alone, kept, rounds = fitted["alone"], fitted["kept"], fitted["rounds"]
     if kept["model"] is not None:
         args.model.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(kept["model"], args.model)

@@ -1,29 +1,35 @@
 """``python -m wh_rl.train_dispatch``: train the learned dispatcher (``shift.rule=learned``) by policy search on
 the shift's own figures: for each scenario (a map, a fleet, an arrival rate) ``shift.rule=policy``'s parameters
 fit by CMA-ES on training streams, the best few scored on validation streams, the best of those kept
-(``wh_rl.study.policy_search.search_rule``, as ``tools/search_policy.py`` searches), written to
-``models/dispatch.pt`` (``wh_rl.fleet.learned``).
+(``wh_rl.study.policy_search.search_rule``, as ``tools/search_policy.py`` searches); then ``value_rounds``
+rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own
+training shifts, its weight in the assignment chosen on the validation streams, kept only where it lowers their
+objective (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``).
 
     python -m wh_rl.train_dispatch                                   # conf/train_dispatch.yaml -> models/dispatch.pt
     python -m wh_rl.train_dispatch jobs=2 trials=16 out=/tmp/d.pt    # a shorter search on two processes
+    python -m wh_rl.train_dispatch value_rounds=0                    # policy search alone
 
 One parameter set per scenario; a shift takes its map and fleet's scenario nearest its rate. Streams: training
 ``seed + 1000``, validation ``seed + 2000`` (the study's held-out ``seed`` never). The model file is rewritten
 whole (atomically) after each scenario, and every shift a search runs is kept under ``sweep`` with the CMA-ES
-studies (``storage``, default a journal there), so a killed run leaves the scenarios it finished and a rerun
-goes on where it stopped; a progress line follows each batch of shifts and each scenario.
+studies (``storage``, default a journal there) and each value round's fit, so a killed run leaves the
+scenarios it finished and a rerun goes on where it stopped; a progress line follows each batch of shifts and each scenario.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Optional
 
 import hydra
+import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
@@ -35,8 +41,9 @@ from wh_rl.common.provenance import provenance
 from wh_rl.config.checks import require
 from wh_rl.fleet.learned import save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, rule_overrides
+from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, objective, rule_overrides
 from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
+from wh_rl.study.value_fit import fit_value
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
 
@@ -54,6 +61,11 @@ class TrainDispatchConfig:
     replications: int = 6
     validation_replications: int = 10
     top: int = 3
+    value_rounds: int = 2
+    value_weights: list[float] = field(default_factory=lambda: [0.03, 0.1, 0.3, 1.0, 3.0])
+    gamma_per_s: float = 0.999
+    lmbda: float = 0.9
+    fit_rounds: int = 30
     seed: int = 0
     jobs: int = 1
     sweep: str = "runs/train_dispatch"
@@ -66,8 +78,13 @@ class TrainDispatchConfig:
         require(self.tardiness_weight >= 0, "tardiness_weight", self.tardiness_weight, "must be at least 0")
         require(bool(self.terms) and set(self.terms) <= set(POLICY_SPACE) and len(set(self.terms)) == len(self.terms),
                 "terms", self.terms, f"must be distinct keys of {', '.join(POLICY_SPACE)}")
-        for key in ("trials", "batch", "replications", "validation_replications", "top", "jobs"):
+        for key in ("trials", "batch", "replications", "validation_replications", "top", "fit_rounds", "jobs"):
             require(getattr(self, key) >= 1, key, getattr(self, key), "must be at least 1")
+        require(self.value_rounds >= 0, "value_rounds", self.value_rounds, "must be at least 0 (0: no learned value)")
+        require(bool(self.value_weights) and all(math.isfinite(w) and w > 0 for w in self.value_weights),
+                "value_weights", self.value_weights, "must list positive seconds a unit of the value")
+        require(0 < self.gamma_per_s <= 1, "gamma_per_s", self.gamma_per_s, "must lie in (0, 1]")
+        require(0 <= self.lmbda <= 1, "lmbda", self.lmbda, "must lie in [0, 1]")
 
 
 ConfigStore.instance().store(name=SCHEMA_NAME, node=TrainDispatchConfig)
@@ -92,24 +109,41 @@ def check_scenarios(cfg: TrainDispatchConfig) -> list:
 
 
 def train(cfg: TrainDispatchConfig, plans: list, storage) -> list[dict]:
-    """Every scenario's search (its CMA-ES studies in the Optuna ``storage``), the model file rewritten after
-    each; returns the scenarios' entries."""
+    """Every scenario's search (its CMA-ES studies in the Optuna ``storage``) and value rounds, the model file
+    rewritten after each; returns the scenarios' entries."""
     engine = SimpleNamespace(tool="wh_rl.train_dispatch", sweep=Path(cfg.sweep).resolve(), jobs=cfg.jobs, cluster=None)
     space, fixed = policy_space(cfg.terms)
+    weighed = partial(objective, tardiness_weight=cfg.tardiness_weight)
     started, entries = time.monotonic(), []
     for n, (line, plan) in enumerate(zip(cfg.scenarios, plans), 1):
         shift = plan.cfg.shift
-        found = search_rule(engine, "policy", space, fixed, streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications),
-                            streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications),
-                            trials=cfg.trials, batch=cfg.batch, top=cfg.top, storage=storage, seed=cfg.seed,
-                            tardiness_weight=cfg.tardiness_weight)
-        entries.append({"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
-                        "rate": shift.arrivals_per_hour, "scenario": line, "params": found["shipped"]["params"],
-                        "validation_objective": found["shipped"]["validation_objective"],
-                        "training_objective": found["training_best"]["objective"]})
+        training = streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications)
+        validation = streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications)
+        found = search_rule(engine, "policy", space, fixed, training, validation, trials=cfg.trials, batch=cfg.batch,
+                            top=cfg.top, storage=storage, seed=cfg.seed, tardiness_weight=cfg.tardiness_weight)
+        params = found["shipped"]["params"]
+        entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
+                 "rate": shift.arrivals_per_hour, "scenario": line, "params": params,
+                 "policy_validation_objective": found["shipped"]["validation_objective"],
+                 "training_objective": found["training_best"]["objective"], "value": None, "value_rounds": [],
+                 "validation_objective": found["shipped"]["validation_objective"]}
+        if cfg.value_rounds:
+            policy = rule_overrides("policy", params)
+            fitted = fit_value(engine, training + policy, validation + policy, weighed, rounds=cfg.value_rounds,
+                               weights=cfg.value_weights, gamma_per_s=cfg.gamma_per_s, lmbda=cfg.lmbda,
+                               fit_rounds=cfg.fit_rounds, seed=cfg.seed)
+            kept = fitted["kept"]
+            if kept["model"] is not None:
+                entry["value"] = {"weight_s": kept["weight_s"], "round": kept["round"],
+                                  "model": torch.load(kept["model"], map_location="cpu", weights_only=False)}
+            entry["value_rounds"], entry["validation_objective"] = fitted["rounds"], kept["objective"]
+        entries.append(entry)
         save_model(cfg.out, entries, {**asdict(cfg), "provenance": provenance()})
+        value = entry["value"]
         print(f"wh_rl.train_dispatch: scenario {n}/{len(plans)} ({line}): validated objective "
-              f"{entries[-1]['validation_objective']:.1f} s, {(time.monotonic() - started) / 60:.1f} min",
+              f"{entry['policy_validation_objective']:.1f} s (policy), "
+              + (f"{entry['validation_objective']:.1f} s with the value at θ {value['weight_s']:g}"
+                 if value else "no value kept") + f", {(time.monotonic() - started) / 60:.1f} min",
               file=sys.stderr, flush=True)
     return entries
 

@@ -60,7 +60,7 @@ def test_a_shift_takes_its_fleets_scenario_nearest_its_rate(tmp_path):
 
 
 TOY = TrainDispatchConfig(scenarios=["shift=paper shift.vehicles=2 shift.arrivals_per_hour=150"], hours=0.1, trials=4,
-                          batch=2, replications=2, validation_replications=2, top=2)
+                          batch=2, replications=2, validation_replications=2, top=2, value_rounds=0)
 
 
 def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(tmp_path, capsys):
@@ -74,8 +74,10 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
         ("paper", 2, 150.0, site_key(plans[0].site.layout))
     assert set(entry["params"]) == {"urgency_weight_s", "horizon_s", "age_weight", "policy.loaded_weight",
                                     "policy.slack_weight_s", "policy.slack_scale_s", "policy.next_weight",
-                                    "policy.traffic_weight_s"}  # the searched three, and the others off
-    assert entry["params"]["policy.slack_weight_s"] == 0.0 and entry["params"]["age_weight"] >= 0.0
+                                    "policy.traffic_weight_s"}  # the searched four, and the others off
+    assert entry["params"]["policy.next_weight"] == 0.0 and entry["params"]["policy.slack_scale_s"] == 300.0
+    assert entry["params"]["age_weight"] >= 0.0 and entry["params"]["policy.slack_weight_s"] >= 0.0
+    assert entry["value"] is None and entry["value_rounds"] == []  # value_rounds=0: policy search alone
     assert all(float(f"{v:.6g}") == v for v in entry["params"].values())  # as its validation jobs ran them
     assert "scenario 1/1 (shift=paper shift.vehicles=2 shift.arrivals_per_hour=150)" in capsys.readouterr().err
     shift = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.arrivals_per_hour=150", "shift.hours=0.1",
@@ -85,6 +87,55 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
     stamps = [p.stat().st_mtime_ns for p in jobs]
     assert train(cfg, plans, storage) == [entry]  # the same studies and shifts: nothing runs again
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
+
+
+def test_value_rounds_are_kept_only_where_they_beat_the_policy_and_a_rerun_fits_nothing_again(tmp_path, capsys):
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), value_rounds=2,
+                  value_weights=[10.0, 100.0], fit_rounds=3)
+    plans = check_scenarios(cfg)
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    (entry,) = train(cfg, plans, storage)
+    rounds = entry["value_rounds"]
+    assert [sorted(r["validation_objective_by_weight"]) for r in rounds] == [["10", "100"]] * 2
+    best = entry["policy_validation_objective"]  # a round is kept only if its best weight beats the best so far
+    for r in rounds:
+        assert r["kept"] == (min(r["validation_objective_by_weight"].values()) < best) and r["states"] > 0
+        assert len(r["td_loss"]) == 3
+        best = min(best, *r["validation_objective_by_weight"].values())
+    assert entry["validation_objective"] == best
+    kept = [k for k, r in enumerate(rounds) if r["kept"]]
+    assert (entry["value"] is None) == (not kept)
+    if kept:
+        assert entry["value"]["round"] == kept[-1] and entry["value"]["weight_s"] in (10.0, 100.0)
+    assert capsys.readouterr().err.count("wh_rl.train_dispatch: value round ") == 2
+    fits = sorted((tmp_path / "sweep").glob("value_*.pt"))
+    stamps = [p.stat().st_mtime_ns for p in [*fits, *sorted((tmp_path / "sweep" / "jobs").iterdir())]]
+    (again,) = train(cfg, plans, storage)  # every fit and shift read back
+    assert again["value_rounds"] == rounds and again["validation_objective"] == entry["validation_objective"]
+    assert [p.stat().st_mtime_ns for p in [*fits, *sorted((tmp_path / "sweep" / "jobs").iterdir())]] == stamps
+
+
+def test_learned_weighs_its_scenarios_value_exactly_as_policy_with_that_value_file(tmp_path):
+    from wh_rl.fleet import value
+
+    plan = prepare(compose(BUSY))
+    names = value.feature_names(len(plan.cfg.shift.priority_shares))
+    torch.manual_seed(3)
+    net = value.value_network(len(names))
+    value.save_value(tmp_path / "v.pt", net, names, 0.999, {})
+    entry = {"site": site_key(plan.site.layout), "map": "paper", "vehicles": 6, "rate": 330.0, "params": FAST,
+             "value": {"weight_s": 40.0, "round": 0, "model": value.value_payload(net, names, 0.999, {})}}
+    save_model(tmp_path / "d.pt", [entry], {})
+    learned = prepare(compose([*BUSY, "shift.rule=learned", f"shift.model={tmp_path / 'd.pt'}"]))
+    policy = prepare(compose([*BUSY, "shift.rule=policy", *(f"shift.{k}={v}" for k, v in FAST.items()),
+                              f"shift.policy.value_model={tmp_path / 'v.pt'}", "shift.policy.value_weight_s=40"]))
+    alone = prepare(compose([*BUSY, "shift.rule=policy", *(f"shift.{k}={v}" for k, v in FAST.items())]))
+    (got,), _ = run(learned)
+    (expected,), _ = run(policy)
+    (without,), _ = run(alone)
+    decided = [(d.vehicle, d.assigned_s, d.done_s) for d in got.deliveries]
+    assert decided == [(d.vehicle, d.assigned_s, d.done_s) for d in expected.deliveries]
+    assert decided != [(d.vehicle, d.assigned_s, d.done_s) for d in without.deliveries]  # the value decides
 
 
 BAD_MODELS = {
@@ -111,6 +162,10 @@ def test_bad_models_are_one_line_and_leave_no_output(case, tmp_path, run_main):
 BAD_KEYS = {
     "trials=0": "trials=0: must be at least 1",
     "tardiness_weight=-1": "tardiness_weight=-1.0: must be at least 0",
+    "value_rounds=-1": "value_rounds=-1: must be at least 0 (0: no learned value)",
+    "value_weights=[0]": "value_weights=[0.0]: must list positive seconds a unit of the value",
+    "gamma_per_s=1.5": "gamma_per_s=1.5: must lie in (0, 1]",
+    "lmbda=2": "lmbda=2.0: must lie in [0, 1]",
     "terms=[policy.nosuch]": "terms=['policy.nosuch']: must be distinct keys of urgency_weight_s, horizon_s",
     'scenarios=["shift=nosuchmap"]': "scenarios: 'shift=nosuchmap': ",
     "storage=nosuchdb://x": "storage=nosuchdb://x: NoSuchModuleError: ",

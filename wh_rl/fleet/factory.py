@@ -10,7 +10,7 @@ import numpy as np
 
 from wh_rl.config.fleet import ShiftConfig, ShiftError
 from wh_rl.fleet.hindsight import hindsight_rule, start_shift
-from wh_rl.fleet.learned import learned_shift, load_model
+from wh_rl.fleet.learned import learned_shift, learned_value, load_model
 from wh_rl.fleet.policy import PolicyRule
 from wh_rl.fleet.rules import RULE_STREAM, AssignmentRule, DqnRule, KeyRule, RandomRule, load_selector
 from wh_rl.fleet.site import Site
@@ -41,7 +41,8 @@ def make_rule(shift: ShiftConfig, site: Site, replication: int, model=None, task
     if shift.rule == "dqn":
         return DqnRule(site, model if model is not None else load_selector(shift, site))
     if shift.rule == "learned":
-        return PolicyRule(site, learned_shift(shift, site, model if model is not None else load_model(shift)))
+        model = model if model is not None else load_model(shift)
+        return PolicyRule(site, learned_shift(shift, site, model), learned_value(shift, site, model))
     if shift.rule == "hindsight":
         onlines = [start_shift(shift, start) for start in shift.hindsight_starts]
         return hindsight_rule(site, shift, tasks, [(online, make_rule(online, site, replication)) for online in onlines],

@@ -3,9 +3,11 @@ policy search fit on the shift's own figures for the site and fleet (``python -m
 
 A model file (``models/dispatch.pt``) holds one parameter set per trained scenario: the site (its map, by
 content), the fleet size and the arrival rate it was searched at, with the parameters (``shift.<key>`` of
-``policy``: the assignment's weights and the policy's terms) and their validation figures. A shift takes the
-scenario of its map and fleet whose rate is nearest its own; the rule is then ``PolicyRule`` with those
-parameters in place of the shift's own (so ``learned`` decides exactly as ``policy`` does with them, tested).
+``policy``: the assignment's weights and the policy's terms), their validation figures and, where validation
+kept one, a learned value of each vehicle's post-decision state with its weight (``wh_rl.fleet.value``). A
+shift takes the scenario of its map and fleet whose rate is nearest its own; the rule is then ``PolicyRule``
+with those parameters in place of the shift's own and that value (so ``learned`` decides exactly as ``policy``
+does with them, tested).
 This replaces the double DQN over pair features this project shipped before (docs/dispatch.md says why: it
 was worse than the tuned rules at every load of 0.85 and more).
 
@@ -101,9 +103,9 @@ def load_model(shift: ShiftConfig) -> dict:
     return payload
 
 
-def learned_shift(shift: ShiftConfig, site: Site, model: dict) -> ShiftConfig:
-    """``shift`` as ``shift.rule=policy`` with the parameters ``model`` holds for its site and fleet (of the
-    scenario whose rate is nearest ``shift.arrivals_per_hour``); ``ShiftError`` where it holds none."""
+def scenario_of(shift: ShiftConfig, site: Site, model: dict) -> dict:
+    """The scenario ``model`` holds for ``shift``'s site and fleet whose rate is nearest
+    ``shift.arrivals_per_hour``; ``ShiftError`` where it holds none."""
     key, vehicles = site_key(site.layout), shift.vehicles
     here = [s for s in model["scenarios"] if s["site"] == key and s["vehicles"] == vehicles]
     if not here:
@@ -111,8 +113,23 @@ def learned_shift(shift: ShiftConfig, site: Site, model: dict) -> ShiftConfig:
         raise ShiftError(f"shift.model={shift.model or model['path']}: no dispatcher trained for map "
                          f"'{site.layout.name}' with {vehicles} vehicles (it holds {held}); train one: "
                          f"{TRAIN} 'scenarios=[\"shift=... shift.vehicles={vehicles} shift.arrivals_per_hour=...\"]'")
-    chosen = min(here, key=lambda s: (abs(s["rate"] - shift.arrivals_per_hour), s["rate"]))
-    params = chosen["params"]
+    return min(here, key=lambda s: (abs(s["rate"] - shift.arrivals_per_hour), s["rate"]))
+
+
+def learned_shift(shift: ShiftConfig, site: Site, model: dict) -> ShiftConfig:
+    """``shift`` as ``shift.rule=policy`` with the parameters of its scenario in ``model`` (``scenario_of``)."""
+    params = scenario_of(shift, site, model)["params"]
     policy = {key.split(".", 1)[1]: value for key, value in params.items() if key.startswith("policy.")}
     own = {key: value for key, value in params.items() if not key.startswith("policy.")}
     return replace(shift, rule="policy", **own, policy=replace(shift.policy, **policy))
+
+
+def learned_value(shift: ShiftConfig, site: Site, model: dict) -> tuple | None:
+    """The learned value of the vehicles' post-decision states its scenario in ``model`` weighs in the
+    assignment, and its weight (``(wh_rl.fleet.value.Value, seconds)``); None where validation kept none."""
+    value = scenario_of(shift, site, model).get("value")
+    if value is None:
+        return None
+    from wh_rl.fleet.value import value_of  # it reads this module's model files
+
+    return value_of(value["model"], shift, f"shift.model={shift.model or model['path']}"), value["weight_s"]

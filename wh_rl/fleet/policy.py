@@ -43,17 +43,23 @@ IDLE = 1e12
 class PolicyRule(AssignmentRule):
     """``shift.rule=policy`` (see the module)."""
 
-    def __init__(self, site: Site, shift: ShiftConfig):
+    def __init__(self, site: Site, shift: ShiftConfig, value: tuple | None = None):
+        """``value``: a learned value and its weight (``(Value, seconds)``) given in place of the shift's
+        ``policy.value_model`` and ``policy.value_weight_s`` (``shift.rule=learned``'s, from its model file)."""
         super().__init__(site, shift, shift.urgency_weight_s, shift.horizon_s, shift.age_weight)
         self.policy = shift.policy
         self.traffic = None  # the shift's reservations, set by wh_rl.fleet.shift.start_shift
         self._candidates = site.layout.task_candidate.flatten().nonzero().flatten().numpy()
         self._next: dict[int, float] = {}  # drop-off cell -> its mean empty leg to a task candidate
-        self.value = None
-        if self.policy.value_weight_s:
-            from wh_rl.fleet.value import Features, load_value
+        self.value, self.value_weight_s = value if value is not None else (None, 0.0)
+        if self.value is None and self.policy.value_weight_s:
+            from wh_rl.fleet.value import load_value
 
-            self.value, self.features = load_value(self.policy.value_model, shift), Features(site, shift)
+            self.value, self.value_weight_s = load_value(self.policy.value_model, shift), self.policy.value_weight_s
+        if self.value is not None:
+            from wh_rl.fleet.value import Features
+
+            self.features = Features(site, shift)
 
     def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
         policy, shift = self.policy, self.shift
@@ -75,7 +81,7 @@ class PolicyRule(AssignmentRule):
             pickups = [t.pickup for t in tasks]
             cost = cost + policy.traffic_weight_s * self.traffic.reserved_near(pickups, int(now / shift.cell_seconds))[None]
         if self.value is not None:
-            cost = cost + policy.value_weight_s * self.after_value(reach, loaded, tasks, now)
+            cost = cost + self.value_weight_s * self.after_value(reach, loaded, tasks, now)
         return cost
 
     def after_value(self, reach: np.ndarray, loaded: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:

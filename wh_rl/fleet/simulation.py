@@ -13,7 +13,7 @@ from wh_rl.config import compose_in_process
 from wh_rl.config.fleet import ShiftError, SimulateConfig, register_schemas
 from wh_rl.fleet.factory import make_rule
 from wh_rl.fleet.hindsight import PlanRule
-from wh_rl.fleet.learned import learned_shift, load_model
+from wh_rl.fleet.learned import learned_shift, learned_value, load_model
 from wh_rl.fleet.metrics import replication_metrics, summarize
 from wh_rl.fleet.rules import load_selector
 from wh_rl.fleet.shift import ShiftRecord, run_shift
@@ -56,6 +56,7 @@ def prepare(cfg: SimulateConfig) -> Plan:
     model = load_selector(shift, site) if shift.rule == "dqn" else load_model(shift) if shift.rule == "learned" else None
     if shift.rule == "learned":
         learned_shift(shift, site, model)  # a scenario for this site and fleet, with parameters the shift accepts
+        learned_value(shift, site, model)  # and a value (if any) that reads this shift's features
     return Plan(cfg, site, tasks, model)
 
 

@@ -170,14 +170,25 @@ def fit(data: Transitions, gamma_per_s: float, lmbda: float, rounds: int, epochs
     return net, losses
 
 
+def value_payload(net: MLP, names: Sequence[str], gamma_per_s: float, info: dict) -> dict:
+    """A value model as a file holds it (and a dispatcher model file's scenario embeds it)."""
+    return {"kind": MODEL_KIND, "features": list(names), "hidden": list(HIDDEN), "gamma_per_s": gamma_per_s,
+            "state_dict": net.state_dict(), "info": info}
+
+
 def save_value(path: str | Path, net: MLP, names: Sequence[str], gamma_per_s: float, info: dict) -> None:
     """A value model file (written whole or not at all)."""
     from wh_rl.common.atomic import atomic_output
 
-    payload = {"kind": MODEL_KIND, "features": list(names), "hidden": list(HIDDEN), "gamma_per_s": gamma_per_s,
-               "state_dict": net.state_dict(), "info": info}
     with atomic_output(Path(path), "wb") as stream:
-        torch.save(payload, stream)
+        torch.save(value_payload(net, names, gamma_per_s, info), stream)
+
+
+def network_of(payload: dict) -> MLP:
+    """The network a value payload holds."""
+    net = value_network(len(payload["features"]))
+    net.load_state_dict(payload["state_dict"])
+    return net
 
 
 class Value:
@@ -198,9 +209,13 @@ def load_value(path: str, shift: ShiftConfig) -> Value:
     where = f"shift.policy.value_model={path}"
     payload = read_model_file(Path(path), where, MODEL_KIND, "fit one: python tools/fit_dispatch_value.py",
                               f"{where}: not a dispatch value model (write one with python tools/fit_dispatch_value.py)")
+    return value_of(payload, shift, where)
+
+
+def value_of(payload: dict, shift: ShiftConfig, where: str) -> Value:
+    """The value a payload holds, for deciding in ``shift``; ``ShiftError`` starting with ``where`` if it reads
+    other features than this shift's."""
     names = feature_names(len(shift.priority_shares))
     if tuple(payload["features"]) != names:
         raise ShiftError(f"{where}: reads the features {payload['features']}, this shift's are {list(names)}")
-    net = value_network(len(names))
-    net.load_state_dict(payload["state_dict"])
-    return Value(net, payload["gamma_per_s"])
+    return Value(network_of(payload), payload["gamma_per_s"])
