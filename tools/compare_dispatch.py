@@ -27,6 +27,9 @@
    ``t`` least (``wh_rl.study.hindsight_choice``). A reference, not an online rule, and made of the
    baselines' runs, not the learned dispatcher's: each rule's gap to it (paired, per replication) is
    the room a dispatcher has there (a learned dispatcher may go below it: it is not a bound).
+6. **Ablation** (where ``learned`` is scored): at every point the learned dispatcher's stages on the same
+   streams (``wh_rl.study.dispatch.ABLATION``): the policy's cost at the search's start, with the searched
+   parameters, and with the learned value; each stage against the one before, paired.
 
 Jobs (one ``wh_rl.simulate`` config each) run on ``--jobs`` local processes or, with
 ``--cluster``, on a Dask cluster's workers (``wh_rl.common.engine``: joblib); the Optuna studies
@@ -65,6 +68,7 @@ from wh_rl.study.dispatch import (
     JOBS,
     KEPT,
     REFERENCE,
+    ablation,
     base_overrides,
     capacities,
     figures_of,
@@ -184,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     for point in points:
         point["rules"] = {rule: {"params": point["weights"].get(rule, {}), "per_replication": per_replication(next(scored))}
                           for rule in online}
+    if "learned" in online:
+        ablation(args, points)
     if REFERENCE in args.rules:
         jobs = [point_overrides(args, point) + hindsight_overrides(args, point) for point in points]
         for point, figures in zip(points, figures_of(args, jobs)):

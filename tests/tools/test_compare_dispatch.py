@@ -34,10 +34,27 @@ BASELINES_ONLY = ["--rules", "nearest", "hungarian"]
 """For the checks that need no learned model (the checkout's is trained for other fleets than the toy's)."""
 
 
+def toy_model(path: Path) -> None:
+    """A dispatcher model for the toy's fleet: two scenarios, the faster one with a learned value (a random
+    network, weighed by 40 s)."""
+    import torch
+
+    from wh_rl.fleet import value
+
+    plan = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.replications=1"]))
+    names = value.feature_names(len(plan.cfg.shift.priority_shares))
+    torch.manual_seed(0)
+    payload = value.value_payload(value.value_network(len(names)), names, 0.999, {})
+    site = site_key(plan.site.layout)
+    save_model(path, [{"site": site, "map": "paper", "vehicles": 2, "rate": 60.0,
+                       "params": {"urgency_weight_s": 300.0, "horizon_s": 0.0}},
+                      {"site": site, "map": "paper", "vehicles": 2, "rate": 150.0,
+                       "params": {"urgency_weight_s": 500.0, "horizon_s": 40.0},
+                       "value": {"weight_s": 40.0, "round": 0, "model": payload}}], {})
+
+
 def test_toy_comparison(tmp_path, run_main):
-    site = site_key(prepare(compose(["shift=paper", "shift.vehicles=2", "shift.replications=1"])).site.layout)
-    save_model(tmp_path / "d.pt", [{"site": site, "map": "paper", "vehicles": 2, "rate": 100.0,
-                                    "params": {"urgency_weight_s": 300.0, "horizon_s": 0.0}}], {})
+    toy_model(tmp_path / "d.pt")
     args = [*TOY, "--dispatch-model", str(tmp_path / "d.pt"), "--sweep", str(tmp_path / "sweep"),
             "--out", str(tmp_path / "out")]
     run_main(compare_dispatch.main, TOOL, *args, cwd=ROOT, check=True)
@@ -61,14 +78,29 @@ def test_toy_comparison(tmp_path, run_main):
         assert {k: params[k] for k in ("starts", "seconds", "evaluations")} == {
             "starts": {r: rules[r]["params"] for r in starts}, "seconds": 0.5, "evaluations": 0}
         assert sum(params["chosen"].values()) == 3 and set(params["chosen"]) <= {"plan", *rules} - {"learned"}  # baselines only
-        # the point-level choice: both means at most t times the lowest of any online rule's (a rule's runs are
-        # options, so t <= 1 wherever one rule is lowest on both)
+        # the point-level choice: both means at most t times the lowest of any baseline's (a baseline's runs are
+        # options, so t <= 1 wherever one baseline is lowest on both; learned's runs are not options)
         means = {rule: np.array([np.mean([v or 0.0 for v in r["per_replication"][key]])
                                  for key in ("wait_s_p95", "weighted_tardiness_s")]) for rule, r in rules.items()}
-        lowest = np.min([m for rule, m in means.items() if rule != "hindsight"], axis=0)
+        lowest = np.min([m for rule, m in means.items() if rule in dispatch.BASELINES], axis=0)
         assert (means["hindsight"] <= params["t"] * lowest + 1e-9).all()
-        if any((m <= lowest).all() for rule, m in means.items() if rule != "hindsight"):
+        if any((m <= lowest).all() for rule, m in means.items() if rule in dispatch.BASELINES):
             assert params["t"] <= 1 + 1e-9
+    # the ablation: the policy at the search's start, with the scenario's parameters, with its value
+    low, high = points  # at 75 and 135/h: the nearest scenario of the low one (60/h) has no value, the high one's has
+    for point in points:
+        assert list(point["ablation"]) == ["cost_only", "policy_search", "values"]
+        assert point["ablation"]["cost_only"]["params"] == {
+            "urgency_weight_s": 1000.0, "horizon_s": 80.0, "age_weight": 0.0, "policy.loaded_weight": 0.0,
+            "policy.slack_weight_s": 0.0, "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0,
+            "policy.traffic_weight_s": 0.0}
+        assert point["ablation"]["values"]["per_replication"] == point["rules"]["learned"]["per_replication"]
+        assert point["ablation"]["cost_only"]["per_replication"]["tasks"] == point["rules"]["nearest"]["per_replication"]["tasks"]
+    assert low["ablation"]["policy_search"]["per_replication"] == low["rules"]["learned"]["per_replication"]
+    assert (low["ablation"]["values"]["params"], high["ablation"]["values"]["params"]) == \
+        ({"value_weight_s": 0.0}, {"value_weight_s": 40.0})
+    assert high["ablation"]["policy_search"]["params"] == {"urgency_weight_s": 500.0, "horizon_s": 40.0}
+    assert high["ablation"]["policy_search"]["per_replication"] != high["rules"]["learned"]["per_replication"]
     # the paired difference and its 95 % t interval, by hand
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])
@@ -84,7 +116,8 @@ def test_toy_comparison(tmp_path, run_main):
         assert heading in markdown
     assert "  - hungarian_urgency" not in markdown  # a baseline is not compared with the best baseline
     assert "  - learned against " in markdown and "## Goals (learned)" in markdown
-    assert "learned sustains" in markdown
+    assert "learned sustains" in markdown and "## Ablation (learned)" in markdown
+    assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())
     stamps = [p.stat().st_mtime_ns for p in jobs]

@@ -294,3 +294,38 @@ def group(points: list[dict]) -> dict[tuple[str, int], list[dict]]:
     for point in points:
         groups.setdefault((point["map"], point["vehicles"]), []).append(point)
     return groups
+
+
+ABLATION = {"cost_only": "cost only", "policy_search": "+ policy search", "values": "+ values"}
+"""The learned dispatcher's stages, each adding one part: the policy's assignment cost at the search's start
+(rolling horizon at λ 1000 s, horizon 80 s, its other terms off), with the parameters policy search fit for
+the point's scenario, and with the learned value its model weighs (where validation kept one; elsewhere the
+same decisions as the stage before). Imitation of the hindsight plans (issue 49's item 4) is not built."""
+
+
+def ablation(args, points: list[dict]) -> None:
+    """Each scored point's ablation of ``learned`` (``point["ablation"]``: per stage of ``ABLATION`` its
+    parameters and per-replication figures on the point's held-out streams; ``values`` is the point's
+    ``learned`` row, and ``policy_search`` is too where the scenario holds no value)."""
+    from wh_rl.fleet.learned import scenario_of
+    from wh_rl.study.policy_search import POLICY_SPACE, clipped, middle
+
+    start = clipped(middle(POLICY_SPACE))
+    jobs, stages = [], []
+    for point in points:
+        plan = prepare(compose(point_overrides(args, point) + rule_overrides("learned", {}, args.dispatch_model)))
+        scenario = scenario_of(plan.cfg.shift, plan.site, plan.model)
+        learned = point["rules"]["learned"]["per_replication"]
+        value = scenario.get("value")
+        point["ablation"] = {"values": {"params": {"value_weight_s": value["weight_s"] if value else 0.0},
+                                        "per_replication": learned}}
+        for stage, params in (("cost_only", start), ("policy_search", scenario["params"])):
+            if stage == "policy_search" and value is None:  # learned decides as policy with these (tested)
+                point["ablation"][stage] = {"params": params, "per_replication": learned}
+                continue
+            jobs.append(point_overrides(args, point) + rule_overrides("policy", params))
+            stages.append((point, stage, params))
+    for (point, stage, params), figures in zip(stages, figures_of(args, jobs)):
+        point["ablation"][stage] = {"params": params, "per_replication": per_replication(figures)}
+    for point in points:
+        point["ablation"] = {stage: point["ablation"][stage] for stage in ABLATION}

@@ -12,6 +12,7 @@ import numpy as np
 from wh_rl.common.atomic import atomic_output
 from wh_rl.fleet.report import format_value
 from wh_rl.study.dispatch import (
+    ABLATION,
     BASELINES,
     COLUMNS,
     GAPS,
@@ -26,6 +27,8 @@ from wh_rl.study.dispatch import (
     goal_check,
     group,
     interval,
+    mean_of,
+    rows,
     sustained,
 )
 from wh_rl.study.hindsight_choice import PLAN
@@ -97,6 +100,7 @@ def markdown(result: dict) -> str:
             lines.append(f"  - {rule} against {best}: " + "; ".join(parts) + ".")
     lines += room(result)
     lines += goals(result)
+    lines += ablation_lines(result)
     lines += ["", "## Sustained arrival rates", "",
               f"The highest rate at which the fleet delivered at least {100 * SUSTAINED_SHARE:.0f} % of the window's "
               "arrivals within the window (of the rates run).", "", "| map | vehicles | rule | sustained tasks/h |",
@@ -215,6 +219,36 @@ def goals(result: dict, rule: str = "learned") -> list[str]:
         top = max(v for r, v in rates.items() if r in BASELINES)
         lines.append(f"- {shift}, {vehicles} vehicles: {rule} sustains {format_value(rates[rule])}/h, the best baseline "
                      f"{format_value(top)}/h ({'met' if rates[rule] >= top else 'missed'}).")
+    return lines
+
+
+def ablation_lines(result: dict) -> list[str]:
+    """The learned dispatcher's ablation (``wh_rl.study.dispatch.ABLATION``) at every point: each stage's mean
+    p95 wait and weighted tardiness, and each stage against the one before (paired, 95 %)."""
+    points = [p for p in result["points"] if "ablation" in p]
+    if not points:
+        return []
+    stages = list(ABLATION)
+    steps = list(zip(stages[1:], stages))
+    lines = ["", "## Ablation (learned)", "",
+             "The learned dispatcher built up a part at a time on the same held-out streams: the policy's assignment "
+             "cost at the search's start (rolling horizon at λ 1000 s, horizon 80 s, its other terms off), with the "
+             "parameters policy search fit for the point's scenario, and with the learned value its model weighs "
+             "(θ; where validation kept none the decisions are the stage before's). Imitation of the hindsight "
+             "plans (issue 49's item 4) is not built. Means p95 wait / weighted tardiness, seconds; each step "
+             "paired against the stage before, 95 %.", "",
+             "| map | vehicles | load | " + " | ".join(ABLATION.values()) + " | θ s | "
+             + " | ".join(f"{ABLATION[a]}: Δ p95 | Δ tardiness" for a, _ in steps) + " |",
+             "|---|---:|---:|" + "---:|" * (len(stages) + 1 + 2 * len(steps))]
+    for point in points:
+        stage_point = {"rules": point["ablation"]}
+        means = [f"{format_value(mean_of(rows(point['ablation'][s]['per_replication']), 'wait_s_p95'))} / "
+                 f"{mean_of(rows(point['ablation'][s]['per_replication']), 'weighted_tardiness_s'):.3f}" for s in stages]
+        diffs = [difference_text(*compare(stage_point, a, b, key)) for a, b in steps
+                 for key in ("wait_s_p95", "weighted_tardiness_s")]
+        theta = point["ablation"]["values"]["params"]["value_weight_s"]
+        lines.append(f"| {point['map']} | {point['vehicles']} | {point['load']:g} | " + " | ".join(means)
+                     + f" | {format_value(theta) if theta else 'none'} | " + " | ".join(diffs) + " |")
     return lines
 
 
