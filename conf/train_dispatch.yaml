@@ -42,6 +42,7 @@ jobs: 1                 # local processes (at most two on this project's 2-core 
 sweep: runs/train_dispatch   # every shift run, kept: a rerun goes on where it stopped
 storage: null           # the CMA-ES studies (null: a journal file in `sweep`; an RDB URL to share them)
 out: models/dispatch.pt
+merge: false            # true: keep the scenarios `out` holds for other maps, fleets or rates (false: only these)
 
 hydra:
   run:

@@ -39,7 +39,7 @@ from wh_rl.common.errors import UserError
 from wh_rl.common.paths import config_dir
 from wh_rl.common.provenance import provenance
 from wh_rl.config.checks import require
-from wh_rl.fleet.learned import save_model, site_key
+from wh_rl.fleet.learned import MODEL_KIND, read_model_file, save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, objective, rule_overrides
 from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
@@ -71,6 +71,7 @@ class TrainDispatchConfig:
     sweep: str = "runs/train_dispatch"
     storage: Optional[str] = None
     out: str = "models/dispatch.pt"
+    merge: bool = False
 
     def __post_init__(self) -> None:
         require(bool(self.scenarios), "scenarios", self.scenarios, "must list at least one line of overrides")
@@ -108,9 +109,21 @@ def check_scenarios(cfg: TrainDispatchConfig) -> list:
     return plans
 
 
-def train(cfg: TrainDispatchConfig, plans: list, storage) -> list[dict]:
+def kept_scenarios(cfg: TrainDispatchConfig, plans: list) -> list[dict]:
+    """With ``merge``, the scenarios ``out`` already holds for other maps, fleets or rates than ``plans``' (none
+    where there is no such file yet); ``UserError`` naming ``out`` for a file that is not a dispatcher model."""
+    path = Path(cfg.out)
+    if not cfg.merge or not path.exists():
+        return []
+    payload = read_model_file(path, f"out={cfg.out}", MODEL_KIND, "", f"out={cfg.out}: not a dispatcher model; "
+                              "merge=true adds scenarios to one written by python -m wh_rl.train_dispatch")
+    trained = {(site_key(p.site.layout), p.cfg.shift.vehicles, p.cfg.shift.arrivals_per_hour) for p in plans}
+    return [s for s in payload["scenarios"] if (s["site"], s["vehicles"], s["rate"]) not in trained]
+
+
+def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ()) -> list[dict]:
     """Every scenario's search (its CMA-ES studies in the Optuna ``storage``) and value rounds, the model file
-    rewritten after each; returns the scenarios' entries."""
+    rewritten after each (with the ``kept`` scenarios first); returns the trained scenarios' entries."""
     engine = SimpleNamespace(tool="wh_rl.train_dispatch", sweep=Path(cfg.sweep).resolve(), jobs=cfg.jobs, cluster=None)
     space, fixed = policy_space(cfg.terms)
     weighed = partial(objective, tardiness_weight=cfg.tardiness_weight)
@@ -138,7 +151,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage) -> list[dict]:
                                   "model": torch.load(kept["model"], map_location="cpu", weights_only=False)}
             entry["value_rounds"], entry["validation_objective"] = fitted["rounds"], kept["objective"]
         entries.append(entry)
-        save_model(cfg.out, entries, {**asdict(cfg), "provenance": provenance()})
+        save_model(cfg.out, [*kept, *entries], {**asdict(cfg), "provenance": provenance()})
         value = entry["value"]
         print(f"wh_rl.train_dispatch: scenario {n}/{len(plans)} ({line}): validated objective "
               f"{entry['policy_validation_objective']:.1f} s (policy), "
@@ -153,11 +166,12 @@ def main(dict_cfg: DictConfig) -> None:
     try:
         cfg = OmegaConf.to_object(dict_cfg)
         plans = check_scenarios(cfg)
+        kept = kept_scenarios(cfg, plans)
         storage = optuna_storage(cfg.storage, Path(cfg.sweep) / "optuna.journal", key="storage=")
     except (UserError, ValueError) as err:  # ValueError: a bad storage
         fail(f"wh_rl.train_dispatch: error: {err}")
     Path(cfg.out).parent.mkdir(parents=True, exist_ok=True)
-    train(cfg, plans, storage)
+    train(cfg, plans, storage, kept)
     print(f"wh_rl.train_dispatch: wrote {cfg.out}", file=sys.stderr)
 
 

@@ -89,6 +89,24 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
 
 
+def test_merge_keeps_the_other_scenarios_of_the_model_and_replaces_the_trained_one(tmp_path):
+    from wh_rl.train_dispatch import kept_scenarios
+
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), merge=True)
+    plans = check_scenarios(cfg)
+    site = site_key(plans[0].site.layout)
+    other = {"site": site, "map": "paper", "vehicles": 6, "rate": 200.0, "params": SLOW}
+    stale = {"site": site, "map": "paper", "vehicles": 2, "rate": 150.0, "params": FAST}
+    save_model(tmp_path / "d.pt", [other, stale], {})
+    kept = kept_scenarios(cfg, plans)
+    assert kept == [other]  # the scenario trained again is replaced
+    (entry,) = train(cfg, plans, f"sqlite:///{tmp_path / 'studies.db'}", kept)
+    assert [s["params"] for s in torch.load(tmp_path / "d.pt", weights_only=False)["scenarios"]] == \
+        [SLOW, entry["params"]]
+    assert kept_scenarios(replace(cfg, merge=False), plans) == []  # without merge: only what is trained
+    assert kept_scenarios(replace(cfg, out=str(tmp_path / "new.pt")), plans) == []  # no file yet: a new model
+
+
 def test_value_rounds_are_kept_only_where_they_beat_the_policy_and_a_rerun_fits_nothing_again(tmp_path, capsys):
     cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), value_rounds=2,
                   value_weights=[10.0, 100.0], fit_rounds=3)
@@ -180,3 +198,15 @@ def test_bad_keys_are_one_line_and_train_nothing(override, tmp_path, run_main):
     assert out.returncode == 1 and len(lines) == 1, out.stderr
     assert lines[0].startswith("wh_rl.train_dispatch: error: ") and BAD_KEYS[override] in lines[0], lines[0]
     assert not (tmp_path / "d.pt").exists() and not (tmp_path / "sweep" / "jobs").exists()
+
+
+def test_merge_into_a_file_that_is_no_dispatcher_model_is_one_line_and_leaves_it(tmp_path, run_main):
+    foreign = tmp_path / "d.pt"
+    torch.save({"kind": "wh_rl.dispatch_value"}, foreign)
+    before = foreign.read_bytes()
+    out = run_main(train_main, "wh_rl.train_dispatch", "merge=true", f"out={foreign}", f"sweep={tmp_path / 'sweep'}",
+                   f"hydra.run.dir={tmp_path / 'run'}", cwd=ROOT)
+    assert out.returncode == 1 and out.stderr.strip() == (
+        f"wh_rl.train_dispatch: error: out={foreign}: not a dispatcher model; merge=true adds scenarios to one "
+        "written by python -m wh_rl.train_dispatch")
+    assert foreign.read_bytes() == before and not (tmp_path / "sweep" / "jobs").exists()
