@@ -10,7 +10,9 @@ objective (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt
     python -m wh_rl.train_dispatch jobs=2 trials=16 out=/tmp/d.pt    # a shorter search on two processes
     python -m wh_rl.train_dispatch value_rounds=0                    # policy search alone
 
-One parameter set per scenario; a shift takes its map and fleet's scenario nearest its rate. Streams: training
+One parameter set per scenario; a shift takes its map and fleet's scenario nearest its rate; ``merge=true``
+keeps the scenarios ``out`` holds for other maps, fleets or rates. The objective is mean p95 wait plus
+``tardiness_weight`` times mean weighted tardiness. Streams: training
 ``seed + 1000``, validation ``seed + 2000`` (the study's held-out ``seed`` never). The model file is rewritten
 whole (atomically) after each scenario, and every shift a search runs is kept under ``sweep`` with the CMA-ES
 studies (``storage``, default a journal there) and each value round's fit, so a killed run leaves the
