@@ -69,8 +69,9 @@ class PolicyConfig:
     second of the expected empty leg from the drop-off to the next pickup, ``traffic_weight_s`` a reserved
     vehicle tick near the pickup a tick of the next minute, ``idle_cost_s`` the cost of keeping a vehicle
     free (null: never). ``value_weight_s`` seconds a unit of the learned value of each vehicle's post-decision
-    state (``value_model``, written by ``tools/fit_dispatch_value.py``; ``wh_rl.fleet.value``), discounted to
-    when the vehicle is free. All zero (and null) decide as ``rolling_horizon``."""
+    state (``value_model``, written by ``tools/fit_dispatch_value.py``; ``wh_rl.fleet.value``; not discounted
+    to when the vehicle is free, ``wh_rl.fleet.policy`` says why; ``shift.rule=learned`` takes its value from its
+    model file instead). All zero (and null) decide as ``rolling_horizon``."""
 
     loaded_weight: float = 0.0
     slack_weight_s: float = 0.0
