@@ -138,6 +138,23 @@ def parse(argv):
     return args
 
 
+def learned_budget(dispatch_model: str | None) -> dict:
+    """What the learned rule's model was trained with (``wh_rl.train_dispatch``'s keys that set its budget and
+    objective), for the report beside the baselines' tuning budget."""
+    from types import SimpleNamespace
+
+    from wh_rl.fleet.learned import load_model
+
+    model = load_model(SimpleNamespace(model=dispatch_model))
+    config = model.get("config", {})
+    return {"model": str(shown(Path(model["path"]))), "scenarios": len(model["scenarios"]),
+            **{key: config[key] for key in LEARNED_BUDGET if key in config}}
+
+
+LEARNED_BUDGET = ("trials", "replications", "validation_replications", "top", "tardiness_weight", "terms",
+                  "value_rounds", "value_weights")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     if not set(args.rules) & set(BASELINES):
@@ -210,7 +227,10 @@ def main(argv: list[str] | None = None) -> int:
              "hindsight_seconds": args.hindsight_seconds, "hindsight_evaluations": args.hindsight_evaluations,
              "minutes": (time.monotonic() - started) / 60,
              "job_count": JOBS["count"], "reused": JOBS["reused"],
-             "provenance": provenance(), "overrides": args.overrides}
+             "provenance": provenance(), "overrides": args.overrides,
+             "tuning": {"sampler": "TPE", "trials": args.tune_trials, "replications": args.tune_replications}}
+    if "learned" in online:
+        setup["learned"] = learned_budget(args.dispatch_model)
     result = {"setup": setup,
               "capacity": [{"map": s, "vehicles": v, "tasks_per_hour": c} for (s, v), c in capacity.items()],
               "tuned": tuned, "points": points}

@@ -37,9 +37,12 @@ BASELINES_ONLY = ["--rules", "nearest", "hungarian"]
 def toy_model(path: Path) -> None:
     """A dispatcher model for the toy's fleet: two scenarios, the faster one with a learned value (a random
     network, weighed by 40 s)."""
+    from dataclasses import asdict
+
     import torch
 
     from wh_rl.fleet import value
+    from wh_rl.train_dispatch import TrainDispatchConfig
 
     plan = prepare(compose(["shift=paper", "shift.vehicles=2", "shift.replications=1"]))
     names = value.feature_names(len(plan.cfg.shift.priority_shares))
@@ -50,7 +53,8 @@ def toy_model(path: Path) -> None:
                        "params": {"urgency_weight_s": 300.0, "horizon_s": 0.0}},
                       {"site": site, "map": "paper", "vehicles": 2, "rate": 150.0,
                        "params": {"urgency_weight_s": 500.0, "horizon_s": 40.0},
-                       "value": {"weight_s": 40.0, "round": 0, "model": payload}}], {})
+                       "value": {"weight_s": 40.0, "round": 0, "model": payload}}],
+               asdict(TrainDispatchConfig(trials=4, replications=2)))
 
 
 def test_toy_comparison(tmp_path, run_main):
@@ -117,6 +121,11 @@ def test_toy_comparison(tmp_path, run_main):
     assert "  - hungarian_urgency" not in markdown  # a baseline is not compared with the best baseline
     assert "  - learned against " in markdown and "## Goals (learned)" in markdown
     assert "learned sustains" in markdown and "## Ablation (learned)" in markdown
+    assert (f"Budgets: each tuned baseline 2 TPE trials × 2 training streams a point (objective p95 wait + weighted "
+            f"tardiness); {tmp_path / 'd.pt'} (2 scenarios) 4 CMA-ES trials × 2 training streams a scenario over "
+            "urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s, the best 3 on 10 validation streams "
+            "(objective p95 wait + 10 × weighted tardiness), then 2 rounds of its learned value (θ from 0.03, 0.1, "
+            "0.3, 1, 3 s).") in markdown
     assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())

@@ -203,7 +203,7 @@ def goals(result: dict, rule: str = "learned") -> list[str]:
              f"excluding zero, by {100 * GOAL_GAIN:g} % or half the best baseline's gap to hindsight, whichever is "
              f"smaller, and weighted tardiness not higher (the interval's upper end at most 0, or both under "
              f"{TARDINESS_FLOOR_S:g} s); below, no worse on either figure. Paired intervals at the Bonferroni level "
-             "over the point's baselines.", ""]
+             "over the point's baselines." + budgets(result["setup"]), ""]
     for point in points:
         check = goal_check(point, rule, point["load"])
         verdicts = [f"{name} {'met' if check[key]['met'] else 'missed'}: "
@@ -220,6 +220,22 @@ def goals(result: dict, rule: str = "learned") -> list[str]:
         lines.append(f"- {shift}, {vehicles} vehicles: {rule} sustains {format_value(rates[rule])}/h, the best baseline "
                      f"{format_value(top)}/h ({'met' if rates[rule] >= top else 'missed'}).")
     return lines
+
+
+def budgets(setup: dict) -> str:
+    """The search budgets of the baselines' tuning and of the learned rule's training, where the report has
+    them (reports before they were recorded have not)."""
+    tuning, learned = setup.get("tuning"), setup.get("learned")
+    if not tuning or not learned or "trials" not in learned:  # a model not written by wh_rl.train_dispatch
+        return ""
+    value = (f", then {learned['value_rounds']} rounds of its learned value (θ from "
+             f"{', '.join(f'{w:g}' for w in learned['value_weights'])} s)") if learned.get("value_rounds") else ""
+    return (f" Budgets: each tuned baseline {tuning['trials']} {tuning['sampler']} trials × {tuning['replications']} "
+            f"training streams a point (objective p95 wait + weighted tardiness); {learned['model']} "
+            f"({learned['scenarios']} scenarios) {learned['trials']} CMA-ES trials × {learned['replications']} "
+            f"training streams a scenario over {', '.join(learned['terms'])}, the best {learned['top']} on "
+            f"{learned['validation_replications']} validation streams (objective p95 wait + "
+            f"{learned['tardiness_weight']:g} × weighted tardiness){value}.")
 
 
 def ablation_lines(result: dict) -> list[str]:
