@@ -147,11 +147,11 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
             fitted = fit_value(engine, training + policy, validation + policy, weighed, rounds=cfg.value_rounds,
                                weights=cfg.value_weights, gamma_per_s=cfg.gamma_per_s, lmbda=cfg.lmbda,
                                fit_rounds=cfg.fit_rounds, seed=cfg.seed)
-            kept = fitted["kept"]
-            if kept["model"] is not None:
-                entry["value"] = {"weight_s": kept["weight_s"], "round": kept["round"],
-                                  "model": torch.load(kept["model"], map_location="cpu", weights_only=False)}
-            entry["value_rounds"], entry["validation_objective"] = fitted["rounds"], kept["objective"]
+            chosen = fitted["kept"]
+            if chosen["model"] is not None:
+                entry["value"] = {"weight_s": chosen["weight_s"], "round": chosen["round"],
+                                  "model": torch.load(chosen["model"], map_location="cpu", weights_only=False)}
+            entry["value_rounds"], entry["validation_objective"] = fitted["rounds"], chosen["objective"]
         entries.append(entry)
         save_model(cfg.out, [*kept, *entries], {**asdict(cfg), "provenance": provenance()})
         value = entry["value"]

@@ -92,7 +92,8 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
 def test_merge_keeps_the_other_scenarios_of_the_model_and_replaces_the_trained_one(tmp_path):
     from wh_rl.train_dispatch import kept_scenarios
 
-    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), merge=True)
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), merge=True, value_rounds=1,
+                  value_weights=[10.0], fit_rounds=2)
     plans = check_scenarios(cfg)
     site = site_key(plans[0].site.layout)
     other = {"site": site, "map": "paper", "vehicles": 6, "rate": 200.0, "params": SLOW}
