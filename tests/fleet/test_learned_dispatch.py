@@ -162,13 +162,27 @@ BAD_MODELS = {
     "a task selector": (lambda d: str(ROOT / "models" / "paper-2tasks.pt"), "is not a dispatcher model"),
     "empty": (lambda d: str(d / "empty.pt"), "holds no trained scenario; train it: python -m wh_rl.train_dispatch"),
     "another fleet": (lambda d: str(d / "other.pt"), "no dispatcher trained for map 'paper' with 10 vehicles"),
+    "a value of other features": (lambda d: str(d / "features.pt"), "reads the features ['row', 'col', 'next_leg', "
+                                  "'free_in', 'open_class0', 'open_class1', 'shift_time'], this shift's are"),
 }
+
+
+def foreign_value_model(path: Path, site: str) -> None:
+    """A model for the default shift's fleet (paper, 10 vehicles) whose value reads two priority classes."""
+    from wh_rl.fleet import value
+
+    names = value.feature_names(2)
+    payload = value.value_payload(value.value_network(len(names)), names, 0.999, {})
+    save_model(path, [{"site": site, "map": "paper", "vehicles": 10, "rate": 500.0, "params": FAST,
+                       "value": {"weight_s": 1.0, "round": 0, "model": payload}}], {})
 
 
 @pytest.mark.parametrize("case", BAD_MODELS)
 def test_bad_models_are_one_line_and_leave_no_output(case, tmp_path, run_main):
     save_model(tmp_path / "empty.pt", [], {})
-    model_file(tmp_path / "other.pt", site_key(prepare(compose(BUSY)).site.layout))
+    site = site_key(prepare(compose(BUSY)).site.layout)
+    model_file(tmp_path / "other.pt", site)
+    foreign_value_model(tmp_path / "features.pt", site)
     path, message = BAD_MODELS[case]
     out = run_main(simulate_main, "wh_rl.simulate", "shift.rule=learned", f"shift.model={path(tmp_path)}",
                    f"hydra.run.dir={tmp_path / 'run'}", cwd=ROOT)
