@@ -8,12 +8,13 @@ to each vehicle's post-decision states, warm-started from the last round's V; th
 and from the study's held-out ``--seed``). A round is kept only if its best θ's validation objective (the
 study's: mean p95 wait plus weighted tardiness) is below the best so far, the policy alone (θ = 0) first.
 Validation jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``; each round's
-model is kept there too, named by what it was fit on, and a rerun reads it back (``wh_rl.study.value_fit.fit_value``,
-which ``python -m wh_rl.train_dispatch`` runs after each scenario's search). Writes ``--model`` (the kept value;
-none where no round beat the policy alone) and ``--out`` (JSON: each round's TD losses and validation objective by θ, the kept round and θ, and the paired
-difference of the shipped policy against the policy alone on validation and on ``--test-replications`` of the
-study's held-out streams, ``--seed``: the same streams as ``tools/compare_dispatch.py`` scores, so that the
-policy alone there is the study's tuned rule where the overrides give its weights).
+model is kept there too, named by what it was fit on, and a rerun reads it back
+(``wh_rl.study.value_fit.fit_value``, which ``python -m wh_rl.train_dispatch`` runs after each scenario's
+search). Writes ``--model`` (the kept value; none where no round beat the policy alone) and ``--out`` (JSON:
+each round's TD losses and validation objective by θ, the kept round and θ, and the paired difference of the
+shipped policy against the policy alone on validation and on ``--test-replications`` of the study's held-out
+streams, ``--seed``: the same streams as ``tools/compare_dispatch.py`` scores, so that the policy alone there is
+the study's tuned rule where the overrides give its weights).
 
     tools/run python tools/fit_dispatch_value.py --jobs 2 --map paper --vehicles 3 --rate 281 \\
         shift.urgency_weight_s=1097.6 shift.horizon_s=85.8

@@ -7,11 +7,11 @@ Streams: training ``--seed + 1000`` (as the study tunes), validation ``--seed + 
 (the study's, ``--held-out-replications`` of them: with the study's ``--sweep`` its untuned baselines' jobs are
 reused). The objective is ``wh_rl.study.dispatch.objective``: mean p95 wait plus ``--tardiness-weight``
 times mean weighted tardiness, the same for every search. The policy searches ``--terms`` (by default the
-assignment's own weights, λ, horizon and age, and the ATCS slack pressure); its other terms stay off. Jobs run on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``;
-the CMA-ES studies live in ``--storage`` (default a journal file in the sweep folder), so a stopped search
-goes on. Writes ``--out`` (JSON: the budgets, each search's best and validated parameters, the validation
-figures, the held-out figures and the policy's paired difference against every baseline) and prints the
-held-out table.
+assignment's own weights, λ, horizon and age, and the ATCS slack pressure); its other terms stay off. Jobs run
+on ``--jobs`` local processes or a Dask ``--cluster``, kept under ``--sweep``; the CMA-ES studies live in
+``--storage`` (default a journal file in the sweep folder), so a stopped search goes on. Writes ``--out``
+(JSON: the budgets, each search's best and validated parameters, the validation figures, the held-out figures
+and the policy's paired difference against every baseline) and prints the held-out table.
 
     tools/run python tools/search_policy.py --jobs 2 --map paper --vehicles 3 --rate 281
 """

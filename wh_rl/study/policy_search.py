@@ -3,10 +3,10 @@ figures, trials asked a batch at a time so that a batch's shifts run side by sid
 
 The objective is ``wh_rl.study.dispatch.objective``: the mean over the training streams of p95 wait plus a
 declared ``tardiness_weight`` times the mean weighted tardiness (both seconds, the two goal figures), the same
-streams for every trial (common random numbers). The study lives in an Optuna storage, so a search that is stopped goes on where it was, and
-drivers on several machines that share an RDB storage share the search. ``search_rule`` is one rule's search
-and its validated choice, shared by ``tools/search_policy.py`` and ``python -m wh_rl.train_dispatch`` (the same
-study names and jobs, so either goes on with the other's work).
+streams for every trial (common random numbers). The study lives in an Optuna storage, so a search that is
+stopped goes on where it was, and drivers on several machines that share an RDB storage share the search.
+``search_rule`` is one rule's search and its validated choice, shared by ``tools/search_policy.py`` and
+``python -m wh_rl.train_dispatch`` (the same study names and jobs, so either goes on with the other's work).
 """
 
 from __future__ import annotations
@@ -89,9 +89,9 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
     (overrides; every trial the same streams), then its best ``top`` trials on the ``validation`` shift, the
     lowest of which ships; the objective weighs weighted tardiness by ``tardiness_weight`` (a search at
-    another weight is another Optuna study). ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster).
-    Returns ``training_best`` (params, objective) and ``shipped`` (params as the rule reads them, the validation
-    objective and per-replication figures)."""
+    another weight is another Optuna study). ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool,
+    sweep, jobs, cluster). Returns ``training_best`` (params, objective) and ``shipped`` (params as the rule
+    reads them, the validation objective and per-replication figures)."""
     from functools import partial
 
     from wh_rl.study.dispatch import figures_of, job_key, per_replication, rule_overrides
