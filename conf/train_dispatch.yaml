@@ -31,7 +31,9 @@ trials: 40              # CMA-ES trials a scenario
 batch: 8                # trials asked at a time (a generation), run side by side on `jobs` processes
 replications: 6         # training streams a trial (seed + 1000; the same for every trial)
 validation_replications: 10  # streams scoring the best `top` trials (seed + 2000): the lowest ships
-top: 3
+top: 3                  # best trials scored on validation, beside the tuned baselines' weights
+baseline_trials: 8      # TPE trials tuning rolling_horizon and hungarian_urgency a scenario, as the study tunes (0: none)
+baseline_replications: 5  # training streams a tuning trial
 value_rounds: 2         # rounds of the learned value of each vehicle's post-decision state (0: policy search alone)
 value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one helps)
 gamma_per_s: 0.999      # the value's discount a second between a vehicle's decisions (gamma ** dt)

@@ -1,7 +1,9 @@
 """``python -m wh_rl.train_dispatch``: train the learned dispatcher (``shift.rule=learned``) by policy search on
 the shift's own figures: for each scenario (a map, a fleet, an arrival rate) ``shift.rule=policy``'s parameters
-fit by CMA-ES on training streams, the best few scored on validation streams, the best of those kept
-(``wh_rl.study.policy_search.search_rule``, as ``tools/search_policy.py`` searches); then ``value_rounds``
+fit by CMA-ES on training streams, the best few scored on validation streams beside the tuned baselines' weights
+(``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the best of those kept, so
+that what ships validates at least as well as every tuned baseline (``wh_rl.study.policy_search.search_rule``, as
+``tools/search_policy.py`` searches); then ``value_rounds``
 rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own
 training shifts, its weight in the assignment chosen on the validation streams, kept only where it lowers their
 objective (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``).
@@ -43,7 +45,13 @@ from wh_rl.common.provenance import provenance
 from wh_rl.config.checks import require
 from wh_rl.fleet.learned import MODEL_KIND, read_model_file, save_model, site_key
 from wh_rl.fleet.simulation import compose, prepare
-from wh_rl.study.dispatch import TRAINING_SEED_OFFSET, VALIDATION_SEED_OFFSET, objective, rule_overrides
+from wh_rl.study.dispatch import (
+    TRAINING_SEED_OFFSET,
+    VALIDATION_SEED_OFFSET,
+    objective,
+    rule_overrides,
+    tune_shifts,
+)
 from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
 from wh_rl.study.value_fit import fit_value
 
@@ -63,6 +71,8 @@ class TrainDispatchConfig:
     replications: int = 6
     validation_replications: int = 10
     top: int = 3
+    baseline_trials: int = 8
+    baseline_replications: int = 5
     value_rounds: int = 2
     value_weights: list[float] = field(default_factory=lambda: [0.03, 0.1, 0.3, 1.0, 3.0])
     gamma_per_s: float = 0.999
@@ -83,6 +93,10 @@ class TrainDispatchConfig:
                 "terms", self.terms, f"must be distinct keys of {', '.join(POLICY_SPACE)}")
         for key in ("trials", "batch", "replications", "validation_replications", "top", "fit_rounds", "jobs"):
             require(getattr(self, key) >= 1, key, getattr(self, key), "must be at least 1")
+        require(self.baseline_trials >= 0, "baseline_trials", self.baseline_trials,
+                "must be at least 0 (0: no tuned baselines among the validated)")
+        require(self.baseline_replications >= 1, "baseline_replications", self.baseline_replications,
+                "must be at least 1")
         require(self.value_rounds >= 0, "value_rounds", self.value_rounds, "must be at least 0 (0: no learned value)")
         require(bool(self.value_weights) and all(math.isfinite(w) and w > 0 for w in self.value_weights),
                 "value_weights", self.value_weights, "must list positive seconds a unit of the value")
@@ -123,6 +137,25 @@ def kept_scenarios(cfg: TrainDispatchConfig, plans: list) -> list[dict]:
     return [s for s in payload["scenarios"] if (s["site"], s["vehicles"], s["rate"]) not in trained]
 
 
+def tuned_baselines(cfg: TrainDispatchConfig, engine, storage) -> dict[str, dict[str, dict]]:
+    """Each scenario's tuned baselines (``rolling_horizon``: λ and horizon; ``hungarian_urgency``: λ) by the study's
+    tuner (``wh_rl.study.dispatch.tune_shifts``: TPE, ``baseline_trials`` trials of ``baseline_replications``
+    training streams; the studies in ``storage``); none with ``baseline_trials=0``."""
+    if not cfg.baseline_trials:
+        return {}
+    args = SimpleNamespace(**vars(engine), storage=storage, seed=cfg.seed, tune_trials=cfg.baseline_trials)
+    print(f"wh_rl.train_dispatch: tuning the baselines of {len(cfg.scenarios)} scenarios", file=sys.stderr, flush=True)
+    return tune_shifts(args, {line: streams(cfg, line, TRAINING_SEED_OFFSET, cfg.baseline_replications)
+                              for line in cfg.scenarios})
+
+
+def as_policy(tuned: dict[str, dict]) -> dict[str, dict]:
+    """Tuned baselines' weights as ``shift.rule=policy``'s parameters (its other terms off): ``rolling_horizon``'s
+    as they are, ``hungarian_urgency``'s with horizon 0 (only the vehicles free now are rows)."""
+    return {rule: {"horizon_s": 0.0, **weights} if rule == "hungarian_urgency" else dict(weights)
+            for rule, weights in tuned.items()}
+
+
 def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ()) -> list[dict]:
     """Every scenario's search (its CMA-ES studies in the Optuna ``storage``) and value rounds, the model file
     rewritten after each (with the ``kept`` scenarios first); returns the trained scenarios' entries."""
@@ -130,15 +163,19 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
     space, fixed = policy_space(cfg.terms)
     weighed = partial(objective, tardiness_weight=cfg.tardiness_weight)
     started, entries = time.monotonic(), []
+    tuned = tuned_baselines(cfg, engine, storage)
     for n, (line, plan) in enumerate(zip(cfg.scenarios, plans), 1):
         shift = plan.cfg.shift
         training = streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications)
         validation = streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications)
         found = search_rule(engine, "policy", space, fixed, training, validation, trials=cfg.trials, batch=cfg.batch,
-                            top=cfg.top, storage=storage, seed=cfg.seed, tardiness_weight=cfg.tardiness_weight)
+                            top=cfg.top, storage=storage, seed=cfg.seed, tardiness_weight=cfg.tardiness_weight,
+                            candidates=as_policy(tuned.get(line, {})))
         params = found["shipped"]["params"]
         entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
                  "rate": shift.arrivals_per_hour, "scenario": line, "params": params,
+                 "source": found["shipped"]["source"], "baselines": tuned.get(line, {}),
+                 "validated": found["validated"],
                  "policy_validation_objective": found["shipped"]["validation_objective"],
                  "training_objective": found["training_best"]["objective"], "value": None, "value_rounds": [],
                  "validation_objective": found["shipped"]["validation_objective"]}
@@ -156,7 +193,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
         save_model(cfg.out, [*kept, *entries], {**asdict(cfg), "provenance": provenance()})
         value = entry["value"]
         print(f"wh_rl.train_dispatch: scenario {n}/{len(plans)} ({line}): validated objective "
-              f"{entry['policy_validation_objective']:.1f} s (policy), "
+              f"{entry['policy_validation_objective']:.1f} s (policy, {entry['source']}'s parameters), "
               + (f"{entry['validation_objective']:.1f} s with the value at θ {value['weight_s']:g}"
                  if value else "no value kept") + f", {(time.monotonic() - started) / 60:.1f} min",
               file=sys.stderr, flush=True)

@@ -60,7 +60,8 @@ def test_a_shift_takes_its_fleets_scenario_nearest_its_rate(tmp_path):
 
 
 TOY = TrainDispatchConfig(scenarios=["shift=paper shift.vehicles=2 shift.arrivals_per_hour=150"], hours=0.1, trials=4,
-                          batch=2, replications=2, validation_replications=2, top=2, value_rounds=0)
+                          batch=2, replications=2, validation_replications=2, top=2, value_rounds=0, baseline_trials=2,
+                          baseline_replications=1)
 
 
 def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(tmp_path, capsys):
@@ -87,6 +88,34 @@ def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(t
     stamps = [p.stat().st_mtime_ns for p in jobs]
     assert train(cfg, plans, storage) == [entry]  # the same studies and shifts: nothing runs again
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "sweep" / "jobs").iterdir())] == stamps
+
+
+def test_what_ships_validates_at_least_as_well_as_the_search_and_every_tuned_baseline(tmp_path):
+    from types import SimpleNamespace
+
+    from wh_rl.study.dispatch import tune_shifts
+    from wh_rl.train_dispatch import streams
+
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), terms=["age_weight"])
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    (entry,) = train(cfg, check_scenarios(cfg), storage)
+    engine = SimpleNamespace(tool="t", sweep=tmp_path / "sweep", jobs=1, cluster=None, storage=storage, seed=0,
+                             tune_trials=2)  # the study's tuner on the same streams: the same studies
+    (line,) = cfg.scenarios
+    tuned = tune_shifts(engine, {line: streams(cfg, line, 1000, 1)})[line]
+    assert entry["baselines"] == tuned and set(tuned) == {"rolling_horizon", "hungarian_urgency"}
+    sources = [v["source"] for v in entry["validated"]]
+    assert sources == ["search", "search", "hungarian_urgency", "rolling_horizon"]  # top 2, then the baselines
+    by_source = {v["source"]: v for v in entry["validated"]}
+    off = {"age_weight": 0.0, "policy.loaded_weight": 0.0, "policy.slack_weight_s": 0.0, "policy.next_weight": 0.0,
+           "policy.traffic_weight_s": 0.0, "policy.slack_scale_s": 300.0}
+    assert by_source["rolling_horizon"]["params"] == {**off, **tuned["rolling_horizon"]}  # not the fixed λ and horizon
+    assert by_source["hungarian_urgency"]["params"] == {**off, "horizon_s": 0.0, **tuned["hungarian_urgency"]}
+    best = min(entry["validated"], key=lambda v: v["validation_objective"])
+    assert (entry["source"], entry["params"], entry["policy_validation_objective"]) == \
+        (best["source"], best["params"], best["validation_objective"])
+    assert train(replace(cfg, baseline_trials=0), check_scenarios(cfg), storage)[0]["validated"] == \
+        entry["validated"][:2]  # without tuned baselines: the search's own
 
 
 def test_merge_keeps_the_other_scenarios_of_the_model_and_replaces_the_trained_one(tmp_path):
@@ -196,6 +225,8 @@ BAD_KEYS = {
     "trials=0": "trials=0: must be at least 1",
     "tardiness_weight=-1": "tardiness_weight=-1.0: must be at least 0",
     "value_rounds=-1": "value_rounds=-1: must be at least 0 (0: no learned value)",
+    "baseline_trials=-1": "baseline_trials=-1: must be at least 0 (0: no tuned baselines among the validated)",
+    "baseline_replications=0": "baseline_replications=0: must be at least 1",
     "value_weights=[0]": "value_weights=[0.0]: must list positive seconds a unit of the value",
     "gamma_per_s=1.5": "gamma_per_s=1.5: must lie in (0, 1]",
     "lmbda=2": "lmbda=2.0: must lie in [0, 1]",

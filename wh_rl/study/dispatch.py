@@ -165,42 +165,49 @@ def capacities(args) -> dict[tuple[str, int], float]:
 
 
 def tune(args, targets: list[tuple[str, int, float, float]]) -> dict[tuple[str, int, float], dict[str, dict]]:
-    """Optuna TPE per (map, fleet, load, tuned rule): the weights with the lowest ``objective``
-    on training streams. The studies advance together, one trial each a round, so that a
-    round's jobs run side by side; each study lives in ``--storage`` under a name that holds
-    its setup, so a resumed run (or another driver on the same storage) goes on with it."""
+    """``tune_shifts`` of each (map, fleet, load, rate) on the training streams (``--tune-replications``)."""
+    return tune_shifts(args, {(shift, vehicles, load): base_overrides(args, shift, vehicles, rate,
+                                                                      args.seed + TRAINING_SEED_OFFSET,
+                                                                      args.tune_replications)
+                              for shift, vehicles, load, rate in targets})
+
+
+def tune_shifts(args, shifts: dict) -> dict:
+    """Optuna TPE per (shift, tuned rule) for ``args.tune_trials`` trials: the weights with the lowest
+    ``objective`` on that shift (``shifts``: a key to its overrides, the training streams'); returns per key each
+    tuned rule's weights. The studies advance together, one trial each a round, so that a round's jobs run side
+    by side; each study lives in ``args.storage`` under a name that holds its setup, so a resumed run (or another
+    driver on the same storage) goes on with it. Shared by the study and ``python -m wh_rl.train_dispatch``."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     studies = {}
-    for shift, vehicles, load, rate in targets:
-        base = base_overrides(args, shift, vehicles, rate, args.seed + TRAINING_SEED_OFFSET, args.tune_replications)
+    for key, base in shifts.items():
         for rule, space in TUNED.items():
             name = "compare_dispatch:" + job_key(base + [f"tuned={rule}", f"tune_seed={args.seed}"])
             study = optuna.create_study(study_name=name, storage=args.storage, load_if_exists=True,
                                         sampler=optuna.samplers.TPESampler(seed=args.seed))
             if not study.trials:
-                study.enqueue_trial({key: 0.0 if key == "urgency_weight_s" else high / 2
-                                     for key, (_, high) in space.items()})
-            studies[shift, vehicles, load, rule] = (study, base, space)
+                study.enqueue_trial({k: 0.0 if k == "urgency_weight_s" else high / 2 for k, (_, high) in space.items()})
+            studies[key, rule] = (study, base, space)
 
     def done(study) -> int:
         return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
 
     while True:
         asked = []
-        for key, (study, base, space) in studies.items():
+        for (_, rule), (study, base, space) in studies.items():
             if done(study) < args.tune_trials:
                 trial = study.ask()
                 params = {k: round(trial.suggest_float(k, low, high), 1) for k, (low, high) in space.items()}
-                asked.append((study, trial, base + rule_overrides(key[3], params)))
+                asked.append((study, trial, base + rule_overrides(rule, params)))
         if not asked:
             break
         for (study, trial, _), figures in zip(asked, figures_of(args, [job for _, _, job in asked])):
             study.tell(trial, objective(figures))
-    best: dict[tuple[str, int, float], dict[str, dict]] = {}
-    for (shift, vehicles, load, rule), (study, _, _) in studies.items():
-        best.setdefault((shift, vehicles, load), {})[rule] = {k: round(v, 1) for k, v in study.best_params.items()}
+    best: dict = {}
+    for (key, rule), (study, _, _) in studies.items():
+        best.setdefault(key, {})[rule] = {k: round(v, 1) for k, v in study.best_params.items()}
     return best
 
 

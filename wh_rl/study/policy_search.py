@@ -85,13 +85,16 @@ def cma_search(evaluate: Callable[[list[dict]], list[float]], space: dict[str, t
 
 def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
                 training: list[str], validation: list[str], *, trials: int, batch: int, top: int, storage,
-                seed: int, tardiness_weight: float = 1.0) -> dict:
+                seed: int, tardiness_weight: float = 1.0, candidates: dict[str, dict] | None = None) -> dict:
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
-    (overrides; every trial the same streams), then its best ``top`` trials on the ``validation`` shift, the
-    lowest of which ships; the objective weighs weighted tardiness by ``tardiness_weight`` (a search at
-    another weight is another Optuna study). ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool,
-    sweep, jobs, cluster). Returns ``training_best`` (params, objective) and ``shipped`` (params as the rule
-    reads them, the validation objective and per-replication figures)."""
+    (overrides; every trial the same streams), then its best ``top`` trials and the ``candidates`` (a name to
+    parameters over the search's start: a tuned baseline's weights, say) on the ``validation`` shift, the
+    lowest of which ships; so what ships validates at least as well as every candidate. The objective weighs
+    weighted tardiness by ``tardiness_weight`` (a search at another weight is another Optuna study).
+    ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster). Returns
+    ``training_best`` (params, objective), ``validated`` (per trial or candidate scored: its source, "search"
+    or the candidate's name, params and validation objective) and ``shipped`` (the lowest of those, with its
+    source and per-replication figures)."""
     from functools import partial
 
     from wh_rl.study.dispatch import figures_of, job_key, per_replication, rule_overrides
@@ -99,10 +102,10 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
 
     objective = partial(weighed, tardiness_weight=tardiness_weight)
 
-    def params_of(trial_params: dict) -> dict:
-        """The parameters as the rule reads them and as the jobs ran them (``rule_overrides``' 6 significant
-        digits), so that what ships decides exactly as the trials that chose it."""
-        return {key: float(f"{value:.6g}") for key, value in {**clipped(trial_params), **fixed}.items()}
+    def params_of(trial_params: dict, over: dict | None = None) -> dict:
+        """The parameters as the rule reads them (``over`` replacing some) and as the jobs ran them
+        (``rule_overrides``' 6 significant digits), so that what ships decides exactly as the jobs that chose it."""
+        return {key: float(f"{value:.6g}") for key, value in {**clipped(trial_params), **fixed, **(over or {})}.items()}
 
     def evaluate(params: list[dict]) -> list[float]:
         return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, params_of(p))
@@ -113,8 +116,11 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
                                               + weight)
     study = cma_search(evaluate, space, trials, batch, storage=storage, name=name, seed=seed, start=middle(space))
     best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:top]
-    scored = figures_of(engine_args, [validation + rule_overrides(rule, params_of(t.params)) for t in best])
-    chosen = min(range(len(best)), key=lambda i: objective(scored[i]))
+    tried = [("search", params_of(t.params)) for t in best]
+    tried += [(source, params_of(middle(space), params)) for source, params in (candidates or {}).items()]
+    scored = figures_of(engine_args, [validation + rule_overrides(rule, params) for _, params in tried])
+    validated = [{"source": source, "params": params, "validation_objective": objective(figures)}
+                 for (source, params), figures in zip(tried, scored)]
+    chosen = min(range(len(tried)), key=lambda i: validated[i]["validation_objective"])  # ties: the search's
     return {"training_best": {"params": params_of(study.best_params), "objective": study.best_value},
-            "shipped": {"params": params_of(best[chosen].params), "validation_objective": objective(scored[chosen]),
-                        "per_replication": per_replication(scored[chosen])}}
+            "validated": validated, "shipped": {**validated[chosen], "per_replication": per_replication(scored[chosen])}}
