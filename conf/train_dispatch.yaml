@@ -34,6 +34,10 @@ validation_replications: 10  # streams scoring the best `top` trials (seed + 200
 top: 3                  # best trials scored on validation, beside the tuned baselines' weights
 baseline_trials: 8      # TPE trials tuning rolling_horizon and hungarian_urgency a scenario, as the study tunes (0: none)
 baseline_replications: 5  # training streams a tuning trial
+imitation_epochs: 20    # epochs of imitating the training streams' hindsight plans (Fenchel-Young through the assignment; 0: none)
+imitation_noise_s: 10.0 # the perturbation of the cost (seconds, Gaussian) that smooths the assignment's argmin
+imitation_lr: 0.05      # Adam's step, in units of each weight's searched half-range
+hindsight_seconds: 5.0  # the routing solver's time a hindsight plan (as the study's reference)
 value_rounds: 2         # rounds of the learned value of each vehicle's post-decision state (0: policy search alone)
 value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one helps)
 gamma_per_s: 0.999      # the value's discount a second between a vehicle's decisions (gamma ** dt)

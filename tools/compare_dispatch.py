@@ -152,7 +152,8 @@ def learned_budget(dispatch_model: str | None) -> dict:
 
 
 LEARNED_BUDGET = ("trials", "replications", "validation_replications", "top", "tardiness_weight", "terms",
-                  "value_rounds", "value_weights")
+                  "baseline_trials", "baseline_replications", "imitation_epochs", "hindsight_seconds", "value_rounds",
+                  "value_weights")
 
 
 def main(argv: list[str] | None = None) -> int:

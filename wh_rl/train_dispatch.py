@@ -3,7 +3,8 @@ the shift's own figures: for each scenario (a map, a fleet, an arrival rate) ``s
 fit by CMA-ES on training streams, the best few scored on validation streams beside the tuned baselines' weights
 (``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the best of those kept, so
 that what ships validates at least as well as every tuned baseline (``wh_rl.study.policy_search.search_rule``, as
-``tools/search_policy.py`` searches); then ``value_rounds``
+``tools/search_policy.py`` searches); then the policy's linear weights refit by imitating the hindsight plans
+of the training streams, kept where that validates lower (``wh_rl.study.imitation.imitate``); then ``value_rounds``
 rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own
 training shifts, its weight in the assignment chosen on the validation streams, kept only where it lowers their
 objective (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``).
@@ -52,6 +53,7 @@ from wh_rl.study.dispatch import (
     rule_overrides,
     tune_shifts,
 )
+from wh_rl.study.imitation import LINEAR, imitate
 from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
 from wh_rl.study.value_fit import fit_value
 
@@ -73,6 +75,10 @@ class TrainDispatchConfig:
     top: int = 3
     baseline_trials: int = 8
     baseline_replications: int = 5
+    imitation_epochs: int = 20
+    imitation_noise_s: float = 10.0
+    imitation_lr: float = 0.05
+    hindsight_seconds: float = 5.0
     value_rounds: int = 2
     value_weights: list[float] = field(default_factory=lambda: [0.03, 0.1, 0.3, 1.0, 3.0])
     gamma_per_s: float = 0.999
@@ -97,6 +103,11 @@ class TrainDispatchConfig:
                 "must be at least 0 (0: no tuned baselines among the validated)")
         require(self.baseline_replications >= 1, "baseline_replications", self.baseline_replications,
                 "must be at least 1")
+        require(self.imitation_epochs >= 0, "imitation_epochs", self.imitation_epochs,
+                "must be at least 0 (0: no imitation)")
+        for key in ("imitation_noise_s", "imitation_lr", "hindsight_seconds"):
+            require(math.isfinite(getattr(self, key)) and getattr(self, key) > 0, key, getattr(self, key),
+                    "must be a positive number")
         require(self.value_rounds >= 0, "value_rounds", self.value_rounds, "must be at least 0 (0: no learned value)")
         require(bool(self.value_weights) and all(math.isfinite(w) and w > 0 for w in self.value_weights),
                 "value_weights", self.value_weights, "must list positive seconds a unit of the value")
@@ -173,12 +184,25 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                             candidates=as_policy(tuned.get(line, {})))
         params = found["shipped"]["params"]
         entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
-                 "rate": shift.arrivals_per_hour, "scenario": line, "params": params,
+                 "rate": shift.arrivals_per_hour, "scenario": line, "params": params, "search_params": params,
                  "source": found["shipped"]["source"], "baselines": tuned.get(line, {}),
                  "validated": found["validated"],
                  "policy_validation_objective": found["shipped"]["validation_objective"],
-                 "training_objective": found["training_best"]["objective"], "value": None, "value_rounds": [],
-                 "validation_objective": found["shipped"]["validation_objective"]}
+                 "training_objective": found["training_best"]["objective"], "imitation": None, "value": None,
+                 "value_rounds": [], "validation_objective": found["shipped"]["validation_objective"]}
+        keys = [key for key in cfg.terms if key in LINEAR]
+        if cfg.imitation_epochs and keys:
+            imitated = imitate(engine, training, validation, weighed, params=params, keys=keys, ranges=POLICY_SPACE,
+                               baselines=tuned.get(line, {}), hindsight_seconds=cfg.hindsight_seconds,
+                               epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
+                               seed=cfg.seed)
+            better = imitated["validation_objective"] < entry["policy_validation_objective"]
+            entry["imitation"] = {**{k: imitated[k] for k in ("params", "decisions", "history", "validation_objective")},
+                                  "kept": better}
+            if better:
+                params = imitated["params"]
+                entry.update(params=params, source="imitation", policy_validation_objective=imitated["validation_objective"],
+                             validation_objective=imitated["validation_objective"])
         if cfg.value_rounds:
             policy = rule_overrides("policy", params)
             fitted = fit_value(engine, training + policy, validation + policy, weighed, rounds=cfg.value_rounds,

@@ -61,7 +61,7 @@ def test_a_shift_takes_its_fleets_scenario_nearest_its_rate(tmp_path):
 
 TOY = TrainDispatchConfig(scenarios=["shift=paper shift.vehicles=2 shift.arrivals_per_hour=150"], hours=0.1, trials=4,
                           batch=2, replications=2, validation_replications=2, top=2, value_rounds=0, baseline_trials=2,
-                          baseline_replications=1)
+                          baseline_replications=1, imitation_epochs=0)
 
 
 def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(tmp_path, capsys):
@@ -116,6 +116,29 @@ def test_what_ships_validates_at_least_as_well_as_the_search_and_every_tuned_bas
         (best["source"], best["params"], best["validation_objective"])
     assert train(replace(cfg, baseline_trials=0), check_scenarios(cfg), storage)[0]["validated"] == \
         entry["validated"][:2]  # without tuned baselines: the search's own
+
+
+def test_imitation_refits_the_searched_policy_and_ships_only_where_it_validates_lower(tmp_path, capsys):
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), imitation_epochs=2,
+                  hindsight_seconds=0.2)
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    (entry,) = train(cfg, check_scenarios(cfg), storage)
+    imitation = entry["imitation"]
+    searched = min(entry["validated"], key=lambda v: v["validation_objective"])
+    assert entry["search_params"] == searched["params"] and imitation["decisions"] > 0
+    assert [h["epoch"] for h in imitation["history"]] == [0, 1, 2]
+    assert set(imitation["params"]) == set(searched["params"])
+    assert {k for k in imitation["params"] if imitation["params"][k] != searched["params"][k]} <= \
+        {"urgency_weight_s", "age_weight", "policy.slack_weight_s"}  # the searched linear terms only
+    assert imitation["kept"] == (imitation["validation_objective"] < searched["validation_objective"])
+    assert (entry["params"], entry["source"]) == ((imitation["params"], "imitation") if imitation["kept"] else
+                                                  (searched["params"], searched["source"]))
+    assert "imitation of " in capsys.readouterr().err
+    (plans,) = (tmp_path / "sweep").glob("imitation_*.pt")
+    stamp = plans.stat().st_mtime_ns
+    (again,) = train(cfg, check_scenarios(cfg), storage)  # the expert's decisions read back: no plan made again
+    assert again["imitation"]["params"] == imitation["params"] and plans.stat().st_mtime_ns == stamp
+    assert "hindsight plan " not in capsys.readouterr().err
 
 
 def test_merge_keeps_the_other_scenarios_of_the_model_and_replaces_the_trained_one(tmp_path):
@@ -227,6 +250,9 @@ BAD_KEYS = {
     "value_rounds=-1": "value_rounds=-1: must be at least 0 (0: no learned value)",
     "baseline_trials=-1": "baseline_trials=-1: must be at least 0 (0: no tuned baselines among the validated)",
     "baseline_replications=0": "baseline_replications=0: must be at least 1",
+    "imitation_epochs=-1": "imitation_epochs=-1: must be at least 0 (0: no imitation)",
+    "imitation_noise_s=0": "imitation_noise_s=0.0: must be a positive number",
+    "hindsight_seconds=nan": "hindsight_seconds=nan: must be a positive number",
     "value_weights=[0]": "value_weights=[0.0]: must list positive seconds a unit of the value",
     "gamma_per_s=1.5": "gamma_per_s=1.5: must lie in (0, 1]",
     "lmbda=2": "lmbda=2.0: must lie in [0, 1]",

@@ -35,8 +35,8 @@ BASELINES_ONLY = ["--rules", "nearest", "hungarian"]
 
 
 def toy_model(path: Path) -> None:
-    """A dispatcher model for the toy's fleet: two scenarios, the faster one with a learned value (a random
-    network, weighed by 40 s)."""
+    """A dispatcher model for the toy's fleet: two scenarios, the faster one refit by imitation and with a learned
+    value (a random network, weighed by 40 s); the slower one as models before imitation were written."""
     from dataclasses import asdict
 
     import torch
@@ -52,7 +52,8 @@ def toy_model(path: Path) -> None:
     save_model(path, [{"site": site, "map": "paper", "vehicles": 2, "rate": 60.0,
                        "params": {"urgency_weight_s": 300.0, "horizon_s": 0.0}},
                       {"site": site, "map": "paper", "vehicles": 2, "rate": 150.0,
-                       "params": {"urgency_weight_s": 500.0, "horizon_s": 40.0},
+                       "search_params": {"urgency_weight_s": 500.0, "horizon_s": 40.0},
+                       "params": {"urgency_weight_s": 600.0, "horizon_s": 40.0},
                        "value": {"weight_s": 40.0, "round": 0, "model": payload}}],
                asdict(TrainDispatchConfig(trials=4, replications=2)))
 
@@ -90,21 +91,24 @@ def test_toy_comparison(tmp_path, run_main):
         assert (means["hindsight"] <= params["t"] * lowest + 1e-9).all()
         if any((m <= lowest).all() for rule, m in means.items() if rule in dispatch.BASELINES):
             assert params["t"] <= 1 + 1e-9
-    # the ablation: the policy at the search's start, with the scenario's parameters, with its value
+    # the ablation: the policy at the search's start, with the searched parameters, with imitation's, with its value
     low, high = points  # at 75 and 135/h: the nearest scenario of the low one (60/h) has no value, the high one's has
     for point in points:
-        assert list(point["ablation"]) == ["cost_only", "policy_search", "values"]
+        assert list(point["ablation"]) == ["cost_only", "policy_search", "imitation", "values"]
         assert point["ablation"]["cost_only"]["params"] == {
             "urgency_weight_s": 1000.0, "horizon_s": 80.0, "age_weight": 0.0, "policy.loaded_weight": 0.0,
             "policy.slack_weight_s": 0.0, "policy.slack_scale_s": 300.0, "policy.next_weight": 0.0,
             "policy.traffic_weight_s": 0.0}
         assert point["ablation"]["values"]["per_replication"] == point["rules"]["learned"]["per_replication"]
         assert point["ablation"]["cost_only"]["per_replication"]["tasks"] == point["rules"]["nearest"]["per_replication"]["tasks"]
-    assert low["ablation"]["policy_search"]["per_replication"] == low["rules"]["learned"]["per_replication"]
+    for stage in ("policy_search", "imitation"):  # no value, no imitation: the learned row's decisions
+        assert low["ablation"][stage]["per_replication"] == low["rules"]["learned"]["per_replication"]
     assert (low["ablation"]["values"]["params"], high["ablation"]["values"]["params"]) == \
         ({"value_weight_s": 0.0}, {"value_weight_s": 40.0})
     assert high["ablation"]["policy_search"]["params"] == {"urgency_weight_s": 500.0, "horizon_s": 40.0}
+    assert high["ablation"]["imitation"]["params"] == {"urgency_weight_s": 600.0, "horizon_s": 40.0}
     assert high["ablation"]["policy_search"]["per_replication"] != high["rules"]["learned"]["per_replication"]
+    assert high["ablation"]["imitation"]["per_replication"] != high["ablation"]["policy_search"]["per_replication"]
     # the paired difference and its 95 % t interval, by hand
     point = points[1]
     a = np.array(point["rules"]["hungarian"]["per_replication"]["wait_s_p95"])
@@ -124,8 +128,10 @@ def test_toy_comparison(tmp_path, run_main):
     assert (f"Budgets: each tuned baseline 2 TPE trials × 2 training streams a point (objective p95 wait + weighted "
             f"tardiness); {tmp_path / 'd.pt'} (2 scenarios) 4 CMA-ES trials × 2 training streams a scenario over "
             "urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s, the best 3 on 10 validation streams "
-            "(objective p95 wait + 10 × weighted tardiness), then 2 rounds of its learned value (θ from 0.03, 0.1, "
-            "0.3, 1, 3 s).") in markdown
+            "beside the tuned baselines' weights (8 TPE trials × 5 training streams) (objective p95 wait + 10 × "
+            "weighted tardiness), then imitation of the hindsight plans of its training streams (20 epochs, 5 s a "
+            "plan; kept where it validates lower), then 2 rounds of its learned value (θ from 0.03, 0.1, 0.3, 1, "
+            "3 s).") in markdown
     assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())

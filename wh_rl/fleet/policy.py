@@ -62,27 +62,57 @@ class PolicyRule(AssignmentRule):
             self.features = Features(site, shift)
 
     def costs(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
-        policy, shift = self.policy, self.shift
+        policy = self.policy
         reach = self.reach(cells, tasks, now, busy)
         cost = self.less_urgency(reach, tasks, now)
-        loaded = np.array([self.site.distance[t.pickup, t.dropoff] for t in tasks], dtype=np.float64) * \
-            shift.cell_seconds
+        loaded = self.loaded(tasks)
         if policy.loaded_weight:
             cost = cost + policy.loaded_weight * loaded[None]
         if policy.slack_weight_s:
-            service = shift.pickup_seconds + loaded + shift.dropoff_seconds
-            due = np.array([np.inf if t.due_s is None else t.due_s for t in tasks])
-            weight = np.array([0.0 if t.due_s is None else class_weight(shift, t.priority) for t in tasks])
-            slack = np.maximum(due[None] - now - reach - service[None], 0.0)
-            cost = cost - policy.slack_weight_s * weight[None] * np.exp(-slack / policy.slack_scale_s)
+            weight, decay = self.slack_decay(reach, loaded, tasks, now)
+            cost = cost - policy.slack_weight_s * weight[None] * decay
         if policy.next_weight:
-            cost = cost + policy.next_weight * np.array([self._next_leg(t.dropoff) for t in tasks])[None]
+            cost = cost + policy.next_weight * self.next_legs(tasks)[None]
         if policy.traffic_weight_s and self.traffic is not None:
-            pickups = [t.pickup for t in tasks]
-            cost = cost + policy.traffic_weight_s * self.traffic.reserved_near(pickups, int(now / shift.cell_seconds))[None]
+            cost = cost + policy.traffic_weight_s * self.reserved(tasks, now)[None]
         if self.value is not None:
             cost = cost + self.value_weight_s * self.after_value(reach, loaded, tasks, now)
         return cost
+
+    def terms(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> tuple[np.ndarray, dict]:
+        """``reach`` and each linear term of the cost as it enters with a weight of 1 (``[rows, tasks]``, by its
+        weight's key: the cost is ``reach`` plus the sum of weight times term, the value aside), for imitation
+        (``wh_rl.study.imitation``)."""
+        reach = self.reach(cells, tasks, now, busy)
+        loaded = self.loaded(tasks)
+        weight, decay = self.slack_decay(reach, loaded, tasks, now)
+        reserved = self.reserved(tasks, now) if self.traffic is not None else np.zeros(len(tasks))
+        rows = np.ones_like(reach)
+        return reach, {"urgency_weight_s": -self.urgencies(tasks, now) * rows, "age_weight": -self.waited(tasks, now) * rows,
+                       "policy.loaded_weight": loaded * rows, "policy.slack_weight_s": -(weight[None] * decay),
+                       "policy.next_weight": self.next_legs(tasks) * rows, "policy.traffic_weight_s": reserved * rows}
+
+    def loaded(self, tasks: Sequence[Task]) -> np.ndarray:
+        """Each task's loaded leg, seconds."""
+        return np.array([self.site.distance[t.pickup, t.dropoff] for t in tasks], dtype=np.float64) * \
+            self.shift.cell_seconds
+
+    def slack_decay(self, reach: np.ndarray, loaded: np.ndarray, tasks: Sequence[Task], now: float):
+        """Each task's class weight (0 without a due time) and ``exp(-max(slack, 0) / slack_scale_s)`` of each row
+        taking it (the ATCS pressure is the weight times this)."""
+        shift = self.shift
+        service = shift.pickup_seconds + loaded + shift.dropoff_seconds
+        due = np.array([np.inf if t.due_s is None else t.due_s for t in tasks])
+        weight = np.array([0.0 if t.due_s is None else class_weight(shift, t.priority) for t in tasks])
+        slack = np.maximum(due[None] - now - reach - service[None], 0.0)
+        return weight, np.exp(-slack / self.policy.slack_scale_s)
+
+    def next_legs(self, tasks: Sequence[Task]) -> np.ndarray:
+        return np.array([self._next_leg(t.dropoff) for t in tasks])
+
+    def reserved(self, tasks: Sequence[Task], now: float) -> np.ndarray:
+        """The vehicle ticks reserved near each task's pickup (``Traffic.reserved_near``)."""
+        return self.traffic.reserved_near([t.pickup for t in tasks], int(now / self.shift.cell_seconds))
 
     def after_value(self, reach: np.ndarray, loaded: np.ndarray, tasks: Sequence[Task], now: float) -> np.ndarray:
         """``V(after)`` of each row taking each task (``[rows, tasks]``)."""

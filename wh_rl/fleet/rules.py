@@ -196,10 +196,19 @@ class AssignmentRule:
         """``reach`` less ``urgency_weight_s`` times each task's urgency and ``age_weight`` times its wait so far."""
         cost = reach
         if self.urgency_weight_s:
-            cost = cost - self.urgency_weight_s * np.array([urgency(self.shift, task, now) for task in tasks])
+            cost = cost - self.urgency_weight_s * self.urgencies(tasks, now)
         if self.age_weight:
-            cost = cost - self.age_weight * np.array([now - task.arrival_s for task in tasks])
+            cost = cost - self.age_weight * self.waited(tasks, now)
         return cost
+
+    def urgencies(self, tasks: Sequence[Task], now: float) -> np.ndarray:
+        """Each task's ``urgency`` at ``now``."""
+        return np.array([urgency(self.shift, task, now) for task in tasks])
+
+    @staticmethod
+    def waited(tasks: Sequence[Task], now: float) -> np.ndarray:
+        """The seconds each task has waited at ``now``."""
+        return np.array([now - task.arrival_s for task in tasks])
 
     def assignment(self, cells: Sequence[int], tasks: Sequence[Task], now: float, busy=()) -> np.ndarray:
         """The matrix ``choose`` assigns on: ``costs``; a column past the tasks means "stay free"."""

@@ -303,17 +303,19 @@ def group(points: list[dict]) -> dict[tuple[str, int], list[dict]]:
     return groups
 
 
-ABLATION = {"cost_only": "cost only", "policy_search": "+ policy search", "values": "+ values"}
+ABLATION = {"cost_only": "cost only", "policy_search": "+ policy search", "imitation": "+ imitation",
+            "values": "+ values"}
 """The learned dispatcher's stages, each adding one part: the policy's assignment cost at the search's start
 (rolling horizon at λ 1000 s, horizon 80 s, its other terms off), with the parameters policy search fit for
-the point's scenario, and with the learned value its model weighs (where validation kept one; elsewhere the
-same decisions as the stage before). Imitation of the hindsight plans (issue 49's item 4) is not built."""
+the point's scenario (validated beside the tuned baselines' weights), refit by imitating the hindsight plans
+(where validation kept the fit; elsewhere the search's), and with the learned value its model weighs (where
+validation kept one; elsewhere the same decisions as the stage before)."""
 
 
 def ablation(args, points: list[dict]) -> None:
     """Each scored point's ablation of ``learned`` (``point["ablation"]``: per stage of ``ABLATION`` its
-    parameters and per-replication figures on the point's held-out streams; ``values`` is the point's
-    ``learned`` row, and ``policy_search`` is too where the scenario holds no value)."""
+    parameters and per-replication figures on the point's held-out streams). A stage that decides as the model
+    does (its parameters, no value) is the point's ``learned`` row; stages of the same parameters share a job."""
     from wh_rl.fleet.learned import scenario_of
     from wh_rl.study.policy_search import POLICY_SPACE, clipped, middle
 
@@ -326,8 +328,9 @@ def ablation(args, points: list[dict]) -> None:
         value = scenario.get("value")
         point["ablation"] = {"values": {"params": {"value_weight_s": value["weight_s"] if value else 0.0},
                                         "per_replication": learned}}
-        for stage, params in (("cost_only", start), ("policy_search", scenario["params"])):
-            if stage == "policy_search" and value is None:  # learned decides as policy with these (tested)
+        searched = scenario.get("search_params", scenario["params"])  # a model trained before imitation
+        for stage, params in (("cost_only", start), ("policy_search", searched), ("imitation", scenario["params"])):
+            if params == scenario["params"] and value is None:  # learned decides as policy with these (tested)
                 point["ablation"][stage] = {"params": params, "per_replication": learned}
                 continue
             jobs.append(point_overrides(args, point) + rule_overrides("policy", params))
