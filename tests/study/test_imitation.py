@@ -43,11 +43,21 @@ def test_the_fit_recovers_the_weights_that_made_the_experts_choices():
     start = {"urgency_weight_s": 0.0, "age_weight": 0.0, "horizon_s": 80.0}
     params, history = fit(decisions, start, ["urgency_weight_s", "age_weight"], SPACE, epochs=40, noise_s=1.0,
                           lr=0.01, seed=0)
-    assert history[0]["agreement"] < 0.6 and history[0]["loss"] is None
-    assert history[-1]["agreement"] >= 0.95 and len(history) == 41
+    assert history[0]["agreement"] < 0.6 and history[0]["loss"] is None and len(history) == 41
+    (kept,) = [h for h in history if h["kept"]]  # the epoch that agrees best with the held-out decisions
+    assert kept["held_out_agreement"] == max(h["held_out_agreement"] for h in history) >= 0.95
+    assert [params["urgency_weight_s"], params["age_weight"]] == kept["weights"]
     assert params["horizon_s"] == 80.0  # what is not fit stays as it was
     assert params["age_weight"] == pytest.approx(1.5, rel=0.1)
     assert params["urgency_weight_s"] == pytest.approx(40.0, rel=0.1)
+
+
+def test_a_fit_that_imitates_held_out_plans_no_better_than_its_start_returns_the_start():
+    decisions = expert({"age_weight": 2.0}, decisions=100)
+    start = {"urgency_weight_s": 0.0, "age_weight": 2.0}  # the expert's own: agrees with every row
+    params, history = fit(decisions, start, ["urgency_weight_s", "age_weight"], SPACE, epochs=3, noise_s=1.0, lr=0.5,
+                          seed=0)
+    assert history[0]["held_out_agreement"] == 1.0 and history[0]["kept"] and params == start
 
 
 def test_a_floored_weight_stays_at_zero_or_more():

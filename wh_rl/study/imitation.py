@@ -9,9 +9,9 @@ task are the rows, every open task a column, and the policy's cost terms (``Poli
 features. The cost of a pair is ``reach + Σ_k w_k φ_k``; with ``Z`` standard normal noise on the cost and
 ``ŷ`` the mean of ``argmin_y <cost + ε Z, y>`` over ``PERTURBATIONS`` draws, the loss's gradient in ``w_k`` is
 ``Σ φ_k (y* − ŷ)`` (``y*`` the plan's choices), and Adam (torch) steps on the weights in units of their searched
-ranges, kept inside them. Behaviour cloning only: the expert is a whole-shift plan, whose choice at a state off
-its own trajectory is not defined without solving the routing problem again from that state, so DAgger's
-relabelling is not done.
+ranges, kept inside them; the epoch that agrees best with held-out decisions is kept. Behaviour cloning only:
+the expert is a whole-shift plan, whose choice at a state off its own trajectory is not defined without solving
+the routing problem again from that state, so DAgger's relabelling is not done.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ PERTURBATIONS = 8
 """Noise draws a decision a step (the perturbed argmin's Monte-Carlo mean)."""
 BATCH = 64
 """Decisions an Adam step."""
+HELD_OUT = 0.2
+"""The share of the expert's decisions kept out of the fit to choose its epoch."""
 
 
 @dataclass
@@ -100,11 +102,13 @@ def expert_decisions(job: tuple[list[str], int]) -> Decisions:
     return decisions
 
 
-def agreement(decisions: Decisions, weights: np.ndarray) -> float:
-    """The share of the decisions' rows whose assignment under ``weights`` (``LINEAR``'s) takes the plan's task."""
+def agreement(decisions: Decisions, weights: np.ndarray, which=None) -> float:
+    """The share of the rows of the decisions (``which``: their indices; None: all) whose assignment under
+    ``weights`` (``LINEAR``'s) takes the plan's task."""
     agreed = rows = 0
-    for reach, terms, chosen in zip(decisions.reach, decisions.terms, decisions.chosen):
-        r, c = linear_sum_assignment(reach + terms @ weights)
+    for d in range(len(decisions.chosen)) if which is None else which:
+        chosen = decisions.chosen[d]
+        r, c = linear_sum_assignment(decisions.reach[d] + decisions.terms[d] @ weights)
         agreed, rows = agreed + int((c == chosen[r]).sum()), rows + len(chosen)
     return agreed / max(rows, 1)
 
@@ -112,11 +116,17 @@ def agreement(decisions: Decisions, weights: np.ndarray) -> float:
 def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: dict[str, tuple[float, float]], *,
         epochs: int, noise_s: float, lr: float, seed: int) -> tuple[dict[str, float], list[dict]]:
     """The weights ``keys`` (the others as ``start``) fit to ``decisions`` from ``start`` (see the module), each
-    kept inside its range (a floored one at 0 or more: below, the policy reads it as off). Returns the weights (as
-    ``start``, the fit ones replaced) and the start's and each epoch's ``agreement`` and mean loss."""
+    kept inside its range (a floored one at 0 or more: below, the policy reads it as off). A random
+    ``HELD_OUT`` share of the decisions is not fit: the epoch (0: the start) whose assignment agrees with the
+    most of their rows is returned, so the fit moves only as far as it imitates plans it did not see. Returns
+    the weights (as ``start``, the fit ones replaced) and per epoch the mean loss, the agreement on the fit
+    decisions and on the held-out ones, the weights and whether it is the one returned (``kept``)."""
     from wh_rl.study.policy_search import FLOORED
 
     rng = np.random.default_rng(seed)
+    shuffled = rng.permutation(len(decisions.chosen))
+    cut = int(round(HELD_OUT * len(shuffled)))
+    held, fitted = shuffled[:cut], shuffled[cut:]
     index = [LINEAR.index(key) for key in keys]
     scale = np.array([(ranges[key][1] - ranges[key][0]) / 2 for key in keys])
     low = np.array([max(ranges[key][0], 0.0) if key in FLOORED else ranges[key][0] for key in keys]) / scale
@@ -124,9 +134,14 @@ def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: 
     weights = np.array([start.get(key, 0.0) for key in LINEAR])
     unit = torch.tensor(np.clip(weights[index] / scale, low, high), dtype=torch.float64, requires_grad=True)
     optimiser = torch.optim.Adam([unit], lr=lr)
-    history = [{"epoch": 0, "agreement": agreement(decisions, weights), "loss": None}]
+
+    def scored(epoch: int, loss: float | None) -> dict:
+        return {"epoch": epoch, "loss": loss, "agreement": agreement(decisions, weights, fitted),
+                "held_out_agreement": agreement(decisions, weights, held), "weights": weights[index].tolist()}
+
+    history = [scored(0, None)]
     for epoch in range(1, epochs + 1):
-        order, losses = rng.permutation(len(decisions.chosen)), []
+        order, losses = rng.permutation(fitted), []
         for begin in range(0, len(order), BATCH):
             weights[index] = unit.detach().numpy() * scale
             grad = np.zeros(len(keys))
@@ -149,8 +164,11 @@ def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: 
             with torch.no_grad():
                 unit.copy_(torch.clamp(unit, torch.from_numpy(low), torch.from_numpy(high)))
         weights[index] = unit.detach().numpy() * scale
-        history.append({"epoch": epoch, "agreement": agreement(decisions, weights), "loss": float(np.mean(losses))})
-    return {**start, **{key: float(weights[LINEAR.index(key)]) for key in keys}}, history
+        history.append(scored(epoch, float(np.mean(losses))))
+    best = max(history, key=lambda h: (h["held_out_agreement"], -h["epoch"]))  # ties: the earlier epoch
+    for h in history:
+        h["kept"] = h is best
+    return {**start, **dict(zip(keys, best["weights"]))}, history
 
 
 def imitate(engine_args, training: list[str], validation: list[str], objective, *, params: dict[str, float],
@@ -184,8 +202,10 @@ def imitate(engine_args, training: list[str], validation: list[str], objective, 
     fitted, history = fit(decisions, params, keys, ranges, epochs=epochs, noise_s=noise_s, lr=lr, seed=seed)
     fitted = {key: float(f"{value:.6g}") for key, value in clipped(fitted).items()}
     (scored,) = figures_of(engine_args, [validation + rule_overrides("policy", fitted)])
-    print(f"{engine_args.tool}: imitation of {len(decisions.chosen)} decisions: agreement "
-          f"{history[0]['agreement']:.3f} -> {history[-1]['agreement']:.3f}, validation objective "
+    best = next(h for h in history if h["kept"])
+    print(f"{engine_args.tool}: imitation of {len(decisions.chosen)} decisions: held-out agreement "
+          f"{history[0]['held_out_agreement']:.3f} at the start, {best['held_out_agreement']:.3f} at epoch "
+          f"{best['epoch']} (kept), validation objective "
           f"{objective(scored):.1f} s ({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     return {"params": fitted, "decisions": len(decisions.chosen), "history": history,
             "validation_objective": objective(scored), "figures": scored}
