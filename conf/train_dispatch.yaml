@@ -31,7 +31,8 @@ trials: 40              # CMA-ES trials a scenario
 batch: 8                # trials asked at a time (a generation), run side by side on `jobs` processes
 replications: 6         # training streams a trial (seed + 1000; the same for every trial)
 validation_replications: 10  # streams scoring the best `top` trials (seed + 2000): the lowest ships
-top: 3                  # best trials scored on validation, beside the tuned baselines' weights
+top: 3                  # best trials scored on validation, beside the tuned baselines' weights (the lowest objective
+                        # within the baselines' weighted tardiness ships)
 baseline_trials: 8      # TPE trials tuning rolling_horizon and hungarian_urgency a scenario, as the study tunes (0: none)
 baseline_replications: 5  # training streams a tuning trial
 imitation_epochs: 20    # epochs of imitating the training streams' hindsight plans (Fenchel-Young through the assignment; 0: none)

@@ -4,10 +4,13 @@ fit by CMA-ES on training streams, the best few scored on validation streams bes
 (``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the best of those kept, so
 that what ships validates at least as well as every tuned baseline (``wh_rl.study.policy_search.search_rule``, as
 ``tools/search_policy.py`` searches); then the policy's linear weights refit by imitating the hindsight plans
-of the training streams, kept where that validates lower (``wh_rl.study.imitation.imitate``); then ``value_rounds``
-rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own
-training shifts, its weight in the assignment chosen on the validation streams, kept only where it lowers their
-objective (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``).
+of the training streams (``wh_rl.study.imitation.imitate``); then ``value_rounds`` rounds of a learned value of
+each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own training shifts, its weight in
+the assignment chosen on the validation streams (``wh_rl.study.value_fit.fit_value``); written to
+``models/dispatch.pt`` (``wh_rl.fleet.learned``). "Best" on validation is the lowest objective among those whose
+mean weighted tardiness is within the tuned baselines' lowest (or under the goal's 1 s floor;
+``policy_search.tardiness_bound``): the goal asks for no more tardiness than the best baseline, so neither the
+choice of parameters nor imitation nor a value round ships a lower objective bought with more lateness.
 
     python -m wh_rl.train_dispatch                                   # conf/train_dispatch.yaml -> models/dispatch.pt
     python -m wh_rl.train_dispatch jobs=2 trials=16 out=/tmp/d.pt    # a shorter search on two processes
@@ -49,6 +52,7 @@ from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
+    mean_of,
     objective,
     rule_overrides,
     tune_shifts,
@@ -186,7 +190,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
         entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
                  "rate": shift.arrivals_per_hour, "scenario": line, "params": params, "search_params": params,
                  "source": found["shipped"]["source"], "baselines": tuned.get(line, {}),
-                 "validated": found["validated"],
+                 "validated": found["validated"], "tardiness_bound_s": found["tardiness_bound_s"],
                  "policy_validation_objective": found["shipped"]["validation_objective"],
                  "training_objective": found["training_best"]["objective"], "imitation": None, "value": None,
                  "value_rounds": [], "validation_objective": found["shipped"]["validation_objective"]}
@@ -196,9 +200,11 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                                baselines=tuned.get(line, {}), hindsight_seconds=cfg.hindsight_seconds,
                                epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
                                seed=cfg.seed)
-            better = imitated["validation_objective"] < entry["policy_validation_objective"]
+            bound, tardiness = found["tardiness_bound_s"], mean_of(imitated["figures"], "weighted_tardiness_s")
+            better = imitated["validation_objective"] < entry["policy_validation_objective"] and \
+                (bound is None or tardiness <= bound)
             entry["imitation"] = {**{k: imitated[k] for k in ("params", "decisions", "history", "validation_objective")},
-                                  "kept": better}
+                                  "validation_tardiness_s": tardiness, "kept": better}
             if better:
                 params = imitated["params"]
                 entry.update(params=params, source="imitation", policy_validation_objective=imitated["validation_objective"],
@@ -207,7 +213,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
             policy = rule_overrides("policy", params)
             fitted = fit_value(engine, training + policy, validation + policy, weighed, rounds=cfg.value_rounds,
                                weights=cfg.value_weights, gamma_per_s=cfg.gamma_per_s, lmbda=cfg.lmbda,
-                               fit_rounds=cfg.fit_rounds, seed=cfg.seed)
+                               fit_rounds=cfg.fit_rounds, seed=cfg.seed, tardiness_bound_s=found["tardiness_bound_s"])
             chosen = fitted["kept"]
             if chosen["model"] is not None:
                 entry["value"] = {"weight_s": chosen["weight_s"], "round": chosen["round"],

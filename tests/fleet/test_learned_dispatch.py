@@ -111,7 +111,10 @@ def test_what_ships_validates_at_least_as_well_as_the_search_and_every_tuned_bas
            "policy.traffic_weight_s": 0.0, "policy.slack_scale_s": 300.0}
     assert by_source["rolling_horizon"]["params"] == {**off, **tuned["rolling_horizon"]}  # not the fixed λ and horizon
     assert by_source["hungarian_urgency"]["params"] == {**off, "horizon_s": 0.0, **tuned["hungarian_urgency"]}
-    best = min(entry["validated"], key=lambda v: v["validation_objective"])
+    bound = max(1.0, min(v["validation_tardiness_s"] for v in entry["validated"][2:]))  # the baselines' or the floor
+    assert entry["tardiness_bound_s"] == bound
+    best = min((v for v in entry["validated"] if v["validation_tardiness_s"] <= bound),
+               key=lambda v: v["validation_objective"])
     assert (entry["source"], entry["params"], entry["policy_validation_objective"]) == \
         (best["source"], best["params"], best["validation_objective"])
     assert train(replace(cfg, baseline_trials=0), check_scenarios(cfg), storage)[0]["validated"] == \
@@ -124,13 +127,14 @@ def test_imitation_refits_the_searched_policy_and_ships_only_where_it_validates_
     storage = f"sqlite:///{tmp_path / 'studies.db'}"
     (entry,) = train(cfg, check_scenarios(cfg), storage)
     imitation = entry["imitation"]
-    searched = min(entry["validated"], key=lambda v: v["validation_objective"])
-    assert entry["search_params"] == searched["params"] and imitation["decisions"] > 0
+    searched = next(v for v in entry["validated"] if v["params"] == entry["search_params"])
+    assert imitation["decisions"] > 0
     assert [h["epoch"] for h in imitation["history"]] == [0, 1, 2]
     assert set(imitation["params"]) == set(searched["params"])
     assert {k for k in imitation["params"] if imitation["params"][k] != searched["params"][k]} <= \
         {"urgency_weight_s", "age_weight", "policy.slack_weight_s"}  # the searched linear terms only
-    assert imitation["kept"] == (imitation["validation_objective"] < searched["validation_objective"])
+    assert imitation["kept"] == (imitation["validation_objective"] < searched["validation_objective"]
+                                 and imitation["validation_tardiness_s"] <= entry["tardiness_bound_s"])
     assert (entry["params"], entry["source"]) == ((imitation["params"], "imitation") if imitation["kept"] else
                                                   (searched["params"], searched["source"]))
     assert "imitation of " in capsys.readouterr().err
@@ -168,11 +172,16 @@ def test_value_rounds_are_kept_only_where_they_beat_the_policy_and_a_rerun_fits_
     (entry,) = train(cfg, plans, storage)
     rounds = entry["value_rounds"]
     assert [sorted(r["validation_objective_by_weight"]) for r in rounds] == [["10", "100"]] * 2
-    best = entry["policy_validation_objective"]  # a round is kept only if its best weight beats the best so far
+    best = entry["policy_validation_objective"]  # a round is kept only if its best weight within the tardiness
+    bound = entry["tardiness_bound_s"]  # bound beats the best so far
+    assert bound >= 1.0
     for r in rounds:
-        assert r["kept"] == (min(r["validation_objective_by_weight"].values()) < best) and r["states"] > 0
+        within = {w: o for w, o in r["validation_objective_by_weight"].items()
+                  if r["validation_tardiness_by_weight"][w] <= bound}
+        assert r["kept"] == bool(within and min(within.values()) < best) and r["states"] > 0
         assert len(r["td_loss"]) == 3
-        best = min(best, *r["validation_objective_by_weight"].values())
+        if r["kept"]:
+            best = min(within.values())
     assert entry["validation_objective"] == best
     kept = [k for k, r in enumerate(rounds) if r["kept"]]
     assert (entry["value"] is None) == (not kept)

@@ -83,3 +83,19 @@ def test_the_objective_weighs_tardiness_as_declared():
     figures = [{"wait_s_p95": 100.0, "weighted_tardiness_s": 2.0}, {"wait_s_p95": 200.0, "weighted_tardiness_s": 0.0}]
     assert objective(figures) == 151.0  # the study's: p95 plus tardiness, each a mean
     assert objective(figures, tardiness_weight=10.0) == 160.0 and objective(figures, tardiness_weight=0.0) == 150.0
+
+
+def test_what_ships_is_the_lowest_objective_within_the_baselines_tardiness():
+    from wh_rl.study.policy_search import tardiness_bound, within
+
+    validated = [{"source": "search", "validation_objective": 100.0, "validation_tardiness_s": 6.0},
+                 {"source": "search", "validation_objective": 110.0, "validation_tardiness_s": 2.0},
+                 {"source": "rolling_horizon", "validation_objective": 120.0, "validation_tardiness_s": 3.0},
+                 {"source": "hungarian_urgency", "validation_objective": 130.0, "validation_tardiness_s": 2.5}]
+    bound = tardiness_bound(validated[2:])
+    assert bound == 2.5  # the least tardy baseline's
+    assert within(validated, bound) == 1  # the lowest objective (100 s) is later than the baselines: not shipped
+    assert within(validated, None) == 0 and tardiness_bound([]) is None  # no baselines: no bound
+    low = [{**v, "validation_tardiness_s": 0.1 * k} for k, v in enumerate(validated)]
+    assert tardiness_bound(low[2:]) == 1.0 and within(low, 1.0) == 0  # both under the goal's floor: no worse
+    assert within([{**v, "validation_tardiness_s": 9.0} for v in validated], 2.5) == 0  # none within: the lowest

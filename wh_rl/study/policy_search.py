@@ -88,16 +88,17 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
                 seed: int, tardiness_weight: float = 1.0, candidates: dict[str, dict] | None = None) -> dict:
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
     (overrides; every trial the same streams), then its best ``top`` trials and the ``candidates`` (a name to
-    parameters over the search's start: a tuned baseline's weights, say) on the ``validation`` shift, the
-    lowest of which ships; so what ships validates at least as well as every candidate. The objective weighs
-    weighted tardiness by ``tardiness_weight`` (a search at another weight is another Optuna study).
-    ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster). Returns
-    ``training_best`` (params, objective), ``validated`` (per trial or candidate scored: its source, "search"
-    or the candidate's name, params and validation objective) and ``shipped`` (the lowest of those, with its
-    source and per-replication figures)."""
+    parameters over the search's start: a tuned baseline's weights, say) on the ``validation`` shift; of those
+    whose weighted tardiness is within the candidates' (``tardiness_bound``) the lowest objective ships, so
+    what ships validates at least as well as every candidate. The objective weighs weighted tardiness by
+    ``tardiness_weight`` (a search at another weight is another Optuna study). ``engine_args``:
+    ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster). Returns ``training_best`` (params,
+    objective), ``validated`` (per trial or candidate scored: its source, "search" or the candidate's name,
+    params, validation objective and weighted tardiness), ``tardiness_bound_s`` and ``shipped`` (the one
+    chosen, with its source and per-replication figures)."""
     from functools import partial
 
-    from wh_rl.study.dispatch import figures_of, job_key, per_replication, rule_overrides
+    from wh_rl.study.dispatch import figures_of, job_key, mean_of, per_replication, rule_overrides
     from wh_rl.study.dispatch import objective as weighed
 
     objective = partial(weighed, tardiness_weight=tardiness_weight)
@@ -119,8 +120,30 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     tried = [("search", params_of(t.params)) for t in best]
     tried += [(source, params_of(middle(space), params)) for source, params in (candidates or {}).items()]
     scored = figures_of(engine_args, [validation + rule_overrides(rule, params) for _, params in tried])
-    validated = [{"source": source, "params": params, "validation_objective": objective(figures)}
+    validated = [{"source": source, "params": params, "validation_objective": objective(figures),
+                  "validation_tardiness_s": mean_of(figures, "weighted_tardiness_s")}
                  for (source, params), figures in zip(tried, scored)]
-    chosen = min(range(len(tried)), key=lambda i: validated[i]["validation_objective"])  # ties: the search's
+    bound = tardiness_bound([v for v in validated if v["source"] != "search"])
+    chosen = within(validated, bound)
     return {"training_best": {"params": params_of(study.best_params), "objective": study.best_value},
-            "validated": validated, "shipped": {**validated[chosen], "per_replication": per_replication(scored[chosen])}}
+            "validated": validated, "tardiness_bound_s": bound,
+            "shipped": {**validated[chosen], "per_replication": per_replication(scored[chosen])}}
+
+
+def tardiness_bound(candidates: list[dict]) -> float | None:
+    """The most mean weighted tardiness (seconds) a stage may have on validation to ship: the goal's "not higher
+    than the best baseline", so the lowest of the ``candidates``' (the tuned baselines' ``validated`` entries), or
+    the goal's floor (``TARDINESS_FLOOR_S``: both under it is no worse) where that is higher; None (no bound)
+    without candidates."""
+    from wh_rl.study.dispatch import TARDINESS_FLOOR_S
+
+    if not candidates:
+        return None
+    return max(min(v["validation_tardiness_s"] for v in candidates), TARDINESS_FLOOR_S)
+
+
+def within(validated: list[dict], bound: float | None) -> int:
+    """The index of the lowest ``validation_objective`` among the entries whose ``validation_tardiness_s`` is at
+    most ``bound`` (ties: the first); with no bound, or none within it, the lowest of all."""
+    allowed = [i for i, v in enumerate(validated) if bound is None or v["validation_tardiness_s"] <= bound]
+    return min(allowed or range(len(validated)), key=lambda i: validated[i]["validation_objective"])

@@ -38,16 +38,20 @@ def value_overrides(model: str | None, weight_s: float) -> list[str]:
 
 
 def fit_value(engine_args, training: list[str], validation: list[str], objective: Callable[[list[dict]], float], *,
-              rounds: int, weights: list[float], gamma_per_s: float, lmbda: float, fit_rounds: int, seed: int) -> dict:
+              rounds: int, weights: list[float], gamma_per_s: float, lmbda: float, fit_rounds: int, seed: int,
+              tardiness_bound_s: float | None = None) -> dict:
     """``rounds`` rounds of V for the policy of ``training`` and ``validation`` (overrides of the shift and the
     policy, on their streams): each fits V by TD(λ) (``fit_rounds`` target refreshes) to the post-decision states
     of the policy with the value kept so far on the training streams, then scores the policy with the new V at
     each weight on the validation streams (``engine_args``: ``wh_rl.study.dispatch.figures_of``'s); the round is
-    kept if its best weight's ``objective`` is below the best so far (the policy alone first). Each round's
+    kept if its best weight's ``objective`` is below the best so far (the policy alone first), of the weights whose
+    mean weighted tardiness is at most ``tardiness_bound_s`` where given (``policy_search.within``). Each round's
     model is kept in the sweep, named by what it was fit on and how: a rerun reads it instead of fitting again. Returns
     ``alone`` (the policy alone's validation figures), ``kept`` (round, model path, weight_s, objective, figures;
-    round None: no value) and ``rounds`` (states, TD losses, validation objective by weight, kept)."""
-    from wh_rl.study.dispatch import figures_of, job_key
+    round None: no value) and ``rounds`` (states, TD losses, validation objective and weighted tardiness by
+    weight, kept)."""
+    from wh_rl.study.dispatch import figures_of, job_key, mean_of
+    from wh_rl.study.policy_search import within
 
     names = feature_names(len(prepare(compose(training)).cfg.shift.priority_shares))
     (alone,) = figures_of(engine_args, [validation])
@@ -67,14 +71,16 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
             save_value(path, net, names, gamma_per_s, info)
         scored = figures_of(engine_args, [validation + value_overrides(str(path), w) for w in weights])
         by_weight = {f"{w:g}": objective(f) for w, f in zip(weights, scored)}
-        best = min(range(len(weights)), key=lambda i: objective(scored[i]))
+        tardiness = [mean_of(f, "weighted_tardiness_s") for f in scored]
+        best = within([{"validation_objective": objective(f), "validation_tardiness_s": t}
+                       for f, t in zip(scored, tardiness)], tardiness_bound_s)
         previous = kept["objective"]
-        better = objective(scored[best]) < previous
+        better = objective(scored[best]) < previous and (tardiness_bound_s is None or tardiness[best] <= tardiness_bound_s)
         if better:
             kept = {"round": round_, "model": str(path), "weight_s": weights[best], "objective": objective(scored[best]),
                     "figures": scored[best]}
         history.append({"states": info["states"], "td_loss": info["td_loss"], "validation_objective_by_weight": by_weight,
-                        "kept": better})
+                        "validation_tardiness_by_weight": dict(zip(by_weight, tardiness)), "kept": better})
         print(f"{engine_args.tool}: value round {round_ + 1}/{rounds}: {info['states']} states, TD loss "
               f"{info['td_loss'][0]:.4g} -> {info['td_loss'][-1]:.4g}; validation objective {objective(scored[best]):.1f} s "
               f"at θ {weights[best]:g} against {previous:.1f} s so far ({'kept' if better else 'not kept'}; "
