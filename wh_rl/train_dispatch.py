@@ -164,11 +164,13 @@ def tuned_baselines(cfg: TrainDispatchConfig, engine, storage) -> dict[str, dict
                               for line in cfg.scenarios})
 
 
-def as_policy(tuned: dict[str, dict]) -> dict[str, dict]:
-    """Tuned baselines' weights as ``shift.rule=policy``'s parameters (its other terms off): ``rolling_horizon``'s
-    as they are, ``hungarian_urgency``'s with horizon 0 (only the vehicles free now are rows)."""
-    return {rule: {"horizon_s": 0.0, **weights} if rule == "hungarian_urgency" else dict(weights)
-            for rule, weights in tuned.items()}
+def candidates(tuned: dict[str, dict]) -> dict[str, dict]:
+    """What validation scores beside the search's best trials: the search's start (its first trial, which the
+    best few by training objective may leave out), and the tuned baselines' weights as ``shift.rule=policy``'s
+    parameters (its other terms off): ``rolling_horizon``'s as they are, ``hungarian_urgency``'s with horizon 0
+    (only the vehicles free now are rows)."""
+    return {"start": {}, **{rule: {"horizon_s": 0.0, **weights} if rule == "hungarian_urgency" else dict(weights)
+                            for rule, weights in tuned.items()}}
 
 
 def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ()) -> list[dict]:
@@ -185,7 +187,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
         validation = streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications)
         found = search_rule(engine, "policy", space, fixed, training, validation, trials=cfg.trials, batch=cfg.batch,
                             top=cfg.top, storage=storage, seed=cfg.seed, tardiness_weight=cfg.tardiness_weight,
-                            candidates=as_policy(tuned.get(line, {})))
+                            candidates=candidates(tuned.get(line, {})))
         params = found["shipped"]["params"]
         entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
                  "rate": shift.arrivals_per_hour, "scenario": line, "params": params, "search_params": params,

@@ -105,20 +105,21 @@ def test_what_ships_validates_at_least_as_well_as_the_search_and_every_tuned_bas
     tuned = tune_shifts(engine, {line: streams(cfg, line, 1000, 1)})[line]
     assert entry["baselines"] == tuned and set(tuned) == {"rolling_horizon", "hungarian_urgency"}
     sources = [v["source"] for v in entry["validated"]]
-    assert sources == ["search", "search", "hungarian_urgency", "rolling_horizon"]  # top 2, then the baselines
+    assert sources == ["search", "search", "start", "hungarian_urgency", "rolling_horizon"]  # top 2, then the rest
     by_source = {v["source"]: v for v in entry["validated"]}
     off = {"age_weight": 0.0, "policy.loaded_weight": 0.0, "policy.slack_weight_s": 0.0, "policy.next_weight": 0.0,
            "policy.traffic_weight_s": 0.0, "policy.slack_scale_s": 300.0}
     assert by_source["rolling_horizon"]["params"] == {**off, **tuned["rolling_horizon"]}  # not the fixed λ and horizon
     assert by_source["hungarian_urgency"]["params"] == {**off, "horizon_s": 0.0, **tuned["hungarian_urgency"]}
-    bound = max(1.0, min(v["validation_tardiness_s"] for v in entry["validated"][2:]))  # the baselines' or the floor
+    assert by_source["start"]["params"] == {**off, "urgency_weight_s": 1000.0, "horizon_s": 80.0}
+    bound = max(1.0, min(v["validation_tardiness_s"] for v in entry["validated"][3:]))  # the baselines' or the floor
     assert entry["tardiness_bound_s"] == bound
     best = min((v for v in entry["validated"] if v["validation_tardiness_s"] <= bound),
                key=lambda v: v["validation_objective"])
     assert (entry["source"], entry["params"], entry["policy_validation_objective"]) == \
         (best["source"], best["params"], best["validation_objective"])
     assert train(replace(cfg, baseline_trials=0), check_scenarios(cfg), storage)[0]["validated"] == \
-        entry["validated"][:2]  # without tuned baselines: the search's own
+        entry["validated"][:3]  # without tuned baselines: the search's own and its start
 
 
 def test_imitation_refits_the_searched_policy_and_ships_only_where_it_validates_lower(tmp_path, capsys):

@@ -89,8 +89,9 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
     (overrides; every trial the same streams), then its best ``top`` trials and the ``candidates`` (a name to
     parameters over the search's start: a tuned baseline's weights, say) on the ``validation`` shift; of those
-    whose weighted tardiness is within the candidates' (``tardiness_bound``) the lowest objective ships, so
-    what ships validates at least as well as every candidate. The objective weighs weighted tardiness by
+    whose weighted tardiness is within the tuned baselines' (the candidates named by a rule of
+    ``wh_rl.study.dispatch.TUNED``; ``tardiness_bound``) the lowest objective ships, so what ships validates at
+    least as well as every candidate. The objective weighs weighted tardiness by
     ``tardiness_weight`` (a search at another weight is another Optuna study). ``engine_args``:
     ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster). Returns ``training_best`` (params,
     objective), ``validated`` (per trial or candidate scored: its source, "search" or the candidate's name,
@@ -98,7 +99,7 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     chosen, with its source and per-replication figures)."""
     from functools import partial
 
-    from wh_rl.study.dispatch import figures_of, job_key, mean_of, per_replication, rule_overrides
+    from wh_rl.study.dispatch import TUNED, figures_of, job_key, mean_of, per_replication, rule_overrides
     from wh_rl.study.dispatch import objective as weighed
 
     objective = partial(weighed, tardiness_weight=tardiness_weight)
@@ -123,7 +124,7 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
     validated = [{"source": source, "params": params, "validation_objective": objective(figures),
                   "validation_tardiness_s": mean_of(figures, "weighted_tardiness_s")}
                  for (source, params), figures in zip(tried, scored)]
-    bound = tardiness_bound([v for v in validated if v["source"] != "search"])
+    bound = tardiness_bound([v for v in validated if v["source"] in TUNED])
     chosen = within(validated, bound)
     return {"training_best": {"params": params_of(study.best_params), "objective": study.best_value},
             "validated": validated, "tardiness_bound_s": bound,
