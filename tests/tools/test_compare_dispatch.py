@@ -128,8 +128,8 @@ def test_toy_comparison(tmp_path, run_main):
     assert (f"Budgets: each tuned baseline 2 TPE trials × 2 training streams a point (objective p95 wait + weighted "
             f"tardiness); {tmp_path / 'd.pt'} (2 scenarios) 4 CMA-ES trials × 2 training streams a scenario over "
             "urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s, the best 3 on 10 validation streams "
-            "beside the tuned baselines' weights (8 TPE trials × 5 training streams) (objective p95 wait + 10 × "
-            "weighted tardiness), then imitation of the hindsight plans of its training streams (20 epochs, 5 s a "
+            "beside its start and the tuned baselines' weights (8 TPE trials × 5 training streams; what ships no "
+            "later than they on validation) (objective p95 wait + 10 × weighted tardiness), then imitation of the hindsight plans of its training streams (20 epochs, 5 s a "
             "plan; kept where it validates lower), then 2 rounds of its learned value (θ from 0.03, 0.1, 0.3, 1, "
             "3 s).") in markdown
     assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point

@@ -307,9 +307,9 @@ ABLATION = {"cost_only": "cost only", "policy_search": "+ policy search", "imita
             "values": "+ values"}
 """The learned dispatcher's stages, each adding one part: the policy's assignment cost at the search's start
 (rolling horizon at λ 1000 s, horizon 80 s, its other terms off), with the parameters policy search fit for
-the point's scenario (validated beside the tuned baselines' weights), refit by imitating the hindsight plans
-(where validation kept the fit; elsewhere the search's), and with the learned value its model weighs (where
-validation kept one; elsewhere the same decisions as the stage before)."""
+the point's scenario (validated beside its start and the tuned baselines' weights), refit by imitating the
+hindsight plans (where validation kept the fit; elsewhere the search's), and with the learned value its model
+weighs (where validation kept one; elsewhere the same decisions as the stage before)."""
 
 
 def ablation(args, points: list[dict]) -> None:

@@ -230,8 +230,9 @@ def budgets(setup: dict) -> str:
         return ""
     value = (f", then {learned['value_rounds']} rounds of its learned value (θ from "
              f"{', '.join(f'{w:g}' for w in learned['value_weights'])} s)") if learned.get("value_rounds") else ""
-    baselines = (f" beside the tuned baselines' weights ({learned['baseline_trials']} TPE trials × "
-                 f"{learned['baseline_replications']} training streams)") if learned.get("baseline_trials") else ""
+    baselines = (f" beside its start and the tuned baselines' weights ({learned['baseline_trials']} TPE trials × "
+                 f"{learned['baseline_replications']} training streams; what ships no later than they on validation)"
+                 if learned.get("baseline_trials") else "")
     imitation = (f", then imitation of the hindsight plans of its training streams ({learned['imitation_epochs']} "
                  f"epochs, {learned['hindsight_seconds']:g} s a plan; kept where it validates lower)"
                  if learned.get("imitation_epochs") else "")
@@ -254,8 +255,8 @@ def ablation_lines(result: dict) -> list[str]:
     lines = ["", "## Ablation (learned)", "",
              "The learned dispatcher built up a part at a time on the same held-out streams: the policy's assignment "
              "cost at the search's start (rolling horizon at λ 1000 s, horizon 80 s, its other terms off), with the "
-             "parameters policy search fit for the point's scenario (validated beside the tuned baselines' "
-             "weights), refit by imitating the hindsight plans of its training streams (where validation kept the "
+             "parameters policy search fit for the point's scenario (validated beside its start and the tuned "
+             "baselines' weights), refit by imitating the hindsight plans of its training streams (where validation kept the "
              "fit; elsewhere the search's), and with the learned value its model weighs (θ; where validation kept "
              "none the decisions are the stage before's). Means p95 wait / weighted tardiness, seconds; each step "
              "paired against the stage before, 95 %.", "",
