@@ -1,13 +1,13 @@
 """``python -m wh_rl.train_dispatch``: train the learned dispatcher (``shift.rule=learned``) by policy search on
 the shift's own figures: for each scenario (a map, a fleet, an arrival rate) ``shift.rule=policy``'s parameters
-fit by CMA-ES on training streams, the best few scored on validation streams beside the tuned baselines' weights
-(``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the best of those kept, so
-that what ships validates at least as well as every tuned baseline (``wh_rl.study.policy_search.search_rule``, as
-``tools/search_policy.py`` searches); then the policy's linear weights refit by imitating the hindsight plans
-of the training streams (``wh_rl.study.imitation.imitate``); then ``value_rounds`` rounds of a learned value of
-each vehicle's post-decision state fit by TD(λ) with γ^Δt on that policy's own training shifts, its weight in
-the assignment chosen on the validation streams (``wh_rl.study.value_fit.fit_value``); written to
-``models/dispatch.pt`` (``wh_rl.fleet.learned``). "Best" on validation is the lowest objective among those whose
+fit by CMA-ES on training streams, the best few scored on validation streams beside the search's start and the
+tuned baselines' weights (``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the
+best of those kept, so that what ships validates at least as well as every tuned baseline
+(``wh_rl.study.policy_search.search_rule``, as ``tools/search_policy.py`` searches); then the policy's linear
+weights refit by imitating the hindsight plans of the training streams (``wh_rl.study.imitation.imitate``); then
+``value_rounds`` rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that
+policy's own training shifts, its weight in the assignment chosen on the validation streams
+(``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``). "Best" on validation is the lowest objective among those whose
 mean weighted tardiness is within the tuned baselines' lowest (or under the goal's 1 s floor;
 ``policy_search.tardiness_bound``): the goal asks for no more tardiness than the best baseline, so neither the
 choice of parameters nor imitation nor a value round ships a lower objective bought with more lateness.
@@ -52,13 +52,19 @@ from wh_rl.fleet.simulation import compose, prepare
 from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
-    mean_of,
     objective,
     rule_overrides,
     tune_shifts,
 )
 from wh_rl.study.imitation import LINEAR, imitate
-from wh_rl.study.policy_search import POLICY_SPACE, TARDINESS_WEIGHT, TERMS, policy_space, search_rule
+from wh_rl.study.policy_search import (
+    POLICY_SPACE,
+    TARDINESS_WEIGHT,
+    TERMS,
+    late_within,
+    policy_space,
+    search_rule,
+)
 from wh_rl.study.value_fit import fit_value
 
 SCHEMA_NAME = "wh_rl_train_dispatch_schema"
@@ -202,11 +208,9 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                                baselines=tuned.get(line, {}), hindsight_seconds=cfg.hindsight_seconds,
                                epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
                                seed=cfg.seed)
-            bound, tardiness = found["tardiness_bound_s"], mean_of(imitated["figures"], "weighted_tardiness_s")
             better = imitated["validation_objective"] < entry["policy_validation_objective"] and \
-                (bound is None or tardiness <= bound)
-            entry["imitation"] = {**{k: imitated[k] for k in ("params", "decisions", "history", "validation_objective")},
-                                  "validation_tardiness_s": tardiness, "kept": better}
+                late_within(imitated["validation_tardiness_s"], found["tardiness_bound_s"])
+            entry["imitation"] = {**imitated, "kept": better}
             if better:
                 params = imitated["params"]
                 entry.update(params=params, source="imitation", policy_validation_objective=imitated["validation_objective"],

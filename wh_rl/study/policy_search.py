@@ -143,8 +143,13 @@ def tardiness_bound(candidates: list[dict]) -> float | None:
     return max(min(v["validation_tardiness_s"] for v in candidates), TARDINESS_FLOOR_S)
 
 
+def late_within(tardiness_s: float, bound: float | None) -> bool:
+    """Whether a mean weighted tardiness is within ``tardiness_bound``'s ``bound`` (always, without one)."""
+    return bound is None or tardiness_s <= bound
+
+
 def within(validated: list[dict], bound: float | None) -> int:
     """The index of the lowest ``validation_objective`` among the entries whose ``validation_tardiness_s`` is at
     most ``bound`` (ties: the first); with no bound, or none within it, the lowest of all."""
-    allowed = [i for i, v in enumerate(validated) if bound is None or v["validation_tardiness_s"] <= bound]
+    allowed = [i for i, v in enumerate(validated) if late_within(v["validation_tardiness_s"], bound)]
     return min(allowed or range(len(validated)), key=lambda i: validated[i]["validation_objective"])

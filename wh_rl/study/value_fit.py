@@ -51,7 +51,7 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
     round None: no value) and ``rounds`` (states, TD losses, validation objective and weighted tardiness by
     weight, kept)."""
     from wh_rl.study.dispatch import figures_of, job_key, mean_of
-    from wh_rl.study.policy_search import within
+    from wh_rl.study.policy_search import late_within, within
 
     names = feature_names(len(prepare(compose(training)).cfg.shift.priority_shares))
     (alone,) = figures_of(engine_args, [validation])
@@ -75,7 +75,7 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
         best = within([{"validation_objective": objective(f), "validation_tardiness_s": t}
                        for f, t in zip(scored, tardiness)], tardiness_bound_s)
         previous = kept["objective"]
-        better = objective(scored[best]) < previous and (tardiness_bound_s is None or tardiness[best] <= tardiness_bound_s)
+        better = objective(scored[best]) < previous and late_within(tardiness[best], tardiness_bound_s)
         if better:
             kept = {"round": round_, "model": str(path), "weight_s": weights[best], "objective": objective(scored[best]),
                     "figures": scored[best]}
