@@ -187,6 +187,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
     weighed = partial(objective, tardiness_weight=cfg.tardiness_weight)
     started, entries = time.monotonic(), []
     tuned = tuned_baselines(cfg, engine, storage)
+    imitated_keys = [key for key in cfg.terms if key in LINEAR]  # the searched weights imitation can fit
     for n, (line, plan) in enumerate(zip(cfg.scenarios, plans), 1):
         shift = plan.cfg.shift
         training = streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications)
@@ -202,9 +203,8 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                  "policy_validation_objective": found["shipped"]["validation_objective"],
                  "training_objective": found["training_best"]["objective"], "imitation": None, "value": None,
                  "value_rounds": [], "validation_objective": found["shipped"]["validation_objective"]}
-        keys = [key for key in cfg.terms if key in LINEAR]
-        if cfg.imitation_epochs and keys:
-            imitated = imitate(engine, training, validation, weighed, params=params, keys=keys, ranges=POLICY_SPACE,
+        if cfg.imitation_epochs and imitated_keys:
+            imitated = imitate(engine, training, validation, weighed, params=params, keys=imitated_keys, ranges=POLICY_SPACE,
                                baselines=tuned.get(line, {}), hindsight_seconds=cfg.hindsight_seconds,
                                epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
                                seed=cfg.seed)

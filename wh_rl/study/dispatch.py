@@ -120,12 +120,17 @@ def hindsight_overrides(args, point: dict) -> list[str]:
     """The hindsight job of a scored point: its candidates are the baselines no other baseline beats on both
     mean p95 wait and mean weighted tardiness (``front``), each with its tuned weights; the search's
     evaluations only where asked for (so the jobs kept without one are reused)."""
-    starts = ",".join("{" + ",".join([f"rule:{rule}"] + [f"{key}:{value:.6g}" for key, value in
-                                                         point["weights"].get(rule, {}).items()]) + "}"
-                      for rule in front(point))
     search = [f"shift.hindsight_evaluations={args.hindsight_evaluations}"] if args.hindsight_evaluations else []
-    return [f"shift.rule={REFERENCE}", f"shift.hindsight_starts=[{starts}]",
-            f"shift.hindsight_seconds={args.hindsight_seconds:g}", *search]
+    starts = {rule: point["weights"].get(rule, {}) for rule in front(point)}
+    return [*reference_overrides(starts, args.hindsight_seconds), *search]
+
+
+def reference_overrides(starts: dict[str, dict], seconds: float) -> list[str]:
+    """``shift.rule=hindsight`` with the candidate rules ``starts`` (a rule to its weights) and ``seconds`` of
+    the solver a replication (shared by the study and the imitation's expert, ``wh_rl.study.imitation``)."""
+    listed = ",".join("{" + ",".join([f"rule:{rule}"] + [f"{key}:{value:.6g}" for key, value in weights.items()]) + "}"
+                      for rule, weights in starts.items())
+    return [f"shift.rule={REFERENCE}", f"shift.hindsight_starts=[{listed}]", f"shift.hindsight_seconds={seconds:g}"]
 
 
 def front(point: dict) -> list[str]:

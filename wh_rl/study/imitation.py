@@ -79,10 +79,9 @@ class Recorder:
 def expert_overrides(baselines: dict[str, dict], hindsight_seconds: float, slack_scale_s: float) -> list[str]:
     """The hindsight plan's overrides: its candidates the tuned ``baselines`` (rule -> weights); and the slack
     scale of the policy whose terms are recorded."""
-    starts = ",".join("{" + ",".join([f"rule:{rule}"] + [f"{k}:{v:.6g}" for k, v in weights.items()]) + "}"
-                      for rule, weights in baselines.items())
-    return ["shift.rule=hindsight", f"shift.hindsight_starts=[{starts}]", f"shift.hindsight_seconds={hindsight_seconds:g}",
-            f"shift.policy.slack_scale_s={slack_scale_s:.6g}"]
+    from wh_rl.study.dispatch import reference_overrides
+
+    return [*reference_overrides(baselines, hindsight_seconds), f"shift.policy.slack_scale_s={slack_scale_s:.6g}"]
 
 
 def expert_decisions(job: tuple[list[str], int]) -> Decisions:
@@ -158,7 +157,6 @@ def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: 
                     lowest += float(perturbed[r, c].sum()) / PERTURBATIONS
                 losses.append(float((cost * target).sum()) - lowest)  # Fenchel–Young, >= 0 in expectation
                 grad += np.einsum("rtk,rt->k", decisions.terms[d][..., index], target - mean)
-            optimiser.zero_grad()
             unit.grad = torch.from_numpy(grad * scale / len(order[begin:begin + BATCH]))
             optimiser.step()
             with torch.no_grad():
