@@ -30,9 +30,10 @@ tardiness_weight: 10.0  # the objective: mean p95 wait + this x mean weighted ta
 trials: 40              # CMA-ES trials a scenario
 batch: 8                # trials asked at a time (a generation), run side by side on `jobs` processes
 replications: 6         # training streams a trial (seed + 1000; the same for every trial)
-validation_replications: 10  # streams scoring the best `top` trials (seed + 2000): the lowest ships
+validation_replications: 30  # streams scoring the best `top` trials (seed + 2000): the lowest ships
 top: 3                  # best trials scored on validation, beside the tuned baselines' weights (the lowest objective
                         # within the baselines' weighted tardiness ships)
+across_loads: true      # also score the training-best parameters of the map and fleet's other scenarios (other loads)
 baseline_trials: 8      # TPE trials tuning rolling_horizon and hungarian_urgency a scenario, as the study tunes (0: none)
 baseline_replications: 5  # training streams a tuning trial
 imitation_epochs: 20    # epochs of imitating the training streams' hindsight plans (Fenchel-Young through the assignment; 0: none)
@@ -40,6 +41,7 @@ imitation_noise_s: 10.0 # the perturbation of the cost (seconds, Gaussian) that 
 imitation_lr: 0.05      # Adam's step, in units of each weight's searched half-range
 hindsight_seconds: 5.0  # the routing solver's time a hindsight plan (as the study's reference)
 value_rounds: 2         # rounds of the learned value of each vehicle's post-decision state (0: policy search alone)
+value_validation_replications: 10  # validation streams scoring each value round's weights (seed + 2000, the first of them)
 value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one helps)
 gamma_per_s: 0.999      # the value's discount a second between a vehicle's decisions (gamma ** dt)
 lmbda: 0.9              # TD(lambda)'s lambda

@@ -63,7 +63,8 @@ from wh_rl.study.policy_search import (
     TERMS,
     late_within,
     policy_space,
-    search_rule,
+    search,
+    validate,
 )
 from wh_rl.study.value_fit import fit_value
 
@@ -81,8 +82,9 @@ class TrainDispatchConfig:
     trials: int = 40
     batch: int = 8
     replications: int = 6
-    validation_replications: int = 10
+    validation_replications: int = 30
     top: int = 3
+    across_loads: bool = True
     baseline_trials: int = 8
     baseline_replications: int = 5
     imitation_epochs: int = 20
@@ -90,6 +92,7 @@ class TrainDispatchConfig:
     imitation_lr: float = 0.05
     hindsight_seconds: float = 5.0
     value_rounds: int = 2
+    value_validation_replications: int = 10
     value_weights: list[float] = field(default_factory=lambda: [0.03, 0.1, 0.3, 1.0, 3.0])
     gamma_per_s: float = 0.999
     lmbda: float = 0.9
@@ -107,7 +110,8 @@ class TrainDispatchConfig:
         require(self.tardiness_weight >= 0, "tardiness_weight", self.tardiness_weight, "must be at least 0")
         require(bool(self.terms) and set(self.terms) <= set(POLICY_SPACE) and len(set(self.terms)) == len(self.terms),
                 "terms", self.terms, f"must be distinct keys of {', '.join(POLICY_SPACE)}")
-        for key in ("trials", "batch", "replications", "validation_replications", "top", "fit_rounds", "jobs"):
+        for key in ("trials", "batch", "replications", "validation_replications", "top", "value_validation_replications",
+                    "fit_rounds", "jobs"):
             require(getattr(self, key) >= 1, key, getattr(self, key), "must be at least 1")
         require(self.baseline_trials >= 0, "baseline_trials", self.baseline_trials,
                 "must be at least 0 (0: no tuned baselines among the validated)")
@@ -179,29 +183,48 @@ def candidates(tuned: dict[str, dict]) -> dict[str, dict]:
                             for rule, weights in tuned.items()}}
 
 
+def other_loads(plans: list, searches: list[dict]) -> list[dict[str, dict]]:
+    """Each scenario's other loads: the training-best parameters of every other scenario of its map and fleet,
+    named ``search at <rate>/h``. Validated beside the scenario's own, they let one parameter set serve several
+    loads where it validates best (a search on 6 training streams is noisy, and a neighbouring load's search
+    may have found what this one's missed)."""
+    fleets = [(site_key(plan.site.layout), plan.cfg.shift.vehicles) for plan in plans]
+    return [{f"search at {plans[j].cfg.shift.arrivals_per_hour:g}/h": searches[j]["training_best"]["params"]
+             for j in range(len(plans)) if j != i and fleets[j] == fleets[i]} for i in range(len(plans))]
+
+
 def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ()) -> list[dict]:
-    """Every scenario's search (its CMA-ES studies in the Optuna ``storage``) and value rounds, the model file
-    rewritten after each (with the ``kept`` scenarios first); returns the trained scenarios' entries."""
+    """Every scenario's search (its CMA-ES studies in the Optuna ``storage``), then each one's validated choice
+    (with ``across_loads``, among its map and fleet's other loads' searched parameters too), imitation and value
+    rounds, the model file rewritten after each (with the ``kept`` scenarios first); returns the trained
+    scenarios' entries."""
     engine = SimpleNamespace(tool="wh_rl.train_dispatch", sweep=Path(cfg.sweep).resolve(), jobs=cfg.jobs, cluster=None)
     space, fixed = policy_space(cfg.terms)
     weighed = partial(objective, tardiness_weight=cfg.tardiness_weight)
-    started, entries = time.monotonic(), []
+    started, entries, searches = time.monotonic(), [], []
     tuned = tuned_baselines(cfg, engine, storage)
     imitated_keys = [key for key in cfg.terms if key in LINEAR]  # the searched weights imitation can fit
-    for n, (line, plan) in enumerate(zip(cfg.scenarios, plans), 1):
+    for n, line in enumerate(cfg.scenarios, 1):
+        searches.append(search(engine, "policy", space, fixed, streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications),
+                               trials=cfg.trials, batch=cfg.batch, top=cfg.top, storage=storage, seed=cfg.seed,
+                               tardiness_weight=cfg.tardiness_weight))
+        print(f"wh_rl.train_dispatch: search {n}/{len(plans)} ({line}): training objective "
+              f"{searches[-1]['training_best']['objective']:.1f} s, {(time.monotonic() - started) / 60:.1f} min",
+              file=sys.stderr, flush=True)
+    shared = other_loads(plans, searches) if cfg.across_loads else [{} for _ in plans]
+    for n, (line, plan, searched, others) in enumerate(zip(cfg.scenarios, plans, searches, shared), 1):
         shift = plan.cfg.shift
         training = streams(cfg, line, TRAINING_SEED_OFFSET, cfg.replications)
         validation = streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.validation_replications)
-        found = search_rule(engine, "policy", space, fixed, training, validation, trials=cfg.trials, batch=cfg.batch,
-                            top=cfg.top, storage=storage, seed=cfg.seed, tardiness_weight=cfg.tardiness_weight,
-                            candidates=candidates(tuned.get(line, {})))
+        found = validate(engine, "policy", space, fixed, searched["best"], validation,
+                         candidates={**candidates(tuned.get(line, {})), **others}, tardiness_weight=cfg.tardiness_weight)
         params = found["shipped"]["params"]
         entry = {"site": site_key(plan.site.layout), "map": plan.site.layout.name, "vehicles": shift.vehicles,
                  "rate": shift.arrivals_per_hour, "scenario": line, "params": params, "search_params": params,
                  "source": found["shipped"]["source"], "baselines": tuned.get(line, {}),
                  "validated": found["validated"], "tardiness_bound_s": found["tardiness_bound_s"],
                  "policy_validation_objective": found["shipped"]["validation_objective"],
-                 "training_objective": found["training_best"]["objective"], "imitation": None, "value": None,
+                 "training_objective": searched["training_best"]["objective"], "imitation": None, "value": None,
                  "value_rounds": [], "validation_objective": found["shipped"]["validation_objective"]}
         if cfg.imitation_epochs and imitated_keys:
             imitated = imitate(engine, training, validation, weighed, params=params, keys=imitated_keys, ranges=POLICY_SPACE,
@@ -217,21 +240,23 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                              validation_objective=imitated["validation_objective"])
         if cfg.value_rounds:
             policy = rule_overrides("policy", params)
-            fitted = fit_value(engine, training + policy, validation + policy, weighed, rounds=cfg.value_rounds,
+            value_validation = streams(cfg, line, VALIDATION_SEED_OFFSET, cfg.value_validation_replications)
+            fitted = fit_value(engine, training + policy, value_validation + policy, weighed, rounds=cfg.value_rounds,
                                weights=cfg.value_weights, gamma_per_s=cfg.gamma_per_s, lmbda=cfg.lmbda,
                                fit_rounds=cfg.fit_rounds, seed=cfg.seed, tardiness_bound_s=found["tardiness_bound_s"])
             chosen = fitted["kept"]
-            if chosen["model"] is not None:
+            if chosen["model"] is not None:  # its objective is on the value's streams (the policy's own there first)
                 entry["value"] = {"weight_s": chosen["weight_s"], "round": chosen["round"],
                                   "model": torch.load(chosen["model"], map_location="cpu", weights_only=False)}
-            entry["value_rounds"], entry["validation_objective"] = fitted["rounds"], chosen["objective"]
+                entry["validation_objective"] = chosen["objective"]
+            entry["value_rounds"] = fitted["rounds"]
         entries.append(entry)
         save_model(cfg.out, [*kept, *entries], {**asdict(cfg), "provenance": provenance()})
         value = entry["value"]
         print(f"wh_rl.train_dispatch: scenario {n}/{len(plans)} ({line}): validated objective "
               f"{entry['policy_validation_objective']:.1f} s (policy, {entry['source']}'s parameters), "
-              + (f"{entry['validation_objective']:.1f} s with the value at θ {value['weight_s']:g}"
-                 if value else "no value kept") + f", {(time.monotonic() - started) / 60:.1f} min",
+              + (f"with the value at θ {value['weight_s']:g} {entry['validation_objective']:.1f} s on its "
+                 f"{cfg.value_validation_replications} streams" if value else "no value kept") + f", {(time.monotonic() - started) / 60:.1f} min",
               file=sys.stderr, flush=True)
     return entries
 

@@ -60,8 +60,8 @@ def test_a_shift_takes_its_fleets_scenario_nearest_its_rate(tmp_path):
 
 
 TOY = TrainDispatchConfig(scenarios=["shift=paper shift.vehicles=2 shift.arrivals_per_hour=150"], hours=0.1, trials=4,
-                          batch=2, replications=2, validation_replications=2, top=2, value_rounds=0, baseline_trials=2,
-                          baseline_replications=1, imitation_epochs=0)
+                          batch=2, replications=2, validation_replications=2, top=2, value_rounds=0,
+                          value_validation_replications=2, baseline_trials=2, baseline_replications=1, imitation_epochs=0)
 
 
 def test_training_writes_a_model_the_rule_loads_and_a_rerun_runs_nothing_again(tmp_path, capsys):
@@ -120,6 +120,23 @@ def test_what_ships_validates_at_least_as_well_as_the_search_and_every_tuned_bas
         (best["source"], best["params"], best["validation_objective"])
     assert train(replace(cfg, baseline_trials=0), check_scenarios(cfg), storage)[0]["validated"] == \
         entry["validated"][:3]  # without tuned baselines: the search's own and its start
+
+
+def test_each_load_validates_the_searched_parameters_of_its_fleets_other_loads(tmp_path, capsys):
+    cfg = replace(TOY, sweep=str(tmp_path / "sweep"), out=str(tmp_path / "d.pt"), baseline_trials=0,
+                  scenarios=[*TOY.scenarios, "shift=paper shift.vehicles=2 shift.arrivals_per_hour=120",
+                             "shift=paper shift.vehicles=3 shift.arrivals_per_hour=150"])
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    at_150, at_120, three = train(cfg, check_scenarios(cfg), storage)
+    assert [v["source"] for v in at_150["validated"]] == ["search", "search", "start", "search at 120/h"]
+    assert [v["source"] for v in at_120["validated"]] == ["search", "search", "start", "search at 150/h"]
+    assert [v["source"] for v in three["validated"]] == ["search", "search", "start"]  # another fleet: none
+    assert at_150["validated"][3]["params"] == at_120["validated"][0]["params"]  # the other's training best
+    assert at_120["validated"][3]["params"] == at_150["validated"][0]["params"]
+    err = capsys.readouterr().err
+    assert err.index("search 3/3 (shift=paper shift.vehicles=3") < err.index("scenario 1/3 (")  # every search first
+    alone = train(replace(cfg, across_loads=False), check_scenarios(cfg), storage)
+    assert [e["validated"] for e in alone] == [at_150["validated"][:3], at_120["validated"][:3], three["validated"]]
 
 
 def test_imitation_refits_the_searched_policy_and_ships_only_where_it_validates_lower(tmp_path, capsys):
@@ -258,6 +275,7 @@ BAD_KEYS = {
     "trials=0": "trials=0: must be at least 1",
     "tardiness_weight=-1": "tardiness_weight=-1.0: must be at least 0",
     "value_rounds=-1": "value_rounds=-1: must be at least 0 (0: no learned value)",
+    "value_validation_replications=0": "value_validation_replications=0: must be at least 1",
     "baseline_trials=-1": "baseline_trials=-1: must be at least 0 (0: no tuned baselines among the validated)",
     "baseline_replications=0": "baseline_replications=0: must be at least 1",
     "imitation_epochs=-1": "imitation_epochs=-1: must be at least 0 (0: no imitation)",

@@ -5,8 +5,10 @@ The objective is ``wh_rl.study.dispatch.objective``: the mean over the training 
 declared ``tardiness_weight`` times the mean weighted tardiness (both seconds, the two goal figures), the same
 streams for every trial (common random numbers). The study lives in an Optuna storage, so a search that is
 stopped goes on where it was, and drivers on several machines that share an RDB storage share the search.
-``search_rule`` is one rule's search and its validated choice, shared by ``tools/search_policy.py`` and
-``python -m wh_rl.train_dispatch`` (the same study names and jobs, so either goes on with the other's work).
+``search`` is one rule's search and ``validate`` its choice on validation streams (``search_rule``: both, for
+``tools/search_policy.py``); ``python -m wh_rl.train_dispatch`` runs every scenario's search before validating
+any, so that each scenario's choice can weigh the other loads' searched parameters too. Both share the same
+study names and jobs, so either goes on with the other's work.
 """
 
 from __future__ import annotations
@@ -83,34 +85,31 @@ def cma_search(evaluate: Callable[[list[dict]], list[float]], space: dict[str, t
     return study
 
 
-def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
-                training: list[str], validation: list[str], *, trials: int, batch: int, top: int, storage,
-                seed: int, tardiness_weight: float = 1.0, candidates: dict[str, dict] | None = None) -> dict:
+def rule_params(space: dict[str, tuple[float, float]], fixed: dict[str, float], trial_params: dict,
+                over: dict | None = None) -> dict:
+    """A trial's parameters as the rule reads them (``clipped``, the ``fixed`` others, ``over`` replacing some)
+    and as the jobs ran them (``rule_overrides``' 6 significant digits), so that what ships decides exactly as the
+    jobs that chose it."""
+    return {key: float(f"{value:.6g}") for key, value in {**clipped(trial_params), **fixed, **(over or {})}.items()}
+
+
+def search(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
+           training: list[str], *, trials: int, batch: int, top: int, storage, seed: int,
+           tardiness_weight: float = 1.0) -> dict:
     """``rule``'s parameters over ``space`` (the others ``fixed``) by ``cma_search`` on the ``training`` shift
-    (overrides; every trial the same streams), then its best ``top`` trials and the ``candidates`` (a name to
-    parameters over the search's start: a tuned baseline's weights, say) on the ``validation`` shift; of those
-    whose weighted tardiness is within the tuned baselines' (the candidates named by a rule of
-    ``wh_rl.study.dispatch.TUNED``; ``tardiness_bound``) the lowest objective ships, so what ships validates at
-    least as well as every candidate. The objective weighs weighted tardiness by
-    ``tardiness_weight`` (a search at another weight is another Optuna study). ``engine_args``:
-    ``wh_rl.study.dispatch.figures_of``'s (tool, sweep, jobs, cluster). Returns ``training_best`` (params,
-    objective), ``validated`` (per trial or candidate scored: its source, "search" or the candidate's name,
-    params, validation objective and weighted tardiness), ``tardiness_bound_s`` and ``shipped`` (the one
-    chosen, with its source and per-replication figures)."""
+    (overrides; every trial the same streams). The objective weighs weighted tardiness by ``tardiness_weight`` (a
+    search at another weight is another Optuna study). ``engine_args``: ``wh_rl.study.dispatch.figures_of``'s
+    (tool, sweep, jobs, cluster). Returns ``training_best`` (params, objective) and ``best`` (the ``top`` trials'
+    parameters by training objective, as ``rule_params`` reads them)."""
     from functools import partial
 
-    from wh_rl.study.dispatch import TUNED, figures_of, job_key, mean_of, per_replication, rule_overrides
+    from wh_rl.study.dispatch import figures_of, job_key, rule_overrides
     from wh_rl.study.dispatch import objective as weighed
 
     objective = partial(weighed, tardiness_weight=tardiness_weight)
 
-    def params_of(trial_params: dict, over: dict | None = None) -> dict:
-        """The parameters as the rule reads them (``over`` replacing some) and as the jobs ran them
-        (``rule_overrides``' 6 significant digits), so that what ships decides exactly as the jobs that chose it."""
-        return {key: float(f"{value:.6g}") for key, value in {**clipped(trial_params), **fixed, **(over or {})}.items()}
-
     def evaluate(params: list[dict]) -> list[float]:
-        return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, params_of(p))
+        return [objective(f) for f in figures_of(engine_args, [training + rule_overrides(rule, rule_params(space, fixed, p))
                                                                for p in params])]
 
     weight = [] if tardiness_weight == 1.0 else [f"tardiness_weight:{tardiness_weight:g}"]
@@ -118,17 +117,45 @@ def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], f
                                               + weight)
     study = cma_search(evaluate, space, trials, batch, storage=storage, name=name, seed=seed, start=middle(space))
     best = sorted((t for t in study.trials if t.value is not None), key=lambda t: t.value)[:top]
-    tried = [("search", params_of(t.params)) for t in best]
-    tried += [(source, params_of(middle(space), params)) for source, params in (candidates or {}).items()]
+    return {"training_best": {"params": rule_params(space, fixed, study.best_params), "objective": study.best_value},
+            "best": [rule_params(space, fixed, t.params) for t in best]}
+
+
+def validate(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float], best: list[dict],
+             validation: list[str], *, candidates: dict[str, dict] | None = None, tardiness_weight: float = 1.0) -> dict:
+    """A search's ``best`` trials (``search``'s) and the ``candidates`` (a name to parameters over the search's
+    start: a tuned baseline's weights, say) on the ``validation`` shift; of those whose weighted tardiness is
+    within the tuned baselines' (the candidates named by a rule of ``wh_rl.study.dispatch.TUNED``;
+    ``tardiness_bound``) the lowest objective ships, so what ships validates at least as well as every one tried.
+    Returns ``validated`` (per one tried: its source, "search" or the candidate's name, params, validation
+    objective and weighted tardiness), ``tardiness_bound_s`` and ``shipped`` (the one chosen, with its
+    per-replication figures)."""
+    from functools import partial
+
+    from wh_rl.study.dispatch import TUNED, figures_of, mean_of, per_replication, rule_overrides
+    from wh_rl.study.dispatch import objective as weighed
+
+    objective = partial(weighed, tardiness_weight=tardiness_weight)
+    tried = [("search", params) for params in best]
+    tried += [(source, rule_params(space, fixed, middle(space), params)) for source, params in (candidates or {}).items()]
     scored = figures_of(engine_args, [validation + rule_overrides(rule, params) for _, params in tried])
     validated = [{"source": source, "params": params, "validation_objective": objective(figures),
                   "validation_tardiness_s": mean_of(figures, "weighted_tardiness_s")}
                  for (source, params), figures in zip(tried, scored)]
     bound = tardiness_bound([v for v in validated if v["source"] in TUNED])
     chosen = within(validated, bound)
-    return {"training_best": {"params": params_of(study.best_params), "objective": study.best_value},
-            "validated": validated, "tardiness_bound_s": bound,
+    return {"validated": validated, "tardiness_bound_s": bound,
             "shipped": {**validated[chosen], "per_replication": per_replication(scored[chosen])}}
+
+
+def search_rule(engine_args, rule: str, space: dict[str, tuple[float, float]], fixed: dict[str, float],
+                training: list[str], validation: list[str], *, trials: int, batch: int, top: int, storage,
+                seed: int, tardiness_weight: float = 1.0, candidates: dict[str, dict] | None = None) -> dict:
+    """``search``, then ``validate`` of its best ``top`` trials beside the ``candidates``. Returns both one's keys."""
+    found = search(engine_args, rule, space, fixed, training, trials=trials, batch=batch, top=top, storage=storage,
+                   seed=seed, tardiness_weight=tardiness_weight)
+    return {**found, **validate(engine_args, rule, space, fixed, found["best"], validation, candidates=candidates,
+                                tardiness_weight=tardiness_weight)}
 
 
 def tardiness_bound(candidates: list[dict]) -> float | None:
