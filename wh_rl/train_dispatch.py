@@ -53,6 +53,7 @@ from wh_rl.study.dispatch import (
     TRAINING_SEED_OFFSET,
     VALIDATION_SEED_OFFSET,
     objective,
+    rows,
     rule_overrides,
     tune_shifts,
 )
@@ -61,6 +62,7 @@ from wh_rl.study.policy_search import (
     POLICY_SPACE,
     TARDINESS_WEIGHT,
     TERMS,
+    clearly_lower,
     late_within,
     policy_space,
     search,
@@ -231,7 +233,8 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                                baselines=tuned.get(line, {}), hindsight_seconds=cfg.hindsight_seconds,
                                epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
                                seed=cfg.seed)
-            better = imitated["validation_objective"] < entry["policy_validation_objective"] and \
+            figures = imitated.pop("validation_figures")
+            better = clearly_lower(weighed, figures, rows(found["shipped"]["per_replication"])) and \
                 late_within(imitated["validation_tardiness_s"], found["tardiness_bound_s"])
             entry["imitation"] = {**imitated, "kept": better}
             if better:

@@ -151,8 +151,10 @@ def test_imitation_refits_the_searched_policy_and_ships_only_where_it_validates_
     assert set(imitation["params"]) == set(searched["params"])
     assert {k for k in imitation["params"] if imitation["params"][k] != searched["params"][k]} <= \
         {"urgency_weight_s", "age_weight", "policy.slack_weight_s"}  # the searched linear terms only
-    assert imitation["kept"] == (imitation["validation_objective"] < searched["validation_objective"]
-                                 and imitation["validation_tardiness_s"] <= entry["tardiness_bound_s"])
+    if imitation["kept"]:  # kept only where it validates lower (clearly: policy_search.clearly_lower) and in time
+        assert imitation["validation_objective"] < searched["validation_objective"]
+        assert imitation["validation_tardiness_s"] <= entry["tardiness_bound_s"]
+    assert "validation_figures" not in imitation  # the per-replication figures are not kept in the model
     assert (entry["params"], entry["source"]) == ((imitation["params"], "imitation") if imitation["kept"] else
                                                   (searched["params"], searched["source"]))
     assert "imitation of " in capsys.readouterr().err
@@ -196,9 +198,9 @@ def test_value_rounds_are_kept_only_where_they_beat_the_policy_and_a_rerun_fits_
     for r in rounds:
         within = {w: o for w, o in r["validation_objective_by_weight"].items()
                   if r["validation_tardiness_by_weight"][w] <= bound}
-        assert r["kept"] == bool(within and min(within.values()) < best) and r["states"] > 0
-        assert len(r["td_loss"]) == 3
-        if r["kept"]:
+        assert r["states"] > 0 and len(r["td_loss"]) == 3
+        if r["kept"]:  # its best weight within the bound lower than the best so far (clearly: clearly_lower)
+            assert within and min(within.values()) < best
             best = min(within.values())
     assert entry["validation_objective"] == best
     kept = [k for k, r in enumerate(rounds) if r["kept"]]

@@ -99,3 +99,24 @@ def test_what_ships_is_the_lowest_objective_within_the_baselines_tardiness():
     low = [{**v, "validation_tardiness_s": 0.1 * k} for k, v in enumerate(validated)]
     assert tardiness_bound(low[2:]) == 1.0 and within(low, 1.0) == 0  # both under the goal's floor: no worse
     assert within([{**v, "validation_tardiness_s": 9.0} for v in validated], 2.5) == 0  # none within: the lowest
+
+
+def test_an_optional_stage_is_kept_only_where_its_paired_interval_excludes_zero():
+    from functools import partial
+
+    from scipy import stats
+
+    from wh_rl.study.dispatch import objective
+    from wh_rl.study.policy_search import clearly_lower
+
+    weighed = partial(objective, tardiness_weight=10.0)
+    base = [{"wait_s_p95": p, "weighted_tardiness_s": 1.0} for p in (100.0, 200.0, 300.0)]
+    steady = [{"wait_s_p95": p, "weighted_tardiness_s": 1.0} for p in (90.0, 188.0, 292.0)]  # -10, -12, -8
+    half = stats.t.ppf(0.975, 2) * 2.0 / 3 ** 0.5  # the differences' sd is 2: 4.97 s
+    assert -10.0 + half < 0 and clearly_lower(weighed, steady, base)
+    noisy = [{"wait_s_p95": p, "weighted_tardiness_s": 1.0} for p in (90.0, 205.0, 292.0)]  # -10, +5, -8
+    assert weighed(noisy) < weighed(base) and not clearly_lower(weighed, noisy, base)  # lower, within the noise
+    later = [{**f, "weighted_tardiness_s": 3.0} for f in steady]  # 20 s of objective more a replication
+    assert not clearly_lower(weighed, later, base) and not clearly_lower(weighed, base, base)
+    with pytest.raises(ValueError):  # not the same streams
+        clearly_lower(weighed, steady[:2], base)

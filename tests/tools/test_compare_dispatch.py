@@ -127,11 +127,12 @@ def test_toy_comparison(tmp_path, run_main):
     assert "learned sustains" in markdown and "## Ablation (learned)" in markdown
     assert (f"Budgets: each tuned baseline 2 TPE trials × 2 training streams a point (objective p95 wait + weighted "
             f"tardiness); {tmp_path / 'd.pt'} (2 scenarios) 4 CMA-ES trials × 2 training streams a scenario over "
-            "urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s, the best 3 on 10 validation streams "
+            "urgency_weight_s, horizon_s, age_weight, policy.slack_weight_s, the best 3 on 30 validation streams "
             "beside its start and the tuned baselines' weights (8 TPE trials × 5 training streams; what ships no "
-            "later than they on validation) (objective p95 wait + 10 × weighted tardiness), then imitation of the hindsight plans of its training streams (20 epochs, 5 s a "
-            "plan; kept where it validates lower), then 2 rounds of its learned value (θ from 0.03, 0.1, 0.3, 1, "
-            "3 s).") in markdown
+            "later than they on validation) and the training-best parameters of its map and fleet's other scenarios "
+            "(objective p95 wait + 10 × weighted tardiness), then imitation of the hindsight plans of its training "
+            "streams (20 epochs, 5 s a plan; kept where it validates lower), then 2 rounds of its learned value (θ "
+            "from 0.03, 0.1, 0.3, 1, 3 s on 10 validation streams).") in markdown
     assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     jobs = sorted((tmp_path / "sweep" / "jobs").iterdir())

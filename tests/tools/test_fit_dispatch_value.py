@@ -1,5 +1,5 @@
 """tools/fit_dispatch_value.py at toy scale: rounds of TD(λ) on the policy's own shifts, the weight chosen on
-validation, a round kept only if it beats the best so far, the kept model readable by shift.rule=policy, and
+validation, a round kept only if it beats the best so far (clearly), the kept model readable by shift.rule=policy, and
 bad values refused with one line."""
 
 from __future__ import annotations
@@ -28,10 +28,11 @@ def test_toy_fit(tmp_path):
                                     "--model", str(model)]) == 0
     result = json.loads(out.read_text())
     assert [sorted(r["validation_objective_by_weight"]) for r in result["rounds"]] == [["10", "100"]] * 2
-    best = result["alone_objective"]  # a round is kept only if its best weight beats the best so far
-    for r in result["rounds"]:
-        assert r["kept"] == (min(r["validation_objective_by_weight"].values()) < best)
-        best = min(best, *r["validation_objective_by_weight"].values())
+    best = result["alone_objective"]  # a round is kept only if its best weight beats the best so far (clearly:
+    for r in result["rounds"]:  # policy_search.clearly_lower, tested there)
+        if r["kept"]:
+            assert min(r["validation_objective_by_weight"].values()) < best
+            best = min(r["validation_objective_by_weight"].values())
         assert r["states"] > 0 and len(r["td_loss"]) == 5
     assert result["kept"]["objective"] == best
     assert set(result["validation"]) == {"wait_s_p95", "weighted_tardiness_s", "wait_s_mean"}

@@ -228,11 +228,16 @@ def budgets(setup: dict) -> str:
     tuning, learned = setup.get("tuning"), setup.get("learned")
     if not tuning or not learned or "trials" not in learned:  # a model not written by wh_rl.train_dispatch
         return ""
+    value_streams = (f" on {learned['value_validation_replications']} validation streams"
+                     if "value_validation_replications" in learned else "")
     value = (f", then {learned['value_rounds']} rounds of its learned value (θ from "
-             f"{', '.join(f'{w:g}' for w in learned['value_weights'])} s)") if learned.get("value_rounds") else ""
+             f"{', '.join(f'{w:g}' for w in learned['value_weights'])} s{value_streams})") \
+        if learned.get("value_rounds") else ""
     baselines = (f" beside its start and the tuned baselines' weights ({learned['baseline_trials']} TPE trials × "
                  f"{learned['baseline_replications']} training streams; what ships no later than they on validation)"
                  if learned.get("baseline_trials") else "")
+    if learned.get("across_loads"):
+        baselines += " and the training-best parameters of its map and fleet's other scenarios"
     imitation = (f", then imitation of the hindsight plans of its training streams ({learned['imitation_epochs']} "
                  f"epochs, {learned['hindsight_seconds']:g} s a plan; kept where it validates lower)"
                  if learned.get("imitation_epochs") else "")

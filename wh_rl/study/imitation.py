@@ -176,7 +176,8 @@ def imitate(engine_args, training: list[str], validation: list[str], objective, 
     ``keys``), then scored on the ``validation`` streams (``objective``; ``engine_args``:
     ``wh_rl.study.dispatch.figures_of``'s). The expert's decisions are kept in the sweep, named by what they
     were made from: a rerun reads them. Returns ``params`` (the fit's, as the rule reads them), ``decisions``,
-    ``history``, ``validation_objective`` and ``validation_tardiness_s`` (mean weighted tardiness)."""
+    ``history``, ``validation_objective``, ``validation_tardiness_s`` (mean weighted tardiness) and
+    ``validation_figures`` (per replication)."""
     from wh_rl.common.engine import run_jobs
     from wh_rl.study.dispatch import figures_of, job_key, mean_of, rule_overrides
     from wh_rl.study.policy_search import clipped
@@ -206,4 +207,5 @@ def imitate(engine_args, training: list[str], validation: list[str], objective, 
           f"{best['epoch']} (kept), validation objective "
           f"{objective(scored):.1f} s ({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     return {"params": fitted, "decisions": len(decisions.chosen), "history": history,
-            "validation_objective": objective(scored), "validation_tardiness_s": mean_of(scored, "weighted_tardiness_s")}
+            "validation_objective": objective(scored), "validation_tardiness_s": mean_of(scored, "weighted_tardiness_s"),
+            "validation_figures": scored}

@@ -4,7 +4,7 @@
 vehicle's post-decision states, TD(λ) with γ^Δt fits V to them, and validation streams (apart from training and
 from the study's held-out ones) choose the weight θ of V in the assignment, or none. A round refits V
 (warm-started) on the shifts of the policy with the last kept value; it is kept only if its validation
-objective is lower."""
+objective is lower, the paired interval excluding zero."""
 
 from __future__ import annotations
 
@@ -44,14 +44,15 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
     policy, on their streams): each fits V by TD(λ) (``fit_rounds`` target refreshes) to the post-decision states
     of the policy with the value kept so far on the training streams, then scores the policy with the new V at
     each weight on the validation streams (``engine_args``: ``wh_rl.study.dispatch.figures_of``'s); the round is
-    kept if its best weight's ``objective`` is below the best so far (the policy alone first), of the weights whose
-    mean weighted tardiness is at most ``tardiness_bound_s`` where given (``policy_search.within``). Each round's
+    kept if its best weight's ``objective`` is below the best so far (the policy alone first) with the paired
+    interval excluding zero (``policy_search.clearly_lower``), of the weights whose mean weighted tardiness is at
+    most ``tardiness_bound_s`` where given (``policy_search.within``). Each round's
     model is kept in the sweep, named by what it was fit on and how: a rerun reads it instead of fitting again. Returns
     ``alone`` (the policy alone's validation figures), ``kept`` (round, model path, weight_s, objective, figures;
     round None: no value) and ``rounds`` (states, TD losses, validation objective and weighted tardiness by
     weight, kept)."""
     from wh_rl.study.dispatch import figures_of, job_key, mean_of
-    from wh_rl.study.policy_search import late_within, within
+    from wh_rl.study.policy_search import clearly_lower, late_within, within
 
     names = feature_names(len(prepare(compose(training)).cfg.shift.priority_shares))
     (alone,) = figures_of(engine_args, [validation])
@@ -75,7 +76,8 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
         best = within([{"validation_objective": objective(f), "validation_tardiness_s": t}
                        for f, t in zip(scored, tardiness)], tardiness_bound_s)
         previous = kept["objective"]
-        better = objective(scored[best]) < previous and late_within(tardiness[best], tardiness_bound_s)
+        better = clearly_lower(objective, scored[best], kept["figures"]) and \
+            late_within(tardiness[best], tardiness_bound_s)
         if better:
             kept = {"round": round_, "model": str(path), "weight_s": weights[best], "objective": objective(scored[best]),
                     "figures": scored[best]}
