@@ -1,6 +1,6 @@
 # python -m wh_rl.train_dispatch [key=value ...]: the learned dispatcher (shift.rule=learned), shift.rule=policy's
 # parameters fit by policy search (CMA-ES) on each scenario's training shifts, chosen on validation shifts, then
-# a learned value of where each vehicle ends up, kept where it helps on validation (wh_rl.train_dispatch).
+# a learned value of where each vehicle ends up, kept where it is clearly better on validation (wh_rl.train_dispatch).
 # Keys are typed by wh_rl.train_dispatch.TrainDispatchConfig. Each scenario is a line of wh_rl.simulate
 # overrides (map, fleet, arrival rate; congestion on): the study's points (docs/results/shift.md: 0.5, 0.85,
 # 0.95 and 1.0 times each fleet's capacity), so that every point has its own parameter set.
@@ -42,7 +42,7 @@ imitation_lr: 0.05      # Adam's step, in units of each weight's searched half-r
 hindsight_seconds: 5.0  # the routing solver's time a hindsight plan (as the study's reference)
 value_rounds: 2         # rounds of the learned value of each vehicle's post-decision state (0: policy search alone)
 value_validation_replications: 10  # validation streams scoring each value round's weights (seed + 2000, the first of them)
-value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one helps)
+value_weights: [0.03, 0.1, 0.3, 1.0, 3.0]  # its weights θ tried on the validation streams (kept only if one is clearly lower: the paired 95 % interval)
 gamma_per_s: 0.999      # the value's discount a second between a vehicle's decisions (gamma ** dt)
 lmbda: 0.9              # TD(lambda)'s lambda
 fit_rounds: 30          # TD(lambda) target refreshes a round

@@ -151,9 +151,9 @@ def learned_budget(dispatch_model: str | None) -> dict:
             **{key: config[key] for key in LEARNED_BUDGET if key in config}}
 
 
-LEARNED_BUDGET = ("trials", "replications", "validation_replications", "top", "tardiness_weight", "terms",
-                  "baseline_trials", "baseline_replications", "imitation_epochs", "hindsight_seconds", "value_rounds",
-                  "value_weights")
+LEARNED_BUDGET = ("trials", "replications", "validation_replications", "top", "across_loads", "tardiness_weight",
+                  "terms", "baseline_trials", "baseline_replications", "imitation_epochs", "hindsight_seconds",
+                  "value_rounds", "value_weights", "value_validation_replications")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -131,7 +131,7 @@ def test_toy_comparison(tmp_path, run_main):
             "beside its start and the tuned baselines' weights (8 TPE trials × 5 training streams; what ships no "
             "later than they on validation) and the training-best parameters of its map and fleet's other scenarios "
             "(objective p95 wait + 10 × weighted tardiness), then imitation of the hindsight plans of its training "
-            "streams (20 epochs, 5 s a plan; kept where it validates lower), then 2 rounds of its learned value (θ "
+            "streams (20 epochs, 5 s a plan; kept where it validates clearly lower), then 2 rounds of its learned value (θ "
             "from 0.03, 0.1, 0.3, 1, 3 s on 10 validation streams).") in markdown
     assert markdown.count("| paper | 2 | 0.") >= 2  # an ablation row a point
     assert (tmp_path / "out" / "shift_wait.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -239,7 +239,7 @@ def budgets(setup: dict) -> str:
     if learned.get("across_loads"):
         baselines += " and the training-best parameters of its map and fleet's other scenarios"
     imitation = (f", then imitation of the hindsight plans of its training streams ({learned['imitation_epochs']} "
-                 f"epochs, {learned['hindsight_seconds']:g} s a plan; kept where it validates lower)"
+                 f"epochs, {learned['hindsight_seconds']:g} s a plan; kept where it validates clearly lower)"
                  if learned.get("imitation_epochs") else "")
     return (f" Budgets: each tuned baseline {tuning['trials']} {tuning['sampler']} trials × {tuning['replications']} "
             f"training streams a point (objective p95 wait + weighted tardiness); {learned['model']} "
