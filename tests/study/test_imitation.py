@@ -60,6 +60,15 @@ def test_a_fit_that_imitates_held_out_plans_no_better_than_its_start_returns_the
     assert history[0]["held_out_agreement"] == 1.0 and history[0]["kept"] and params == start
 
 
+def test_with_no_decision_to_fit_the_fit_is_the_start_and_no_epoch_runs():
+    start = {"urgency_weight_s": 300.0, "age_weight": 1.0}
+    params, history = fit(Decisions([], [], []), start, ["urgency_weight_s", "age_weight"], SPACE, epochs=3,
+                          noise_s=1.0, lr=0.5, seed=0)
+    assert params == start
+    assert history == [{"epoch": 0, "loss": None, "agreement": 0.0, "held_out_agreement": 0.0,
+                        "weights": [300.0, 1.0], "kept": True}]  # no NaN loss of an empty epoch
+
+
 def test_a_floored_weight_stays_at_zero_or_more():
     decisions = expert({"age_weight": 0.0, "urgency_weight_s": 0.0}, decisions=50)
     params, _ = fit(decisions, {"age_weight": 0.0, "urgency_weight_s": 0.0}, ["age_weight"], SPACE, epochs=5,

@@ -119,7 +119,8 @@ def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: 
     ``HELD_OUT`` share of the decisions is not fit: the epoch (0: the start) whose assignment agrees with the
     most of their rows is returned, so the fit moves only as far as it imitates plans it did not see. Returns
     the weights (as ``start``, the fit ones replaced) and per epoch the mean loss, the agreement on the fit
-    decisions and on the held-out ones, the weights and whether it is the one returned (``kept``)."""
+    decisions and on the held-out ones, the weights and whether it is the one returned (``kept``); with no
+    decision to fit, the start and its one entry (no epochs, no loss)."""
     from wh_rl.study.policy_search import FLOORED
 
     rng = np.random.default_rng(seed)
@@ -139,7 +140,7 @@ def fit(decisions: Decisions, start: dict[str, float], keys: list[str], ranges: 
                 "held_out_agreement": agreement(decisions, weights, held), "weights": weights[index].tolist()}
 
     history = [scored(0, None)]
-    for epoch in range(1, epochs + 1):
+    for epoch in range(1, epochs + 1) if len(fitted) else ():  # no decision to fit: the start alone
         order, losses = rng.permutation(fitted), []
         for begin in range(0, len(order), BATCH):
             weights[index] = unit.detach().numpy() * scale
