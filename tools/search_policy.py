@@ -1,7 +1,7 @@
 """Policy search for one shift: ``shift.rule=policy``'s parameters fitted by CMA-ES on training streams, each
 tuned baseline's own (``rolling_horizon``: λ and horizon; ``hungarian_urgency``: λ) searched with the same
-budget (trials x replications) on the same streams, the best few of each scored on validation streams, apart
-from all, which pick what ships; then what ships, with the untuned baselines, on the study's held-out streams.
+budget (trials x replications) on the same streams, the best few of each and its start scored on validation
+streams, apart from all, which pick what ships; then what ships, with the untuned baselines, on the study's held-out streams.
 
 Streams: training ``--seed + 1000`` (as the study tunes), validation ``--seed + 2000``, held out ``--seed``
 (the study's, ``--held-out-replications`` of them: with the study's ``--sweep`` its untuned baselines' jobs are
@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     for rule, space in searches.items():
         result["searches"][rule] = search_rule(study_args, rule, space, fixed.get(rule, {}), training, validation,
                                                trials=args.trials, batch=args.batch, top=args.top, storage=storage,
-                                               seed=args.seed, tardiness_weight=args.tardiness_weight)
+                                               seed=args.seed, tardiness_weight=args.tardiness_weight,
+                                               candidates={"start": {}})  # which the best few may leave out
         print(f"search_policy: {rule}: validated objective {result['searches'][rule]['shipped']['validation_objective']:.1f}"
               f" s ({(time.monotonic() - started) / 60:.1f} min)", file=sys.stderr, flush=True)
     point = {"rules": {rule: r["shipped"] for rule, r in result["searches"].items()}}

@@ -37,6 +37,9 @@ def test_toy_search(tmp_path, capsys):
     assert policy["age_weight"] >= 0  # searched around 0, clipped
     for search in result["searches"].values():
         assert len(search["shipped"]["per_replication"]["tasks"]) == 2  # the validation streams
+        assert [v["source"] for v in search["validated"]] == ["search"] * 2 + ["start"]  # --top 2, then the start
+    assert result["searches"]["rolling_horizon"]["validated"][-1]["params"] == \
+        {"urgency_weight_s": 1000.0, "horizon_s": 80.0}  # the middle of its ranges, where its search began
     assert set(result["validation_against"]) == {"rolling_horizon", "hungarian_urgency"}
     held = result["held_out"]
     assert set(held["per_replication"]) == {"policy", "rolling_horizon", "hungarian_urgency", "nearest", "fcfs",
