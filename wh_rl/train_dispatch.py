@@ -1,16 +1,21 @@
 """``python -m wh_rl.train_dispatch``: train the learned dispatcher (``shift.rule=learned``) by policy search on
 the shift's own figures: for each scenario (a map, a fleet, an arrival rate) ``shift.rule=policy``'s parameters
-fit by CMA-ES on training streams, the best few scored on validation streams beside the search's start and the
-tuned baselines' weights (``rolling_horizon``'s and ``hungarian_urgency``'s, tuned as the study tunes them), the
-best of those kept, so that what ships validates at least as well as every tuned baseline
-(``wh_rl.study.policy_search.search_rule``, as ``tools/search_policy.py`` searches); then the policy's linear
-weights refit by imitating the hindsight plans of the training streams (``wh_rl.study.imitation.imitate``); then
+fit by CMA-ES on training streams (every scenario's search first), the best few scored on validation streams
+beside the search's start, the tuned baselines' weights (``rolling_horizon``'s and ``hungarian_urgency``'s, tuned
+as the study tunes them) and, with ``across_loads``, the training-best parameters of the same map and fleet's
+other scenarios, the best of those kept, so that what ships validates at least as well as every tuned baseline
+(``wh_rl.study.policy_search.search`` and ``validate``, as ``tools/search_policy.py`` searches); then the
+policy's linear weights refit by imitating the hindsight plans of the training streams
+(``wh_rl.study.imitation.imitate``); then
 ``value_rounds`` rounds of a learned value of each vehicle's post-decision state fit by TD(λ) with γ^Δt on that
-policy's own training shifts, its weight in the assignment chosen on the validation streams
+policy's own training shifts, its weight in the assignment chosen on the first ``value_validation_replications``
+validation streams
 (``wh_rl.study.value_fit.fit_value``); written to ``models/dispatch.pt`` (``wh_rl.fleet.learned``). "Best" on validation is the lowest objective among those whose
 mean weighted tardiness is within the tuned baselines' lowest (or under the goal's 1 s floor;
 ``policy_search.tardiness_bound``): the goal asks for no more tardiness than the best baseline, so neither the
-choice of parameters nor imitation nor a value round ships a lower objective bought with more lateness.
+choice of parameters nor imitation nor a value round ships a lower objective bought with more lateness; and
+imitation and a value round ship only where they are clearly lower (``policy_search.clearly_lower``: the paired
+95 % interval excluding zero).
 
     python -m wh_rl.train_dispatch                                   # conf/train_dispatch.yaml -> models/dispatch.pt
     python -m wh_rl.train_dispatch jobs=2 trials=16 out=/tmp/d.pt    # a shorter search on two processes
