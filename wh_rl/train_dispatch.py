@@ -68,7 +68,6 @@ from wh_rl.study.policy_search import (
     TARDINESS_WEIGHT,
     TERMS,
     clearly_lower,
-    late_within,
     policy_space,
     search,
     validate,
@@ -239,8 +238,7 @@ def train(cfg: TrainDispatchConfig, plans: list, storage, kept: list[dict] = ())
                                epochs=cfg.imitation_epochs, noise_s=cfg.imitation_noise_s, lr=cfg.imitation_lr,
                                seed=cfg.seed)
             figures = imitated.pop("validation_figures")
-            better = clearly_lower(weighed, figures, rows(found["shipped"]["per_replication"])) and \
-                late_within(imitated["validation_tardiness_s"], found["tardiness_bound_s"])
+            better = clearly_lower(weighed, figures, rows(found["shipped"]["per_replication"]), found["tardiness_bound_s"])
             entry["imitation"] = {**imitated, "kept": better}
             if better:
                 params = imitated["params"]

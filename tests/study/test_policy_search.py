@@ -118,5 +118,6 @@ def test_an_optional_stage_is_kept_only_where_its_paired_interval_excludes_zero(
     assert weighed(noisy) < weighed(base) and not clearly_lower(weighed, noisy, base)  # lower, within the noise
     later = [{**f, "weighted_tardiness_s": 3.0} for f in steady]  # 20 s of objective more a replication
     assert not clearly_lower(weighed, later, base) and not clearly_lower(weighed, base, base)
+    assert clearly_lower(weighed, steady, base, 1.0) and not clearly_lower(weighed, steady, base, 0.5)  # its 1 s late
     with pytest.raises(ValueError):  # not the same streams
         clearly_lower(weighed, steady[:2], base)

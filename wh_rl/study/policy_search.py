@@ -170,14 +170,16 @@ def tardiness_bound(candidates: list[dict]) -> float | None:
     return max(min(v["validation_tardiness_s"] for v in candidates), TARDINESS_FLOOR_S)
 
 
-def clearly_lower(objective: Callable[[list[dict]], float], figures: list[dict], against: list[dict]) -> bool:
+def clearly_lower(objective: Callable[[list[dict]], float], figures: list[dict], against: list[dict],
+                  bound: float | None = None) -> bool:
     """Whether ``figures``' objective is below ``against``'s on the same streams with the paired 95 % t interval of
-    the per-replication difference excluding zero: what an optional stage (imitation, a value round) must show on
-    validation to be kept, so that it is not kept for a difference the streams' noise makes."""
-    from wh_rl.study.dispatch import interval
+    the per-replication difference excluding zero, and their mean weighted tardiness within ``tardiness_bound``'s
+    ``bound`` (``late_within``): what an optional stage (imitation, a value round) must show on validation to be
+    kept, so that it is not kept for a difference the streams' noise makes nor for one bought with lateness."""
+    from wh_rl.study.dispatch import interval, mean_of
 
     mean, half = interval([objective([a]) - objective([b]) for a, b in zip(figures, against, strict=True)])
-    return mean + half < 0
+    return mean + half < 0 and late_within(mean_of(figures, "weighted_tardiness_s"), bound)
 
 
 def late_within(tardiness_s: float, bound: float | None) -> bool:

@@ -52,7 +52,7 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
     round None: no value) and ``rounds`` (states, TD losses, validation objective and weighted tardiness by
     weight, kept)."""
     from wh_rl.study.dispatch import figures_of, job_key, mean_of
-    from wh_rl.study.policy_search import clearly_lower, late_within, within
+    from wh_rl.study.policy_search import clearly_lower, within
 
     names = feature_names(len(prepare(compose(training)).cfg.shift.priority_shares))
     (alone,) = figures_of(engine_args, [validation])
@@ -76,8 +76,7 @@ def fit_value(engine_args, training: list[str], validation: list[str], objective
         best = within([{"validation_objective": objective(f), "validation_tardiness_s": t}
                        for f, t in zip(scored, tardiness)], tardiness_bound_s)
         previous = kept["objective"]
-        better = clearly_lower(objective, scored[best], kept["figures"]) and \
-            late_within(tardiness[best], tardiness_bound_s)
+        better = clearly_lower(objective, scored[best], kept["figures"], tardiness_bound_s)
         if better:
             kept = {"round": round_, "model": str(path), "weight_s": weights[best], "objective": objective(scored[best]),
                     "figures": scored[best]}
